@@ -1,0 +1,87 @@
+"""The two models as the sweep sees them: parameters in, arrays of realization records out."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from clog.outcomes import JAMMED
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    name: str
+    chunk: int  # realizations per task: large enough to hide scheduling, small enough to resume
+
+    def params(self, **kw) -> Any:
+        return _params_cls(self.name)(**kw)
+
+    def run(self, params, states: np.ndarray) -> dict[str, np.ndarray]:
+        """Run realizations on one thread and return the store's columns."""
+        if self.name == "ca":
+            import ca
+
+            res = ca.run_batch(params, states, n_threads=1)
+            steps = np.asarray(res["steps"], dtype=np.int64)
+            jam = np.asarray(res["outcome"]) == JAMMED
+            return {
+                "outcome": np.asarray(res["outcome"], dtype=np.int64),
+                "n_out": res["n_out"],
+                "remaining": res["remaining"],
+                "arch_size": res["arch_size"],
+                "t_jam": np.where(jam, steps.astype(float), math.nan),
+                "flow_rate": np.full(steps.size, math.nan),
+                "n_steps": steps,
+                "cpu_s": res["cpu_s"],
+            }
+        import dem
+
+        res = dem.run_batch(params, states, n_threads=1)
+        out = {
+            k: res[k]
+            for k in (
+                "outcome",
+                "n_out",
+                "remaining",
+                "arch_size",
+                "t_jam",
+                "flow_rate",
+                "n_steps",
+                "cpu_s",
+            )
+        }
+        if "extra" in res:
+            out["extra"] = res["extra"]
+        return out
+
+
+def _params_cls(name: str):
+    if name == "ca":
+        from ca import CAParams
+
+        return CAParams
+    if name == "dem":
+        from dem import Scene
+
+        return Scene
+    raise KeyError(name)
+
+
+def params_dict(params) -> dict:
+    return dataclasses.asdict(params)
+
+
+MODELS = {"ca": ModelSpec("ca", chunk=50), "dem": ModelSpec("dem", chunk=1)}
+
+
+def get_model(name: str) -> ModelSpec:
+    from pipeline.errors import ClogError
+
+    try:
+        return MODELS[name]
+    except KeyError:
+        raise ClogError(f"unknown model {name!r} (choose from: {', '.join(MODELS)})") from None

@@ -1,0 +1,110 @@
+"""``clog screen``: the CA swept over a (D, mu) grid, recorded in a study, summarized as a map."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from pipeline import figures
+from pipeline.errors import ClogError
+from pipeline.models import get_model
+from pipeline.stats import point_table
+from pipeline.store import Study, write_atomic
+from pipeline.sweep import execute, plan
+
+DEFAULT_D = "1:6:0.25"
+DEFAULT_MU = "0:1:0.05"
+DEFAULT_RUNS = 200
+DEFAULT_SEED = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class ScreenSpec:
+    D: tuple[float, ...]
+    mu: tuple[float, ...]
+    runs: int = DEFAULT_RUNS
+    seed: int = DEFAULT_SEED
+    ca: dict = dataclasses.field(default_factory=dict)  # further CAParams fields
+
+    def __post_init__(self):
+        if self.runs < 1:
+            raise ClogError(f"runs must be at least 1, got {self.runs}")
+        if self.seed < 0:
+            raise ClogError(f"seed must be a non-negative integer, got {self.seed}")
+        if not self.D or not self.mu:
+            raise ClogError("the (D, mu) grid is empty")
+
+    def params(self) -> list:
+        model = get_model("ca")
+        out = []
+        for D in self.D:
+            for mu in self.mu:
+                try:
+                    out.append(model.params(D=float(D), mu=float(mu), **self.ca))
+                except (ValueError, TypeError) as exc:
+                    raise ClogError(str(exc).splitlines()[0]) from None
+        return out
+
+
+def run_screen(
+    out: Path,
+    spec: ScreenSpec,
+    executor,
+    progress: Callable[[int, int], Callable[[int], None]] | None = None,
+) -> pd.DataFrame:
+    """Run (or resume) the screen into the study ``out``; write its table and map; return the table.
+
+    ``progress(total, already_done)`` may return a callback that is told how many realizations
+    each finished chunk held.
+    """
+    params = spec.params()
+    model = get_model("ca")
+    with Study.create(out) as study:
+        tasks = plan(study, model, params, spec.runs, spec.seed)
+        todo = sum(len(t.rs) for t in tasks)
+        total = len(params) * spec.runs
+        cb = progress(total, total - todo) if progress else None
+        execute(study, tasks, executor, cb)
+        table = screen_table(study, params, spec)
+        study.set_meta(
+            "screen",
+            {
+                "D": list(spec.D),
+                "mu": list(spec.mu),
+                "runs": spec.runs,
+                "seed": spec.seed,
+                "ca": spec.ca,
+            },
+        )
+    write_outputs(Path(out), table)
+    return table
+
+
+def screen_table(study: Study, params: Sequence, spec: ScreenSpec) -> pd.DataFrame:
+    """Per-point summary of this screen's realizations (its seed, r < runs)."""
+    df = study.realizations("ca")
+    df = df[(df["seed"] == spec.seed) & (df["r"] < spec.runs)]
+    want = {(float(p.D), float(p.mu)) for p in params}
+    df = df[[(d, m) in want for d, m in zip(df["D"], df["mu"], strict=True)]]
+    table = point_table(df, ["D", "mu"])
+    return table
+
+
+def write_outputs(out: Path, table: pd.DataFrame) -> dict[str, Path]:
+    paths = {"csv": out / "screen.csv", "png": out / "screen_pjam.png"}
+    write_atomic(paths["csv"], lambda tmp: table.to_csv(tmp, index=False, float_format="%.6g"))
+    try:
+        import pyarrow  # noqa: F401
+
+        paths["parquet"] = out / "screen.parquet"
+        write_atomic(paths["parquet"], lambda tmp: table.to_parquet(tmp, index=False))
+    except ImportError:
+        pass
+    if len(np.unique(table["D"])) >= 1:
+        ax = figures.pjam_heatmap(table, title=r"CA screen: $P_\mathrm{jam}(D, \mu)$")
+        figures.save(ax, paths["png"])
+    return paths

@@ -1,0 +1,154 @@
+"""Statistics of realization outcomes: Wilson intervals, means with standard errors, P_jam fits.
+
+P_jam at a point is the fraction of classified realizations (jammed, flowed or timeout) that
+jammed within the observation time; ``unstable`` realizations are excluded and counted apart.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pandas as pd
+from scipy import optimize, stats
+
+from clog.outcomes import FLOWED, JAMMED, TIMEOUT, UNSTABLE
+
+Z95 = float(stats.norm.ppf(0.975))
+
+
+def wilson(k, n, z: float = Z95):
+    """Wilson score interval for a binomial proportion k / n.
+
+    ``p_hat = k/n``; centre ``(p_hat + z^2/2n) / (1 + z^2/n)``; half-width
+    ``z sqrt(p_hat (1 - p_hat)/n + z^2/4n^2) / (1 + z^2/n)`` (Wilson, JASA 22, 209, 1927).
+    Works element-wise on arrays; ``n = 0`` gives the uninformative interval [0, 1].
+    Returns ``(low, high)``.
+    """
+    k = np.asarray(k, dtype=float)
+    n = np.asarray(n, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = np.where(n > 0, k / np.where(n > 0, n, 1), 0.5)
+        denom = 1 + z * z / np.where(n > 0, n, 1)
+        centre = (p + z * z / (2 * np.where(n > 0, n, 1))) / denom
+        half = (
+            z
+            * np.sqrt(
+                p * (1 - p) / np.where(n > 0, n, 1) + z * z / (4 * np.where(n > 0, n, 1) ** 2)
+            )
+            / denom
+        )
+    low = np.where(n > 0, np.clip(centre - half, 0, 1), 0.0)
+    high = np.where(n > 0, np.clip(centre + half, 0, 1), 1.0)
+    if low.ndim == 0:
+        return float(low), float(high)
+    return low, high
+
+
+def summarize(outcome, n_out, remaining, cpu_s) -> dict:
+    """Per-point summary of realization arrays (one grid point)."""
+    outcome = np.asarray(outcome)
+    n_out = np.asarray(n_out, dtype=float)
+    remaining = np.asarray(remaining, dtype=float)
+    ok = outcome != UNSTABLE
+    n = int(ok.sum())
+    k = int((outcome == JAMMED).sum())
+    lo, hi = wilson(k, n)
+    n_out_ok = n_out[ok]
+    rem_ok = remaining[ok]
+    return {
+        "runs": int(outcome.size),
+        "n_jammed": k,
+        "n_flowed": int((outcome == FLOWED).sum()),
+        "n_timeout": int((outcome == TIMEOUT).sum()),
+        "n_unstable": int((~ok).sum()),
+        "p_jam": k / n if n else math.nan,
+        "p_jam_low": lo,
+        "p_jam_high": hi,
+        "p_jam_halfwidth": (hi - lo) / 2,
+        "n_out_mean": float(n_out_ok.mean()) if n else math.nan,
+        "n_out_sem": float(n_out_ok.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan,
+        "remaining_mean": float(rem_ok.mean()) if n else math.nan,
+        "remaining_sem": float(rem_ok.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan,
+        "cpu_s": float(np.sum(cpu_s)),
+    }
+
+
+def logistic(x, x50, width):
+    """Decreasing logistic P(x) = 1 / (1 + exp((x - x50) / width))."""
+    return 1.0 / (1.0 + np.exp(np.clip((x - x50) / width, -700, 700)))
+
+
+def fit_transition(D, k, n) -> dict:
+    """Maximum-likelihood fit of P_jam(D) = 1 / (1 + exp((D - D50)/w)) to binomial counts.
+
+    Returns D50, the width w, their standard errors from the inverse Hessian of the
+    log-likelihood, and ``ok`` (False when the data do not bracket the transition well enough
+    to fit, in which case D50 is NaN).
+    """
+    D = np.asarray(D, float)
+    k = np.asarray(k, float)
+    n = np.asarray(n, float)
+    m = n > 0
+    D, k, n = D[m], k[m], n[m]
+    out = {
+        "D50": math.nan,
+        "D50_se": math.nan,
+        "width": math.nan,
+        "width_se": math.nan,
+        "ok": False,
+    }
+    if D.size < 2 or k.sum() == 0 or k.sum() == n.sum():
+        return out
+    p = k / n
+
+    def nll(theta):
+        x50, logw = theta
+        q = np.clip(logistic(D, x50, math.exp(logw)), 1e-12, 1 - 1e-12)
+        return -np.sum(k * np.log(q) + (n - k) * np.log(1 - q))
+
+    # start: the D where the empirical curve crosses 0.5
+    i = int(np.argmin(np.abs(p - 0.5)))
+    x0 = np.array([D[i], math.log(max(np.ptp(D) / 10, 1e-3))])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = optimize.minimize(
+            nll, x0, method="Nelder-Mead", options={"xatol": 1e-6, "fatol": 1e-9}
+        )
+    x50, logw = res.x
+    h = _hessian(nll, res.x)
+    try:
+        cov = np.linalg.inv(h)
+        se = np.sqrt(np.clip(np.diag(cov), 0, None))
+    except np.linalg.LinAlgError:
+        se = np.array([math.nan, math.nan])
+    w = math.exp(logw)
+    out.update(D50=float(x50), width=float(w), D50_se=float(se[0]), width_se=float(se[1] * w))
+    out["ok"] = bool(res.success and D.min() - np.ptp(D) <= x50 <= D.max() + np.ptp(D))
+    return out
+
+
+def _hessian(f, x, eps=1e-4):
+    x = np.asarray(x, float)
+    h = np.zeros((x.size, x.size))
+    for i in range(x.size):
+        for j in range(x.size):
+            ei = np.zeros_like(x)
+            ej = np.zeros_like(x)
+            ei[i] = eps
+            ej[j] = eps
+            h[i, j] = (f(x + ei + ej) - f(x + ei - ej) - f(x - ei + ej) + f(x - ei - ej)) / (
+                4 * eps * eps
+            )
+    return h
+
+
+def point_table(df: pd.DataFrame, by: list[str]) -> pd.DataFrame:
+    """Summaries of a realization table grouped by the point columns ``by``."""
+    rows = []
+    for key, g in df.groupby(by, sort=True):
+        key = key if isinstance(key, tuple) else (key,)
+        s = summarize(g["outcome"], g["n_out"], g["remaining"], g["cpu_s"])
+        rows.append({**dict(zip(by, key, strict=True)), **s})
+    return pd.DataFrame(rows)

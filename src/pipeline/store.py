@@ -1,0 +1,327 @@
+"""The study store: one folder, one SQLite database (WAL mode) recording every realization.
+
+A study folder holds ``study.sqlite`` and the figures and tables derived from it. Each realization
+of either model is one row keyed by (point, seed, realization index); rows are inserted as their
+chunk finishes, with ``INSERT OR IGNORE`` inside a short transaction, so
+
+* rerunning a command continues where it stopped and never stores a realization twice;
+* a killed process loses at most the realizations in flight;
+* two processes may write the same study at once (SQLite's locking, ``busy_timeout``).
+
+Only the client process writes the store; workers return plain arrays.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+import sqlite3
+import time
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from clog import __version__
+from pipeline.errors import ClogError
+
+DB_NAME = "study.sqlite"
+SCHEMA_VERSION = 1
+_HEADER = b"SQLite format 3\x00"
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS points (
+    point_id INTEGER PRIMARY KEY,
+    model TEXT NOT NULL,
+    params_hash TEXT NOT NULL UNIQUE,
+    params TEXT NOT NULL,
+    D REAL NOT NULL,
+    mu REAL NOT NULL,
+    variant TEXT NOT NULL DEFAULT ''
+);
+CREATE TABLE IF NOT EXISTS realizations (
+    point_id INTEGER NOT NULL REFERENCES points(point_id),
+    seed INTEGER NOT NULL,
+    r INTEGER NOT NULL,
+    outcome INTEGER NOT NULL,
+    n_out INTEGER NOT NULL,
+    remaining INTEGER NOT NULL,
+    arch_size INTEGER NOT NULL,
+    t_jam REAL,
+    flow_rate REAL,
+    n_steps INTEGER,
+    cpu_s REAL NOT NULL,
+    extra TEXT NOT NULL DEFAULT '{}',
+    code_version TEXT NOT NULL,
+    created REAL NOT NULL,
+    PRIMARY KEY (point_id, seed, r)
+);
+"""
+
+COLUMNS = ("outcome", "n_out", "remaining", "arch_size", "t_jam", "flow_rate", "n_steps", "cpu_s")
+
+
+def params_hash(model: str, params: Mapping) -> str:
+    """SHA-256 of the model name and its canonical (sorted-key JSON) parameters."""
+    text = json.dumps({"model": model, "params": _jsonable(params)}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _jsonable(v):
+    if isinstance(v, Mapping):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def is_study(path: Path) -> bool:
+    return (Path(path) / DB_NAME).is_file()
+
+
+class Study:
+    """A study folder. Open with :meth:`open` (must exist) or :meth:`create` (new or existing)."""
+
+    def __init__(self, path: Path, conn: sqlite3.Connection):
+        self.path = Path(path)
+        self._conn = conn
+
+    # -- opening ---------------------------------------------------------------------------
+    @classmethod
+    def create(cls, path) -> Study:
+        """Open the study at ``path``, creating it if the folder is absent or empty.
+
+        An existing folder that holds files but no study is refused, so that nothing of the
+        user's is overwritten.
+        """
+        path = Path(path)
+        if path.exists() and not path.is_dir():
+            raise ClogError(f"output {str(path)!r} exists and is not a folder")
+        if path.is_dir() and not is_study(path) and any(path.iterdir()):
+            raise ClogError(f"output {str(path)!r} exists and is not a clog study (no {DB_NAME})")
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ClogError(f"cannot create study folder {str(path)!r}: {exc.strerror}") from None
+        if not os.access(path, os.W_OK):
+            raise ClogError(f"study folder {str(path)!r} is not writable")
+        return cls._connect(path, create=True)
+
+    @classmethod
+    def open(cls, path) -> Study:
+        """Open an existing study; a missing one is a clear error."""
+        path = Path(path)
+        if not is_study(path):
+            raise ClogError(f"no clog study at {str(path)!r} (expected {DB_NAME} inside)")
+        return cls._connect(path, create=False)
+
+    @classmethod
+    def _connect(cls, path: Path, create: bool) -> Study:
+        db = path / DB_NAME
+        if db.exists():
+            _check_header(db)
+        try:
+            conn = sqlite3.connect(db, timeout=60.0, isolation_level=None)
+            conn.execute("PRAGMA busy_timeout = 60000")
+            existing = _existing_schema(conn, db)
+            if existing is None:
+                if not create:
+                    raise ClogError(f"{db} is not a clog study database")
+                conn.execute("PRAGMA journal_mode = WAL")
+                with _transaction(conn):
+                    for stmt in _SCHEMA.split(";"):
+                        if stmt.strip():
+                            conn.execute(stmt)
+                    conn.execute(
+                        "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?), "
+                        "('created_by', ?), ('created', ?)",
+                        (str(SCHEMA_VERSION), f"clog {__version__}", str(time.time())),
+                    )
+            else:
+                if existing > SCHEMA_VERSION:
+                    conn.close()
+                    raise ClogError(
+                        f"{db} was written by a newer clog (schema {existing} > {SCHEMA_VERSION});"
+                        " upgrade clog to read it"
+                    )
+                conn.execute("PRAGMA journal_mode = WAL")
+            conn.execute("PRAGMA synchronous = NORMAL")
+        except sqlite3.DatabaseError as exc:
+            raise ClogError(f"{db} is corrupt or not a clog study: {exc}") from None
+        return cls(path, conn)
+
+    def close(self) -> None:
+        self._conn.close()
+
+    def __enter__(self) -> Study:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- meta --------------------------------------------------------------------------------
+    def set_meta(self, key: str, value) -> None:
+        with _transaction(self._conn):
+            self._conn.execute(
+                "INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json.dumps(_jsonable(value)))
+            )
+
+    def get_meta(self, key: str, default=None):
+        row = self._conn.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        if row is None:
+            return default
+        try:
+            return json.loads(row[0])
+        except json.JSONDecodeError:
+            return row[0]
+
+    # -- points and realizations ---------------------------------------------------------------
+    def point_id(self, model: str, params: Mapping, variant: str = "") -> int:
+        """The id of the point (model, params), registering it on first use."""
+        h = params_hash(model, params)
+        row = self._conn.execute(
+            "SELECT point_id FROM points WHERE params_hash = ?", (h,)
+        ).fetchone()
+        if row:
+            return int(row[0])
+        with _transaction(self._conn):
+            self._conn.execute(
+                "INSERT OR IGNORE INTO points (model, params_hash, params, D, mu, variant) "
+                "VALUES (?, ?, ?, ?, ?, ?)",
+                (
+                    model,
+                    h,
+                    json.dumps(_jsonable(params), sort_keys=True),
+                    float(params["D"]),
+                    float(params["mu"]),
+                    variant,
+                ),
+            )
+        row = self._conn.execute(
+            "SELECT point_id FROM points WHERE params_hash = ?", (h,)
+        ).fetchone()
+        return int(row[0])
+
+    def done(self, point_id: int, seed: int) -> set[int]:
+        """Indices of the realizations of (point, seed) already stored."""
+        rows = self._conn.execute(
+            "SELECT r FROM realizations WHERE point_id = ? AND seed = ?", (point_id, seed)
+        )
+        return {int(r) for (r,) in rows}
+
+    def record(self, point_id: int, seed: int, r: Iterable[int], results: Mapping) -> int:
+        """Store a chunk of realizations (arrays keyed as :data:`COLUMNS`); returns rows added.
+
+        ``results`` may also hold ``extra``: a list of per-realization JSON-able dicts.
+        """
+        r = [int(x) for x in r]
+        now = time.time()
+        extra = results.get("extra") or [{}] * len(r)
+        rows = []
+        for i, ri in enumerate(r):
+            vals = [_sql(results[c][i]) if c in results else None for c in COLUMNS]
+            rows.append(
+                (point_id, seed, ri, *vals, json.dumps(_jsonable(extra[i])), __version__, now)
+            )
+        with _transaction(self._conn):
+            before = self._conn.total_changes
+            self._conn.executemany(
+                "INSERT OR IGNORE INTO realizations (point_id, seed, r, outcome, n_out, remaining,"
+                " arch_size, t_jam, flow_rate, n_steps, cpu_s, extra, code_version, created)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                rows,
+            )
+            return self._conn.total_changes - before
+
+    def points(self, model: str | None = None) -> pd.DataFrame:
+        q = "SELECT point_id, model, D, mu, variant, params FROM points"
+        args: tuple = ()
+        if model:
+            q += " WHERE model = ?"
+            args = (model,)
+        return pd.read_sql_query(q + " ORDER BY point_id", self._conn, params=args)
+
+    def realizations(self, model: str | None = None) -> pd.DataFrame:
+        """All stored realizations, joined with their point's model, D, mu and variant."""
+        q = (
+            "SELECT p.model, p.D, p.mu, p.variant, r.point_id, r.seed, r.r, "
+            + ", ".join(f"r.{c}" for c in COLUMNS)
+            + ", r.extra, r.code_version, r.created FROM realizations r "
+            "JOIN points p USING (point_id)"
+        )
+        args: tuple = ()
+        if model:
+            q += " WHERE p.model = ?"
+            args = (model,)
+        return pd.read_sql_query(q + " ORDER BY r.point_id, r.seed, r.r", self._conn, params=args)
+
+    def count(self, model: str | None = None) -> int:
+        q = "SELECT COUNT(*) FROM realizations r JOIN points p USING (point_id)"
+        if model:
+            return int(self._conn.execute(q + " WHERE p.model = ?", (model,)).fetchone()[0])
+        return int(self._conn.execute(q).fetchone()[0])
+
+
+def _sql(v):
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def _check_header(db: Path) -> None:
+    try:
+        with open(db, "rb") as fh:
+            head = fh.read(16)
+    except OSError as exc:
+        raise ClogError(f"cannot read {db}: {exc.strerror}") from None
+    if head != _HEADER:
+        raise ClogError(f"{db} is corrupt or not an SQLite database; it was left untouched")
+
+
+def _existing_schema(conn: sqlite3.Connection, db: Path) -> int | None:
+    tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    if not tables:
+        return None
+    if "meta" not in tables:
+        raise ClogError(f"{db} is an SQLite database but not a clog study; it was left untouched")
+    row = conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+    if row is None:
+        raise ClogError(f"{db} has no schema version; it was left untouched")
+    try:
+        return int(row[0])
+    except ValueError:
+        raise ClogError(f"{db} has a malformed schema version {row[0]!r}") from None
+
+
+@contextlib.contextmanager
+def _transaction(conn: sqlite3.Connection):
+    conn.execute("BEGIN IMMEDIATE")
+    try:
+        yield
+    except BaseException:
+        conn.execute("ROLLBACK")
+        raise
+    else:
+        conn.execute("COMMIT")
+
+
+def write_atomic(path: Path, write) -> Path:
+    """Write a file through ``write(tmp_path)`` then rename it into place (never half-written)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path

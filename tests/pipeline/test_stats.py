@@ -1,0 +1,64 @@
+import numpy as np
+import pytest
+
+from clog.outcomes import FLOWED, JAMMED, TIMEOUT, UNSTABLE
+from pipeline.stats import fit_transition, logistic, summarize, wilson
+
+
+@pytest.mark.parametrize(
+    ("k", "n", "low", "high"),
+    [
+        # Reference values of the Wilson score interval (z = 1.95996), e.g. Newcombe, Stat. Med. 17, 857 (1998)
+        (0, 10, 0.0, 0.27753),
+        (5, 10, 0.23659, 0.76341),
+        (81, 263, 0.25529, 0.36621),
+        (10, 10, 0.72247, 1.0),
+    ],
+)
+def test_wilson_reference_values(k, n, low, high):
+    lo, hi = wilson(k, n)
+    assert lo == pytest.approx(low, abs=2e-5)
+    assert hi == pytest.approx(high, abs=2e-5)
+
+
+def test_wilson_coverage_is_near_nominal():
+    rng = np.random.default_rng(3)
+    p, n = 0.3, 60
+    k = rng.binomial(n, p, size=4000)
+    lo, hi = wilson(k, np.full_like(k, n))
+    cover = np.mean((lo <= p) & (p <= hi))
+    assert 0.93 < cover < 0.97
+
+
+def test_wilson_empty_is_uninformative():
+    assert wilson(0, 0) == (0.0, 1.0)
+
+
+def test_summarize_excludes_unstable_and_counts_outcomes():
+    outcome = np.array([JAMMED, JAMMED, FLOWED, TIMEOUT, UNSTABLE])
+    n_out = np.array([10, 20, 200, 150, 999])
+    s = summarize(outcome, n_out, 200 - n_out, np.ones(5))
+    assert (s["runs"], s["n_jammed"], s["n_flowed"], s["n_timeout"], s["n_unstable"]) == (5, 2, 1, 1, 1)
+    assert s["p_jam"] == 0.5
+    assert s["n_out_mean"] == pytest.approx(95.0)
+    assert s["n_out_sem"] == pytest.approx(np.std([10, 20, 200, 150], ddof=1) / 2)
+    assert s["cpu_s"] == 5.0
+
+
+@pytest.mark.parametrize(("d50", "w"), [(2.7, 0.3), (4.1, 0.6)])
+def test_fit_transition_recovers_a_known_d50(d50, w):
+    rng = np.random.default_rng(11)
+    D = np.arange(1.0, 6.01, 0.25)
+    n = np.full(D.size, 200)
+    k = rng.binomial(n, logistic(D, d50, w))
+    fit = fit_transition(D, k, n)
+    assert fit["ok"]
+    assert abs(fit["D50"] - d50) < 3 * fit["D50_se"] + 1e-9
+    assert fit["D50_se"] < 0.1
+    assert fit["width"] == pytest.approx(w, rel=0.35)
+
+
+def test_fit_transition_refuses_data_without_a_transition():
+    D = np.arange(1.0, 3.0, 0.5)
+    assert not fit_transition(D, np.zeros(4), np.full(4, 50))["ok"]
+    assert not fit_transition(D, np.full(4, 50), np.full(4, 50))["ok"]
