@@ -6,6 +6,7 @@ non-zero exit (2), never as a traceback; Ctrl-C saves finished work and exits wi
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -16,19 +17,29 @@ from pipeline.errors import ClogError
 
 
 class _Group(click.Group):
-    def invoke(self, ctx):
+    """A click group whose user errors are one line on stderr (exit 2), Ctrl-C exit 130."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         try:
-            return super().invoke(ctx)
+            rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except ClogError as exc:
             click.echo(f"clog: error: {exc}", err=True)
             sys.exit(2)
-        except KeyboardInterrupt:
+        except click.UsageError as exc:
+            cmd = exc.ctx.command_path if exc.ctx else "clog"
+            click.echo(f"{cmd}: error: {exc.format_message()} (see --help)", err=True)
+            sys.exit(2)
+        except click.ClickException as exc:
+            click.echo(f"clog: error: {exc.format_message()}", err=True)
+            sys.exit(exc.exit_code)
+        except (KeyboardInterrupt, click.Abort):
             click.echo(
                 "\nclog: interrupted; finished realizations are saved, rerun the same command to"
                 " resume",
                 err=True,
             )
             sys.exit(130)
+        sys.exit(rv if isinstance(rv, int) else 0)
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
@@ -36,8 +47,9 @@ class _Group(click.Group):
 def main() -> None:
     """Jam probability P_jam(D, mu) of granular flow through a 2D funnel orifice.
 
-    A fast lattice cellular automaton screens a wide (D, mu) grid; a Numba DEM engine refines
-    the transition region; a report compares both.
+    A fast lattice cellular automaton screens a wide (D, mu) grid (clog screen); a Numba DEM
+    engine refines the transition region (clog refine); a report compares both (clog report).
+    clog run does all three on a small default study.
     """
 
 
@@ -55,22 +67,113 @@ def _executor(workers: int | None):
     return LocalExecutor(workers)
 
 
+def _config(path: Path | None):
+    from pipeline import config
+
+    return config.load(path) if path is not None else config.StudyConfig()
+
+
+def _screen_config(cfg, D, mu, runs, seed, grains):
+    from pipeline.config import _int, _range
+
+    s = cfg.screen
+    ca = dict(s.ca)
+    if grains is not None:
+        ca["n_grains"] = _int("grains", grains, 1)
+    return dataclasses.replace(
+        s,
+        D=_range("D", D) if D is not None else s.D,
+        mu=_range("mu", mu) if mu is not None else s.mu,
+        runs=_int("runs", runs, 1) if runs is not None else s.runs,
+        seed=_int("seed", seed, 0) if seed is not None else s.seed,
+        ca=ca,
+    )
+
+
+def _refine_config(cfg, mu, points, target_ci, budget, min_runs, max_runs, seed):
+    from pipeline.config import RefineConfig, _float, _int, _range, parse_duration
+
+    r = cfg.refine
+    kw = {}
+    if mu is not None:
+        kw["mu"] = _range("mu", mu)
+    if points is not None:
+        kw["points"] = _int("points", points, 1, 100)
+    if target_ci is not None:
+        kw["target_ci"] = _float("target-ci", target_ci, 0, 0.5, lo_open=True)
+    if budget is not None:
+        kw["budget"] = parse_duration("budget", budget)
+    if min_runs is not None:
+        kw["min_runs"] = _int("min-runs", min_runs, 1)
+    if max_runs is not None:
+        kw["max_runs"] = _int("max-runs", max_runs, 1)
+    if seed is not None:
+        kw["seed"] = _int("seed", seed, 0)
+    r = dataclasses.replace(r, **kw)
+    if r.max_runs < r.min_runs:
+        raise ClogError(f"max-runs ({r.max_runs}) is below min-runs ({r.min_runs})")
+    assert isinstance(r, RefineConfig)
+    return dataclasses.replace(cfg, refine=r)
+
+
+_config_opt = click.option(
+    "--config",
+    "config_path",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="study TOML file (options override it)",
+)
+_workers_opt = click.option(
+    "--workers", default=None, type=int, help="threads [default: all cores]"
+)
+
+
+def _do_screen(out, scfg, workers):
+    from pipeline.screen import ScreenSpec, run_screen
+
+    spec = ScreenSpec(D=scfg.D, mu=scfg.mu, runs=scfg.runs, seed=scfg.seed, ca=scfg.ca)
+    with _executor(workers) as ex:
+        table = run_screen(out, spec, ex, progress=_progress("screen"))
+    click.echo(
+        f"screen: {len(table)} points x {scfg.runs} runs, {table['cpu_s'].sum():.1f} CPU s;"
+        f" wrote {out}/screen.csv and {out}/screen_pjam.png"
+    )
+    return table
+
+
+def _do_refine(study, cfg, workers):
+    from pipeline.refine import format_table, run_refine
+
+    with _executor(workers) as ex:
+        table = run_refine(study, cfg, ex, progress=_progress("refine"))
+    click.echo(format_table(table))
+    if table.attrs.get("budget_hit"):
+        click.echo(
+            "refine: budget spent before every interval reached the target; rerun to continue"
+        )
+    click.echo(f"refine: wrote {study}/refine.csv")
+    return table
+
+
+def _do_report(study, out):
+    from pipeline.report import build_report
+
+    html = build_report(study, out)
+    click.echo(f"report: wrote {html}")
+    return html
+
+
 @main.command()
 @click.option(
     "--D",
     "D",
-    default="1:6:0.25",
-    show_default=True,
-    help="orifice widths [grain diameters]: start:stop:step (stop included) or a,b,c",
+    default=None,
+    help="orifice widths [grain diameters]: start:stop:step"
+    " (stop included) or a,b,c  [default: 1:6:0.25]",
 )
-@click.option(
-    "--mu",
-    default="0:1:0.05",
-    show_default=True,
-    help="friction coefficients: start:stop:step or a,b,c",
-)
-@click.option("--runs", default=200, show_default=True, type=int, help="realizations per point")
-@click.option("--seed", default=1, show_default=True, type=int, help="root seed of the study")
+@click.option("--mu", default=None, help="friction coefficients  [default: 0:1:0.05]")
+@click.option("--runs", default=None, type=int, help="realizations per point  [default: 200]")
+@click.option("--seed", default=None, type=int, help="root seed  [default: 1]")
 @click.option(
     "--out",
     default="study",
@@ -78,21 +181,125 @@ def _executor(workers: int | None):
     type=click.Path(path_type=Path),
     help="study folder (created, or resumed if it is a study)",
 )
-@click.option("--workers", default=None, type=int, help="threads [default: all cores]")
-@click.option("--grains", default=None, type=int, help="grains in the silo [default: 200]")
-def screen(D, mu, runs, seed, out, workers, grains):
+@click.option("--grains", default=None, type=int, help="grains in the silo  [default: 200]")
+@_workers_opt
+@_config_opt
+def screen(D, mu, runs, seed, out, grains, workers, config_path):
     """Sweep the lattice CA over a (D, mu) grid and draw the P_jam map."""
-    from pipeline.grid import parse_range
-    from pipeline.screen import ScreenSpec, run_screen
+    scfg = _screen_config(_config(config_path), D, mu, runs, seed, grains)
+    _do_screen(out, scfg, workers)
 
-    ca = {} if grains is None else {"n_grains": grains}
-    spec = ScreenSpec(
-        D=tuple(parse_range("D", D)), mu=tuple(parse_range("mu", mu)), runs=runs, seed=seed, ca=ca
+
+_refine_opts = [
+    click.option(
+        "--mu", default=None, help="CA friction values to refine  [default: 0.25,0.5,0.75]"
+    ),
+    click.option("--points", default=None, type=int, help="DEM points per mu  [default: 3]"),
+    click.option(
+        "--target-ci",
+        default=None,
+        type=float,
+        help="Wilson 95%% half-width to reach  [default: 0.05]",
+    ),
+    click.option(
+        "--budget", default=None, help="wall-clock budget, e.g. 90s, 20m, 1h  [default: 20m]"
+    ),
+    click.option("--min-runs", default=None, type=int, help="first-round runs per point  [10]"),
+    click.option("--max-runs", default=None, type=int, help="most runs per point  [400]"),
+    click.option("--seed", default=None, type=int, help="root seed  [default: 1]"),
+]
+
+
+def _apply(opts):
+    def deco(f):
+        for o in reversed(opts):
+            f = o(f)
+        return f
+
+    return deco
+
+
+@main.command()
+@click.option(
+    "--study",
+    default="study",
+    show_default=True,
+    type=click.Path(path_type=Path),
+    help="study folder holding a CA screen",
+)
+@_apply(_refine_opts)
+@_workers_opt
+@_config_opt
+def refine(study, mu, points, target_ci, budget, min_runs, max_runs, seed, workers, config_path):
+    """Run the DEM in the CA map's transition band until the intervals are tight."""
+    cfg = _refine_config(
+        _config(config_path), mu, points, target_ci, budget, min_runs, max_runs, seed
     )
-    with _executor(workers) as ex:
-        table = run_screen(out, spec, ex, progress=_progress("screen"))
-    cpu = table["cpu_s"].sum()
-    click.echo(
-        f"{len(table)} points x {runs} runs, {cpu:.1f} CPU s; wrote {out}/screen.csv and"
-        f" {out}/screen_pjam.png"
-    )
+    _do_refine(study, cfg, workers)
+
+
+@main.command()
+@click.option("--study", default="study", show_default=True, type=click.Path(path_type=Path))
+@click.option(
+    "--out",
+    default=None,
+    type=click.Path(path_type=Path),
+    help="report folder  [default: STUDY/report]",
+)
+def report(study, out):
+    """Write the side-by-side CA vs DEM report (one HTML file, PNGs and CSV tables)."""
+    from pipeline.store import Study
+
+    Study.open(study).close()
+    _do_report(study, out)
+
+
+@main.command()
+@click.option("--model", type=click.Choice(["ca", "dem"]), default="ca", show_default=True)
+@click.option(
+    "--D", "D", type=float, default=3.0, show_default=True, help="orifice width [grain diameters]"
+)
+@click.option("--mu", type=float, default=0.5, show_default=True, help="friction coefficient")
+@click.option("--seed", type=int, default=1, show_default=True)
+@click.option("--r", "r", type=int, default=0, show_default=True, help="realization index")
+@click.option("--out", default="show", show_default=True, type=click.Path(path_type=Path))
+def show(model, D, mu, seed, r, out):
+    """Run one realization and save snapshots, an animation and (DEM) a trajectory file."""
+    from pipeline.show import show as run_show
+
+    paths = run_show(model, D, mu, seed, out, r=r)
+    for name, p in paths.items():
+        click.echo(f"{name}: {p}")
+
+
+@main.command()
+@click.option(
+    "--out", default="demo", show_default=True, type=click.Path(path_type=Path), help="study folder"
+)
+@click.option("--runs", default=None, type=int, help="CA realizations per point  [200]")
+@_apply(
+    _refine_opts[:1]
+    + [
+        click.option("--points", default=None, type=int, help="DEM points per mu  [3]"),
+        click.option("--target-ci", default=None, type=float, help="target half-width  [0.15]"),
+        click.option("--budget", default=None, help="refine wall-clock budget  [5m]"),
+        click.option("--max-runs", default=None, type=int, help="most DEM runs per point  [40]"),
+    ]
+)
+@_workers_opt
+@_config_opt
+def run(out, runs, mu, points, target_ci, budget, max_runs, workers, config_path):
+    """The main job on a small default study: screen, refine, report (about 10 min on 2 cores)."""
+    cfg = _config(config_path)
+    if config_path is None:
+        cfg = dataclasses.replace(
+            cfg,
+            refine=dataclasses.replace(
+                cfg.refine, mu=(0.5,), target_ci=0.15, budget=300.0, min_runs=12, max_runs=40
+            ),
+        )
+    scfg = _screen_config(cfg, None, None, runs, None, None)
+    cfg = _refine_config(cfg, mu, points, target_ci, budget, None, max_runs, None)
+    _do_screen(out, scfg, workers)
+    _do_refine(out, cfg, workers)
+    _do_report(out, None)

@@ -1,4 +1,8 @@
-"""Figures. Each takes ``ax=None`` (a new figure when absent) and returns the axes."""
+"""Figures of a study. Each plot function takes ``ax=None`` (a new figure when absent) and returns
+the axes; :func:`save` writes a figure atomically.
+
+Intervals are 95 %: Wilson score intervals for P_jam, mean +- 1.96 s.e.m. for means.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +13,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+
+from pipeline.stats import Z95, logistic  # noqa: E402
 
 
 def _axes(ax, figsize=(6.4, 4.8)):
@@ -61,3 +67,330 @@ def save(ax, path) -> None:
     fig = ax.figure
     write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=130))
     plt.close(fig)
+
+
+# -- curves of point summaries ---------------------------------------------------------------
+MARKERS = "osD^v<>p*h"
+
+
+def pick(values, k: int = 4) -> list[float]:
+    """Up to ``k`` values spread evenly over the sorted unique ``values`` (ends included)."""
+    u = np.unique(np.asarray(values, dtype=float))
+    u = u[np.isfinite(u)]
+    if u.size <= k:
+        return u.tolist()
+    idx = np.unique(np.round(np.linspace(0, u.size - 1, k)).astype(int))
+    return u[idx].tolist()
+
+
+def _select(table: pd.DataFrame, col: str, value: float) -> pd.DataFrame:
+    return table[np.isclose(table[col].to_numpy(float), value, rtol=0, atol=1e-9)]
+
+
+def _interval(sub: pd.DataFrame, y: str):
+    """Lower and upper ends of the 95 % interval of column ``y`` of a point table.
+
+    ``p_jam`` uses its Wilson interval (``p_jam_low``, ``p_jam_high``); a mean ``q_mean`` uses
+    ``q_mean +- 1.96 q_sem`` (normal approximation).
+    """
+    v = sub[y].to_numpy(float)
+    if y == "p_jam":
+        return sub["p_jam_low"].to_numpy(float), sub["p_jam_high"].to_numpy(float)
+    sem = sub[y.removesuffix("_mean") + "_sem"].to_numpy(float)
+    return v - Z95 * sem, v + Z95 * sem
+
+
+def curves(
+    table: pd.DataFrame,
+    x: str,
+    y: str,
+    by: str,
+    values=None,
+    ax=None,
+    label_fmt: str = "{by} = {v:g}",
+    linestyle: str = "-",
+    color_offset: int = 0,
+):
+    """One error-bar curve of ``y`` against ``x`` per value of ``by`` (95 % intervals).
+
+    ``table`` is a point table (:func:`pipeline.stats.point_table`); ``values`` selects the
+    values of ``by`` to draw (default: up to four spread over the range). Returns the axes.
+    """
+    ax = _axes(ax)
+    values = pick(table[by]) if values is None else [float(v) for v in values]
+    for i, v in enumerate(values):
+        sub = _select(table, by, v).sort_values(x)
+        sub = sub[np.isfinite(sub[y].to_numpy(float))]
+        if sub.empty:
+            continue
+        yv = sub[y].to_numpy(float)
+        lo, hi = _interval(sub, y)
+        err = np.vstack([yv - lo, hi - yv])
+        ax.errorbar(
+            sub[x].to_numpy(float),
+            yv,
+            yerr=np.where(np.isfinite(err), err, 0.0),
+            fmt=MARKERS[i % len(MARKERS)],
+            linestyle=linestyle,
+            ms=4,
+            capsize=2,
+            color=f"C{(i + color_offset) % 10}",
+            label=label_fmt.format(by=_SYMBOL.get(by, by), v=v),
+        )
+    ax.set_xlabel(_LABEL[x])
+    ax.set_ylabel(_LABEL[y])
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    return ax
+
+
+_SYMBOL = {"mu": r"$\mu$", "D": "D", "variant": "variant"}
+_LABEL = {
+    "D": "orifice width D [grain diameters]",
+    "mu": r"friction coefficient $\mu$",
+    "p_jam": r"$P_\mathrm{jam}$ (95 % Wilson interval)",
+    "n_out_mean": r"mean grains out $\langle N_\mathrm{out} \rangle$ (95 % CI)",
+    "remaining_mean": "mean grains remaining at the end (95 % CI)",
+}
+
+
+def pjam_vs_D(table, mus=None, ax=None, fits=None, title=None):
+    """P_jam against D at fixed mu with Wilson intervals (seed study Fig. 3).
+
+    ``fits`` optionally maps mu -> a :func:`pipeline.stats.fit_transition` result; its logistic
+    ``1 / (1 + exp((D - D50)/w))`` is drawn as a thin line of the same colour.
+    """
+    ax = curves(table, "D", "p_jam", "mu", mus, ax=ax, linestyle="none")
+    mus = pick(table["mu"]) if mus is None else [float(m) for m in mus]
+    if fits:
+        Ds = table["D"].to_numpy(float)
+        grid = np.linspace(Ds.min(), Ds.max(), 200)
+        for i, m in enumerate(mus):
+            f = _fit_at(fits, m)
+            if f is not None and np.isfinite(f["D50"]):
+                ax.plot(grid, logistic(grid, f["D50"], f["width"]), color=f"C{i % 10}", lw=1)
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_title(title or r"$P_\mathrm{jam}$ against D")
+    return ax
+
+
+def _fit_at(fits, m):
+    for k, f in fits.items():
+        if abs(float(k) - m) < 1e-9:
+            return f
+    return None
+
+
+def pjam_vs_mu(table, Ds=None, ax=None, title=None):
+    """P_jam against mu for several D with Wilson intervals (seed study Fig. 6)."""
+    ax = curves(table, "mu", "p_jam", "D", Ds, ax=ax)
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_title(title or r"$P_\mathrm{jam}$ against $\mu$")
+    return ax
+
+
+def nout_vs_D(table, mus=None, ax=None, title=None):
+    """Mean grains out against D at fixed mu, 95 % intervals (seed study Fig. 2)."""
+    ax = curves(table, "D", "n_out_mean", "mu", mus, ax=ax)
+    ax.set_title(title or r"$\langle N_\mathrm{out} \rangle$ against D")
+    return ax
+
+
+def nout_vs_mu(table, Ds=None, ax=None, title=None):
+    """Mean grains out against mu for several D, 95 % intervals (seed study Fig. 5)."""
+    ax = curves(table, "mu", "n_out_mean", "D", Ds, ax=ax)
+    ax.set_title(title or r"$\langle N_\mathrm{out} \rangle$ against $\mu$")
+    return ax
+
+
+def remaining_vs_mu(table, Ds=None, ax=None, title=None):
+    """Mean grains remaining after the run against mu for several D (seed study Fig. 7)."""
+    ax = curves(table, "mu", "remaining_mean", "D", Ds, ax=ax)
+    ax.set_title(title or r"grains remaining against $\mu$")
+    return ax
+
+
+def variants_vs_D(table, mu: float, y: str = "n_out_mean", ax=None, title=None):
+    """``y`` against D at friction ``mu``, one curve per scene variant (seed study Fig. 4).
+
+    ``table`` is a point table with a ``variant`` column; the base scene ('') is labelled "base".
+    """
+    ax = _axes(ax)
+    sub = _select(table, "mu", mu)
+    for i, (name, g) in enumerate(sorted(sub.groupby("variant"), key=lambda t: t[0])):
+        g = g.sort_values("D")
+        yv = g[y].to_numpy(float)
+        lo, hi = _interval(g, y)
+        err = np.vstack([yv - lo, hi - yv])
+        ax.errorbar(
+            g["D"].to_numpy(float),
+            yv,
+            yerr=np.where(np.isfinite(err), err, 0.0),
+            fmt=MARKERS[i % len(MARKERS)] + "-",
+            ms=4,
+            capsize=2,
+            color=f"C{i % 10}",
+            label=name or "base",
+        )
+    ax.set_xlabel(_LABEL["D"])
+    ax.set_ylabel(_LABEL[y])
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    ax.set_title(title or rf"scene variants at $\mu$ = {mu:g}")
+    return ax
+
+
+# -- how well the CA predicts the DEM ------------------------------------------------------------
+def pjam_difference(diff: pd.DataFrame, ax=None, title=None):
+    """P_jam(DEM) - P_jam(CA at the mapped point) per DEM point, with its 95 % interval.
+
+    ``diff`` has columns D, mu, dp, dp_low, dp_high (see ``pipeline.report.pjam_comparison``);
+    one curve per DEM mu against the DEM's D.
+    """
+    ax = _axes(ax)
+    ax.axhline(0.0, color="0.5", lw=0.8)
+    ok = diff[np.isfinite(diff["dp"].to_numpy(float))]
+    for i, (m, g) in enumerate(ok.groupby("mu", sort=True)):
+        g = g.sort_values("D")
+        dp = g["dp"].to_numpy(float)
+        err = np.vstack([dp - g["dp_low"].to_numpy(float), g["dp_high"].to_numpy(float) - dp])
+        ax.errorbar(
+            g["D"].to_numpy(float),
+            dp,
+            yerr=err,
+            fmt=MARKERS[i % len(MARKERS)],
+            ms=4,
+            capsize=2,
+            color=f"C{i % 10}",
+            label=rf"$\mu$ = {m:g}",
+        )
+    ax.set_ylim(-1.05, 1.05)
+    ax.set_xlabel("DEM orifice width D [grain diameters]")
+    ax.set_ylabel(r"$P_\mathrm{jam}^\mathrm{DEM} - P_\mathrm{jam}^\mathrm{CA}$ (95 % interval)")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    ax.set_title(title or r"DEM minus CA: $P_\mathrm{jam}$ per point")
+    return ax
+
+
+def d50_calibration(cal: pd.DataFrame, fit: dict | None = None, ax=None, title=None):
+    """D50 of the DEM against D50 of the CA at matching friction, with the fitted line.
+
+    ``cal`` has columns D50_ca, D50_ca_se, D50_dem, D50_dem_se (one row per DEM mu); ``fit`` the
+    slope/intercept of ``pipeline.report.fit_calibration`` (drawn when finite).
+    """
+    ax = _axes(ax)
+    ax.errorbar(
+        cal["D50_ca"].to_numpy(float),
+        cal["D50_dem"].to_numpy(float),
+        xerr=cal["D50_ca_se"].to_numpy(float),
+        yerr=cal["D50_dem_se"].to_numpy(float),
+        fmt="o",
+        ms=5,
+        capsize=2,
+        color="C0",
+        label=r"$D_{50}$ per $\mu$ ($\pm$ 1 s.e.)",
+    )
+    x = cal["D50_ca"].to_numpy(float)
+    if fit is not None and np.isfinite(fit.get("slope", np.nan)) and x.size:
+        span = np.array([x.min(), x.max()])
+        pad = max(0.25, 0.1 * np.ptp(span))
+        g = np.linspace(span[0] - pad, span[1] + pad, 50)
+        ax.plot(
+            g,
+            fit["slope"] * g + fit["intercept"],
+            "C1-",
+            label=(
+                rf"fit: {fit['slope']:.3g}$\pm${fit['slope_se']:.2g} $D_{{50}}^\mathrm{{CA}}$"
+                rf" + {fit['intercept']:.3g}$\pm${fit['intercept_se']:.2g}"
+            ),
+        )
+    ax.set_xlabel(r"CA $D_{50}$ at the matching $\mu$ [CA grain diameters]")
+    ax.set_ylabel(r"DEM $D_{50}$ [grain diameters]")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    ax.set_title(title or "calibration of the CA width onto the DEM")
+    return ax
+
+
+def error_vs_cpu(convergence: dict, ax=None, title=None):
+    """Wilson half-width of P_jam against the CPU seconds spent, per model (log-log).
+
+    ``convergence`` maps a label to a DataFrame with columns cpu_s (cumulative) and halfwidth;
+    a dotted line of slope -1/2 through each curve's last point shows the 1/sqrt(n) fall.
+    """
+    ax = _axes(ax)
+    for i, (label, c) in enumerate(convergence.items()):
+        cpu = c["cpu_s"].to_numpy(float)
+        hw = c["halfwidth"].to_numpy(float)
+        ok = (cpu > 0) & np.isfinite(hw) & (hw > 0)
+        if not ok.any():
+            continue
+        ax.loglog(cpu[ok], hw[ok], "-", color=f"C{i % 10}", lw=1.2, label=label)
+        x1, y1 = cpu[ok][-1], hw[ok][-1]
+        g = np.geomspace(cpu[ok][0], x1, 20)
+        ax.loglog(g, y1 * np.sqrt(x1 / g), ":", color=f"C{i % 10}", lw=1)
+    ax.set_xlabel("CPU seconds spent at the point (cumulative over realizations)")
+    ax.set_ylabel(r"95 % Wilson half-width of $P_\mathrm{jam}$")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    ax.set_title(title or r"error against run time (dotted: $\propto 1/\sqrt{n}$)")
+    return ax
+
+
+# -- pictures of a state -------------------------------------------------------------------------
+def grains(snapshot: dict, arch=None, ax=None, forces: bool = True, title=None):
+    """Discs, walls, the arch (red) and the normal contact forces of a DEM state (Fig. 8).
+
+    ``snapshot`` holds ``pos`` (N, 2) and ``radius`` (N,) in grain diameters, optionally
+    ``alive`` (N,) bool, ``walls`` (K, 4) segments x0, y0, x1, y1, and the contacts as
+    ``pairs`` (M, 2) grain indices with ``fn`` (M,) normal force magnitudes [m g]. Forces are
+    drawn as segments between the centres with width proportional to ``fn``; ``arch`` holds the
+    indices of the arch grains. Returns the axes.
+    """
+    from matplotlib.collections import EllipseCollection, LineCollection
+
+    ax = _axes(ax, figsize=(5.5, 6.4))
+    pos = np.asarray(snapshot["pos"], float).reshape(-1, 2)
+    rad = np.asarray(snapshot["radius"], float).reshape(-1)
+    alive = np.asarray(snapshot.get("alive", np.ones(len(pos), bool)), bool).reshape(-1)
+    in_arch = np.zeros(len(pos), bool)
+    if arch is not None and len(arch):
+        in_arch[np.asarray(arch, int)] = True
+    colors = np.where(in_arch[alive][:, None], [[0.85, 0.1, 0.1, 1.0]], [[0.7, 0.75, 0.85, 1.0]])
+    d = 2 * rad[alive]
+    ax.add_collection(
+        EllipseCollection(
+            d,
+            d,
+            np.zeros_like(d),
+            units="xy",
+            offsets=pos[alive],
+            offset_transform=ax.transData,
+            facecolors=colors,
+            edgecolors="0.3",
+            linewidths=0.3,
+        )
+    )
+    walls = np.asarray(snapshot.get("walls", np.zeros((0, 4))), float).reshape(-1, 4)
+    if len(walls):
+        ax.add_collection(LineCollection(walls.reshape(-1, 2, 2), colors="k", linewidths=2))
+    pairs = np.asarray(snapshot.get("pairs", np.zeros((0, 2))), int).reshape(-1, 2)
+    fn = np.asarray(snapshot.get("fn", np.zeros(len(pairs))), float).reshape(-1)
+    if forces and len(pairs):
+        inner = (pairs[:, 0] >= 0) & (pairs[:, 1] >= 0)
+        p, f = pairs[inner], fn[inner]
+        if len(p) and np.nanmax(f) > 0:
+            seg = np.stack([pos[p[:, 0]], pos[p[:, 1]]], axis=1)
+            lw = 0.3 + 3.5 * f / np.nanmax(f)
+            ax.add_collection(LineCollection(seg, colors="k", linewidths=lw, alpha=0.8))
+    if alive.any():
+        lo = pos[alive].min(axis=0) - 1.5
+        hi = pos[alive].max(axis=0) + 1.5
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(min(lo[1], -2.5), hi[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [d]")
+    ax.set_ylabel("y [d]")
+    ax.set_title(title or "grains, arch (red) and normal contact forces")
+    return ax

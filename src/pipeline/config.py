@@ -1,0 +1,253 @@
+"""Study configuration: a TOML file plus command-line overrides -> validated plain values.
+
+Every unknown key and every out-of-range value is reported by its dotted name, e.g.
+``study.toml: refine.target_ci must be in (0, 0.5], got 2``.
+
+    [screen]              # the CA map
+    D = "1:6:0.25"        # start:stop:step (stop included), or a list of numbers
+    mu = "0:1:0.05"
+    runs = 200
+    seed = 1
+    [screen.ca]           # further ca.CAParams fields, e.g. n_grains = 200
+
+    [refine]              # the DEM in the CA's transition band
+    mu = [0.25, 0.5, 0.75]   # CA friction values to refine (nearest grid values are used)
+    points = 3            # DEM points per mu across the band
+    target_ci = 0.05      # Wilson 95 % half-width to reach at every point
+    budget = "20m"        # wall-clock budget: "90s", "20m", "1.5h" or seconds
+    min_runs = 10
+    max_runs = 400
+    seed = 1
+    [refine.mapping]      # D_dem = D_scale * D_ca + D_offset, mu_dem = mu_scale * mu_ca + mu_offset
+    D_scale = 1.0
+    D_offset = 0.0
+    mu_scale = 1.0
+    mu_offset = 0.0
+
+    [dem]                 # dem.Scene fields that differ from the reference scene
+    n_grains = 200
+
+    [[variants]]          # scene variants run at the same DEM points
+    name = "radius noise 10 %"
+    radius_noise = 0.1
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+from pipeline.errors import ClogError
+from pipeline.grid import parse_range
+
+
+def parse_duration(name: str, value) -> float:
+    """Seconds from ``90``, ``"90s"``, ``"20m"`` or ``"1.5h"``; must be positive and finite."""
+    if isinstance(value, bool):
+        raise ClogError(f"{name} must be a duration such as '20m', got {value!r}")
+    if isinstance(value, int | float):
+        seconds = float(value)
+    else:
+        m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*([smh]?)\s*", str(value))
+        if not m:
+            raise ClogError(
+                f"{name} must be a duration such as '90s', '20m' or '1h', got {value!r}"
+            )
+        seconds = float(m.group(1)) * {"": 1, "s": 1, "m": 60, "h": 3600}[m.group(2)]
+    if not math.isfinite(seconds) or seconds <= 0:
+        raise ClogError(f"{name} must be a positive duration, got {value!r}")
+    return seconds
+
+
+def _int(name, v, lo=None, hi=None) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        if isinstance(v, float) and v.is_integer():
+            v = int(v)
+        else:
+            raise ClogError(f"{name} must be an integer, got {v!r}")
+    if (lo is not None and v < lo) or (hi is not None and v > hi):
+        rng = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise ClogError(f"{name} must be {rng}, got {v}")
+    return int(v)
+
+
+def _float(name, v, lo=None, hi=None, lo_open=False) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise ClogError(f"{name} must be a number, got {v!r}")
+    v = float(v)
+    if not math.isfinite(v):
+        raise ClogError(f"{name} must be a finite number, got {v!r}")
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise ClogError(f"{name} must be {'>' if lo_open else '>='} {lo:g}, got {v:g}")
+    if hi is not None and v > hi:
+        raise ClogError(f"{name} must be <= {hi:g}, got {v:g}")
+    return v
+
+
+@dataclass(frozen=True)
+class Mapping:
+    """CA -> DEM parameter mapping: D_dem = D_scale D_ca + D_offset; mu likewise."""
+
+    D_scale: float = 1.0
+    D_offset: float = 0.0
+    mu_scale: float = 1.0
+    mu_offset: float = 0.0
+
+    def D(self, d_ca: float) -> float:
+        return self.D_scale * d_ca + self.D_offset
+
+    def mu(self, mu_ca: float) -> float:
+        return self.mu_scale * mu_ca + self.mu_offset
+
+    def as_dict(self) -> dict:
+        return {
+            "D": {"scale": self.D_scale, "offset": self.D_offset},
+            "mu": {"scale": self.mu_scale, "offset": self.mu_offset},
+        }
+
+
+@dataclass(frozen=True)
+class ScreenConfig:
+    D: tuple[float, ...] = tuple(parse_range("D", "1:6:0.25"))
+    mu: tuple[float, ...] = tuple(parse_range("mu", "0:1:0.05"))
+    runs: int = 200
+    seed: int = 1
+    ca: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    mu: tuple[float, ...] = (0.25, 0.5, 0.75)
+    points: int = 3
+    target_ci: float = 0.05
+    budget: float = 20 * 60.0
+    min_runs: int = 10
+    max_runs: int = 400
+    seed: int = 1
+    mapping: Mapping = Mapping()
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    overrides: dict
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    screen: ScreenConfig = ScreenConfig()
+    refine: RefineConfig = RefineConfig()
+    dem: dict = field(default_factory=dict)
+    variants: tuple[Variant, ...] = ()
+
+
+def _check_keys(where: str, table: dict, allowed) -> None:
+    if not isinstance(table, dict):
+        raise ClogError(f"{where} must be a table")
+    for k in table:
+        if k not in allowed:
+            raise ClogError(
+                f"unknown key {where + '.' if where else ''}{k}"
+                f" (allowed: {', '.join(sorted(allowed))})"
+            )
+
+
+def _model_fields(model: str) -> set[str]:
+    if model == "ca":
+        from ca import CAParams as cls
+    else:
+        from dem import Scene as cls
+    return {f.name for f in fields(cls)} - {"D", "mu"}
+
+
+def _model_overrides(where: str, table, model: str) -> dict:
+    _check_keys(where, table, _model_fields(model))
+    for k, v in table.items():
+        if isinstance(v, dict | list):
+            raise ClogError(f"{where}.{k} must be a single value, got {v!r}")
+    return dict(table)
+
+
+def _range(name, v) -> tuple[float, ...]:
+    if isinstance(v, bool) or not isinstance(v, str | int | float | list):
+        raise ClogError(f"{name} must be a range 'start:stop:step' or a list, got {v!r}")
+    try:
+        return tuple(parse_range(name, v))
+    except ClogError as exc:
+        raise ClogError(str(exc)) from None
+
+
+def from_dict(data: dict) -> StudyConfig:
+    _check_keys("", data, {"screen", "refine", "dem", "variants"})
+    s = dict(data.get("screen", {}))
+    _check_keys("screen", s, {"D", "mu", "runs", "seed", "ca"})
+    screen = ScreenConfig(
+        D=_range("screen.D", s["D"]) if "D" in s else ScreenConfig.D,
+        mu=_range("screen.mu", s["mu"]) if "mu" in s else ScreenConfig.mu,
+        runs=_int("screen.runs", s.get("runs", 200), 1, 10**7),
+        seed=_int("screen.seed", s.get("seed", 1), 0),
+        ca=_model_overrides("screen.ca", s.get("ca", {}), "ca"),
+    )
+    r = dict(data.get("refine", {}))
+    _check_keys("refine", r, {f.name for f in fields(RefineConfig)})
+    m = r.get("mapping", {})
+    _check_keys("refine.mapping", m, {f.name for f in fields(Mapping)})
+    mapping = Mapping(**{k: _float(f"refine.mapping.{k}", v) for k, v in m.items()})
+    for k in ("D_scale", "mu_scale"):
+        if getattr(mapping, k) <= 0:
+            raise ClogError(f"refine.mapping.{k} must be > 0, got {getattr(mapping, k):g}")
+    mus = r.get("mu", list(RefineConfig.mu))
+    mus = tuple(_range("refine.mu", mus))
+    if min(mus) < 0:
+        raise ClogError(f"refine.mu must be >= 0, got {min(mus):g}")
+    refine = RefineConfig(
+        mu=mus,
+        points=_int("refine.points", r.get("points", 3), 1, 100),
+        target_ci=_float("refine.target_ci", r.get("target_ci", 0.05), 0, 0.5, lo_open=True),
+        budget=parse_duration("refine.budget", r.get("budget", "20m")),
+        min_runs=_int("refine.min_runs", r.get("min_runs", 10), 1, 10**6),
+        max_runs=_int("refine.max_runs", r.get("max_runs", 400), 1, 10**7),
+        seed=_int("refine.seed", r.get("seed", 1), 0),
+        mapping=mapping,
+    )
+    if refine.max_runs < refine.min_runs:
+        raise ClogError(
+            f"refine.max_runs ({refine.max_runs}) is below refine.min_runs ({refine.min_runs})"
+        )
+    dem = _model_overrides("dem", data.get("dem", {}), "dem")
+    variants = []
+    vs = data.get("variants", [])
+    if not isinstance(vs, list):
+        raise ClogError("variants must be an array of tables ([[variants]])")
+    for i, v in enumerate(vs):
+        if not isinstance(v, dict):
+            raise ClogError(f"variants[{i}] must be a table")
+        v = dict(v)
+        name = v.pop("name", None)
+        if not isinstance(name, str) or not name.strip():
+            raise ClogError(f"variants[{i}].name must be a non-empty string")
+        variants.append(Variant(name.strip(), _model_overrides(f"variants[{i}]", v, "dem")))
+    names = [v.name for v in variants]
+    if len(set(names)) != len(names):
+        raise ClogError("variants: names must be unique")
+    return StudyConfig(screen=screen, refine=refine, dem=dem, variants=tuple(variants))
+
+
+def load(path) -> StudyConfig:
+    """Read and validate a study TOML file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ClogError(f"cannot read config {str(path)!r}: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ClogError(f"{path.name}: malformed TOML: {str(exc).splitlines()[0]}") from None
+    try:
+        return from_dict(data)
+    except ClogError as exc:
+        raise ClogError(f"{path.name}: {exc}") from None

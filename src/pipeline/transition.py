@@ -1,0 +1,71 @@
+"""Locate the jamming transition of the CA map and place DEM points in it.
+
+For each friction value the CA's P_jam(D) is fitted by maximum likelihood with the decreasing
+logistic P = 1 / (1 + exp((D - D50) / w)) (:func:`pipeline.stats.fit_transition`). The
+*transition band* is where the fit lies between ``p_lo`` and ``1 - p_lo``:
+``D50 - w ln((1 - p_lo)/p_lo) <= D <= D50 + w ln((1 - p_lo)/p_lo)``; DEM points are spread
+evenly across it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from pipeline.errors import ClogError
+from pipeline.stats import fit_transition
+
+
+def fit_map(table: pd.DataFrame) -> pd.DataFrame:
+    """D50(mu) of a point table (columns D, mu, n_jammed, n_flowed, n_timeout)."""
+    rows = []
+    for mu, g in table.groupby("mu", sort=True):
+        n = g["n_jammed"] + g["n_flowed"] + g["n_timeout"]
+        fit = fit_transition(g["D"].to_numpy(), g["n_jammed"].to_numpy(), n.to_numpy())
+        rows.append({"mu": float(mu), **fit})
+    return pd.DataFrame(rows, columns=["mu", "D50", "D50_se", "width", "width_se", "ok"])
+
+
+def band(fit: dict, p_lo: float = 0.1) -> tuple[float, float]:
+    """The D range where the fitted P_jam lies in [p_lo, 1 - p_lo]."""
+    if not fit["ok"]:
+        raise ValueError("no transition fitted")
+    half = fit["width"] * math.log((1 - p_lo) / p_lo)
+    return fit["D50"] - half, fit["D50"] + half
+
+
+def choose_points(table: pd.DataFrame, mus, n_points: int, p_lo: float = 0.1) -> pd.DataFrame:
+    """DEM points (in CA units) across the transition band of each requested friction.
+
+    Each requested mu is matched to the nearest friction value of the CA grid. The band is
+    clipped to the D range the CA screened; a friction whose map shows no transition (all
+    jammed or all flowing) is an error naming it.
+    """
+    fits = fit_map(table)
+    grid_mu = fits["mu"].to_numpy()
+    D_min, D_max = float(table["D"].min()), float(table["D"].max())
+    rows = []
+    for want in mus:
+        i = int(np.argmin(np.abs(grid_mu - want)))
+        fit = fits.iloc[i].to_dict()
+        if not fit["ok"]:
+            raise ClogError(
+                f"the CA map shows no jamming transition at mu = {fit['mu']:g} within"
+                f" D = {D_min:g}..{D_max:g}; widen the screen's D range"
+            )
+        lo, hi = band(fit, p_lo)
+        lo, hi = max(lo, D_min), min(hi, D_max)
+        Ds = [0.5 * (lo + hi)] if n_points == 1 else np.linspace(lo, hi, n_points)
+        for D in Ds:
+            rows.append(
+                {
+                    "mu_ca": fit["mu"],
+                    "D_ca": round(float(D), 3),
+                    "D50_ca": fit["D50"],
+                    "D50_ca_se": fit["D50_se"],
+                    "width_ca": fit["width"],
+                }
+            )
+    return pd.DataFrame(rows).drop_duplicates(["mu_ca", "D_ca"]).reset_index(drop=True)
