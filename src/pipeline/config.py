@@ -164,6 +164,8 @@ def _model_fields(model: str) -> set[str]:
 
 
 def _model_overrides(where: str, table, model: str) -> dict:
+    if isinstance(table, dict) and not table:
+        return {}
     _check_keys(where, table, _model_fields(model))
     for k, v in table.items():
         if isinstance(v, dict | list):

@@ -1,0 +1,94 @@
+import pytest
+
+from pipeline.config import from_dict, load, parse_duration
+from pipeline.errors import ClogError
+
+
+def test_defaults_without_a_file():
+    cfg = from_dict({})
+    assert len(cfg.screen.D) == 21 and len(cfg.screen.mu) == 21
+    assert cfg.screen.runs == 200 and cfg.refine.target_ci == 0.05
+    assert cfg.refine.budget == 1200.0
+
+
+def test_full_file_round_trip(tmp_path):
+    p = tmp_path / "study.toml"
+    p.write_text(
+        """
+[screen]
+D = "2:4:0.5"
+mu = [0.1, 0.5]
+runs = 50
+seed = 3
+[refine]
+mu = [0.5]
+points = 2
+target_ci = 0.1
+budget = "90s"
+max_runs = 30
+[refine.mapping]
+D_scale = 1.1
+mu_offset = 0.05
+[[variants]]
+name = "noise"
+sigma = 0.5
+"""
+    )
+    cfg = load(p)
+    assert cfg.screen.D == (2.0, 2.5, 3.0, 3.5, 4.0) and cfg.screen.mu == (0.1, 0.5)
+    assert (cfg.screen.runs, cfg.screen.seed) == (50, 3)
+    assert cfg.refine.budget == 90.0 and cfg.refine.points == 2
+    assert cfg.refine.mapping.D(2.0) == pytest.approx(2.2)
+    assert cfg.refine.mapping.mu(0.5) == pytest.approx(0.55)
+    assert cfg.variants[0].name == "noise" and cfg.variants[0].overrides == {"sigma": 0.5}
+
+
+@pytest.mark.parametrize(
+    ("data", "msg"),
+    [
+        ({"scren": {}}, "unknown key scren"),
+        ({"screen": {"runz": 3}}, "unknown key screen.runz"),
+        ({"screen": {"runs": 0}}, "screen.runs must be"),
+        ({"screen": {"runs": "many"}}, "screen.runs must be an integer"),
+        ({"screen": {"D": "6:1:1"}}, "stop below start"),
+        ({"refine": {"target_ci": 2}}, "refine.target_ci must be <= 0.5"),
+        ({"refine": {"target_ci": 0}}, "refine.target_ci must be > 0"),
+        ({"refine": {"budget": 0}}, "refine.budget must be a positive duration"),
+        ({"refine": {"budget": "soon"}}, "refine.budget must be a duration"),
+        ({"refine": {"mapping": {"D_scale": -1}}}, "refine.mapping.D_scale must be > 0"),
+        ({"refine": {"mapping": {"bogus": 1}}}, "unknown key refine.mapping.bogus"),
+        ({"refine": {"min_runs": 50, "max_runs": 10}}, "below refine.min_runs"),
+        ({"refine": {"mu": [-0.5]}}, "refine.mu must be >= 0"),
+        ({"variants": [{"sigma": 1.0}]}, "variants\\[0\\].name"),
+        ({"variants": {"name": "x"}}, "array of tables"),
+        ({"refine": {"target_ci": float("nan")}}, "finite"),
+    ],
+)
+def test_bad_values_are_reported_by_name(data, msg):
+    with pytest.raises(ClogError, match=msg) as err:
+        from_dict(data)
+    assert "\n" not in str(err.value)
+
+
+def test_malformed_toml_is_one_line(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("[screen\nruns = 3\n")
+    with pytest.raises(ClogError, match="bad.toml: malformed TOML") as err:
+        load(p)
+    assert "\n" not in str(err.value)
+
+
+def test_missing_config_file(tmp_path):
+    with pytest.raises(ClogError, match="cannot read config"):
+        load(tmp_path / "absent.toml")
+
+
+@pytest.mark.parametrize(("text", "s"), [("90s", 90), ("20m", 1200), ("1.5h", 5400), (42, 42)])
+def test_durations(text, s):
+    assert parse_duration("budget", text) == s
+
+
+@pytest.mark.parametrize("bad", ["0", 0, "-5m", "1d", "", True, float("inf")])
+def test_bad_durations(bad):
+    with pytest.raises(ClogError, match="budget"):
+        parse_duration("budget", bad)
