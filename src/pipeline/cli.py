@@ -7,6 +7,7 @@ non-zero exit (2), never as a traceback; Ctrl-C saves finished work and exits wi
 from __future__ import annotations
 
 import dataclasses
+import functools
 import sys
 from pathlib import Path
 
@@ -59,11 +60,16 @@ def _progress(label: str):
     return lambda total, done: Progress(label, total, done)
 
 
-def _executor(workers: int | None):
-    from pipeline.executors import LocalExecutor
+def _executor(ex: dict):
+    from pipeline.executors import DaskExecutor, LocalExecutor
 
+    workers = ex.get("workers")
     if workers is not None and workers < 1:
         raise ClogError(f"workers must be at least 1, got {workers}")
+    if ex.get("executor", "local") == "dask":
+        return DaskExecutor(ex.get("scheduler"), ex.get("scheduler_file"))
+    if ex.get("scheduler") or ex.get("scheduler_file"):
+        raise ClogError("--scheduler and --scheduler-file go with --executor dask")
     return LocalExecutor(workers)
 
 
@@ -123,17 +129,49 @@ _config_opt = click.option(
     default=None,
     help="study TOML file (options override it)",
 )
-_workers_opt = click.option(
-    "--workers", default=None, type=int, help="threads [default: all cores]"
-)
 
 
-def _do_screen(out, scfg, workers):
+def _workers_opt(f):
+    """--workers / --executor / --scheduler / --scheduler-file, gathered into ``ex``."""
+    opts = [
+        click.option("--workers", default=None, type=int, help="local threads [all cores]"),
+        click.option(
+            "--executor",
+            type=click.Choice(["local", "dask"]),
+            default="local",
+            show_default=True,
+            help="where realizations run",
+        ),
+        click.option("--scheduler", default=None, help="Dask scheduler address tcp://host:port"),
+        click.option(
+            "--scheduler-file",
+            default=None,
+            type=click.Path(dir_okay=False),
+            help="Dask scheduler file",
+        ),
+    ]
+
+    @functools.wraps(f)
+    def wrapper(*args, workers, executor, scheduler, scheduler_file, **kw):
+        ex = {
+            "workers": workers,
+            "executor": executor,
+            "scheduler": scheduler,
+            "scheduler_file": scheduler_file,
+        }
+        return f(*args, ex=ex, **kw)
+
+    for o in reversed(opts):
+        wrapper = o(wrapper)
+    return wrapper
+
+
+def _do_screen(out, scfg, ex):
     from pipeline.screen import ScreenSpec, run_screen
 
     spec = ScreenSpec(D=scfg.D, mu=scfg.mu, runs=scfg.runs, seed=scfg.seed, ca=scfg.ca)
-    with _executor(workers) as ex:
-        table = run_screen(out, spec, ex, progress=_progress("screen"))
+    with _executor(ex) as executor:
+        table = run_screen(out, spec, executor, progress=_progress("screen"))
     click.echo(
         f"screen: {len(table)} points x {scfg.runs} runs, {table['cpu_s'].sum():.1f} CPU s;"
         f" wrote {out}/screen.csv and {out}/screen_pjam.png"
@@ -141,11 +179,11 @@ def _do_screen(out, scfg, workers):
     return table
 
 
-def _do_refine(study, cfg, workers):
+def _do_refine(study, cfg, ex):
     from pipeline.refine import format_table, run_refine
 
-    with _executor(workers) as ex:
-        table = run_refine(study, cfg, ex, progress=_progress("refine"))
+    with _executor(ex) as executor:
+        table = run_refine(study, cfg, executor, progress=_progress("refine"))
     click.echo(format_table(table))
     if table.attrs.get("budget_hit"):
         click.echo(
@@ -184,10 +222,10 @@ def _do_report(study, out):
 @click.option("--grains", default=None, type=int, help="grains in the silo  [default: 200]")
 @_workers_opt
 @_config_opt
-def screen(D, mu, runs, seed, out, grains, workers, config_path):
+def screen(D, mu, runs, seed, out, grains, ex, config_path):
     """Sweep the lattice CA over a (D, mu) grid and draw the P_jam map."""
     scfg = _screen_config(_config(config_path), D, mu, runs, seed, grains)
-    _do_screen(out, scfg, workers)
+    _do_screen(out, scfg, ex)
 
 
 _refine_opts = [
@@ -230,12 +268,12 @@ def _apply(opts):
 @_apply(_refine_opts)
 @_workers_opt
 @_config_opt
-def refine(study, mu, points, target_ci, budget, min_runs, max_runs, seed, workers, config_path):
+def refine(study, mu, points, target_ci, budget, min_runs, max_runs, seed, ex, config_path):
     """Run the DEM in the CA map's transition band until the intervals are tight."""
     cfg = _refine_config(
         _config(config_path), mu, points, target_ci, budget, min_runs, max_runs, seed
     )
-    _do_refine(study, cfg, workers)
+    _do_refine(study, cfg, ex)
 
 
 @main.command()
@@ -288,7 +326,7 @@ def show(model, D, mu, seed, r, out):
 )
 @_workers_opt
 @_config_opt
-def run(out, runs, mu, points, target_ci, budget, max_runs, workers, config_path):
+def run(out, runs, mu, points, target_ci, budget, max_runs, ex, config_path):
     """The main job on a small default study: screen, refine, report (about 10 min on 2 cores)."""
     cfg = _config(config_path)
     if config_path is None:
@@ -300,6 +338,6 @@ def run(out, runs, mu, points, target_ci, budget, max_runs, workers, config_path
         )
     scfg = _screen_config(cfg, None, None, runs, None, None)
     cfg = _refine_config(cfg, mu, points, target_ci, budget, None, max_runs, None)
-    _do_screen(out, scfg, workers)
-    _do_refine(out, cfg, workers)
+    _do_screen(out, scfg, ex)
+    _do_refine(out, cfg, ex)
     _do_report(out, None)

@@ -29,6 +29,10 @@ class LocalExecutor:
         self.workers = int(workers) if workers else default_workers()
         self._pool: ThreadPoolExecutor | None = None
 
+    def chunk(self, model_chunk: int) -> int:
+        """Realizations per task: the model's own chunk size."""
+        return model_chunk
+
     def __enter__(self) -> LocalExecutor:
         self._pool = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="clog")
         return self
@@ -57,3 +61,96 @@ class LocalExecutor:
                 nxt = next(tasks, None)
                 if nxt is not None:
                     pending[self._pool.submit(fn, nxt)] = nxt
+
+
+class DaskExecutor:
+    """A Dask distributed cluster (``pip install clog[dask]``).
+
+    Workers run :func:`pipeline.sweep.run_task` on chunks and return plain arrays; only this
+    client writes the study. A chunk whose worker dies is rescheduled by Dask on another worker;
+    since a realization is a pure function of its seed, the study ends identical to a local run.
+    Numba kernels are compiled (or loaded from the on-disk cache) once per worker process.
+    """
+
+    name = "dask"
+
+    def __init__(
+        self,
+        scheduler: str | None = None,
+        scheduler_file: str | None = None,
+        client=None,
+        retries: int = 3,
+    ):
+        if client is None and not scheduler and not scheduler_file:
+            from pipeline.errors import ClogError
+
+            raise ClogError(
+                "--executor dask needs --scheduler tcp://host:port or --scheduler-file PATH"
+            )
+        self.scheduler, self.scheduler_file = scheduler, scheduler_file
+        self.retries = retries
+        self._client = client
+        self._own = client is None
+
+    @property
+    def workers(self) -> int:
+        info = self._client.scheduler_info()
+        return max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
+
+    def chunk(self, model_chunk: int) -> int:
+        """Realizations per task: 4x the local chunk, to hide Dask's per-task overhead."""
+        return 4 * model_chunk
+
+    def __enter__(self) -> DaskExecutor:
+        if self._client is None:
+            from pipeline.errors import ClogError
+
+            try:
+                from distributed import Client
+            except ImportError:
+                raise ClogError("the dask executor needs `pip install clog[dask]`") from None
+            try:
+                if self.scheduler_file:
+                    self._client = Client(scheduler_file=self.scheduler_file, timeout="20s")
+                else:
+                    self._client = Client(self.scheduler, timeout="20s")
+            except (OSError, TimeoutError, ValueError) as exc:
+                where = self.scheduler or self.scheduler_file
+                raise ClogError(f"cannot reach the Dask scheduler at {where}: {exc}") from None
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if self._own and self._client is not None:
+            self._client.close()
+            self._client = None
+
+    def map_unordered(self, fn: Callable, tasks: Iterable) -> Iterator[tuple[object, object]]:
+        from distributed import as_completed
+
+        tasks = iter(tasks)
+        limit = 2 * self.workers
+        pending = {}
+
+        def submit(task):
+            fut = self._client.submit(fn, task, pure=False, retries=self.retries)
+            pending[fut.key] = task
+            return fut
+
+        first = []
+        for task in tasks:
+            first.append(submit(task))
+            if len(first) >= limit:
+                break
+        ac = as_completed(first)
+        try:
+            for fut in ac:
+                task = pending.pop(fut.key)
+                result = fut.result()
+                fut.release()
+                yield task, result
+                nxt = next(tasks, None)
+                if nxt is not None:
+                    ac.add(submit(nxt))
+        finally:
+            if pending:
+                self._client.cancel(list(ac.futures) if hasattr(ac, "futures") else [])

@@ -64,7 +64,7 @@ def run_screen(
     params = spec.params()
     model = get_model("ca")
     with Study.create(out) as study:
-        tasks = plan(study, model, params, spec.runs, spec.seed)
+        tasks = plan(study, model, params, spec.runs, spec.seed, chunk=executor.chunk(model.chunk))
         todo = sum(len(t.rs) for t in tasks)
         total = len(params) * spec.runs
         cb = progress(total, total - todo) if progress else None

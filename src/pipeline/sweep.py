@@ -42,16 +42,26 @@ def run_task(task: Task) -> dict:
 
 
 def plan(
-    study: Study, model: ModelSpec, params_list: Sequence, runs: int, seed: int, variant: str = ""
+    study: Study,
+    model: ModelSpec,
+    params_list: Sequence,
+    runs: int,
+    seed: int,
+    variant: str = "",
+    chunk: int | None = None,
 ) -> list[Task]:
-    """Tasks for the realizations ``0 .. runs-1`` of each point not yet in the study."""
+    """Tasks for the realizations ``0 .. runs-1`` of each point not yet in the study.
+
+    ``chunk`` realizations go in one task (default: the model's own chunk size).
+    """
+    chunk = chunk or model.chunk
     tasks = []
     for p in params_list:
         pid = study.point_id(model.name, params_dict(p), variant)
         done = study.done(pid, seed)
         missing = [r for r in range(runs) if r not in done]
-        for i in range(0, len(missing), model.chunk):
-            tasks.append(Task(model, pid, p, seed, tuple(missing[i : i + model.chunk])))
+        for i in range(0, len(missing), chunk):
+            tasks.append(Task(model, pid, p, seed, tuple(missing[i : i + chunk])))
     return tasks
 
 
