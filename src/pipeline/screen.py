@@ -12,7 +12,7 @@ import pandas as pd
 from pipeline import figures
 from pipeline.errors import ClogError
 from pipeline.models import get_model
-from pipeline.stats import point_table
+from pipeline.stats import from_sums
 from pipeline.store import Study, write_atomic
 from pipeline.sweep import execute, plan
 
@@ -85,13 +85,12 @@ def run_screen(
 
 
 def screen_table(study: Study, params: Sequence, spec: ScreenSpec) -> pd.DataFrame:
-    """Per-point summary of this screen's realizations (its seed, r < runs)."""
-    df = study.realizations("ca")
-    df = df[(df["seed"] == spec.seed) & (df["r"] < spec.runs)]
+    """Per-point summary of this screen's realizations (its seed, r < runs), from SQL sums."""
+    sums = study.summaries("ca", seed=spec.seed, r_max=spec.runs)
     want = {(float(p.D), float(p.mu)) for p in params}
-    df = df[[(d, m) in want for d, m in zip(df["D"], df["mu"], strict=True)]]
-    table = point_table(df, ["D", "mu"])
-    return table
+    keep = [(d, m) in want for d, m in zip(sums["D"], sums["mu"], strict=True)]
+    table = from_sums(sums[keep])
+    return table.drop(columns=["point_id", "variant"]).reset_index(drop=True)
 
 
 def write_outputs(out: Path, table: pd.DataFrame) -> dict[str, Path]:

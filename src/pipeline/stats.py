@@ -152,3 +152,34 @@ def point_table(df: pd.DataFrame, by: list[str]) -> pd.DataFrame:
         s = summarize(g["outcome"], g["n_out"], g["remaining"], g["cpu_s"])
         rows.append({**dict(zip(by, key, strict=True)), **s})
     return pd.DataFrame(rows)
+
+
+def from_sums(sums: pd.DataFrame) -> pd.DataFrame:
+    """Point summaries (as :func:`summarize`) from :meth:`Study.summaries` sums."""
+    t = sums.copy()
+    n = t["n_ok"].astype(float)
+    lo, hi = wilson(t["n_jammed"], n)
+    out = t[
+        [
+            "point_id",
+            "D",
+            "mu",
+            "variant",
+            "runs",
+            "n_jammed",
+            "n_flowed",
+            "n_timeout",
+            "n_unstable",
+        ]
+    ].copy()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out["p_jam"] = np.where(n > 0, t["n_jammed"] / n, np.nan)
+        out["p_jam_low"], out["p_jam_high"] = lo, hi
+        out["p_jam_halfwidth"] = (hi - lo) / 2
+        for col in ("n_out", "remaining"):
+            mean = t[f"s_{col}"] / n
+            var = (t[f"ss_{col}"] - n * mean**2) / (n - 1)
+            out[f"{col}_mean"] = np.where(n > 0, mean, np.nan)
+            out[f"{col}_sem"] = np.where(n > 1, np.sqrt(np.clip(var, 0, None) / n), np.nan)
+    out["cpu_s"] = t["cpu_s"].astype(float)
+    return out

@@ -262,6 +262,37 @@ class Study:
             args = (model,)
         return pd.read_sql_query(q + " ORDER BY r.point_id, r.seed, r.r", self._conn, params=args)
 
+    def summaries(
+        self, model: str, seed: int | None = None, r_max: int | None = None
+    ) -> pd.DataFrame:
+        """Per-point sums computed inside SQLite (memory does not grow with the realizations).
+
+        Columns: point_id, D, mu, variant, runs, n_jammed, n_flowed, n_timeout, n_unstable, and
+        over the non-unstable realizations n_ok, sums and sums of squares of n_out and
+        remaining, and the CPU seconds of all of them.
+        """
+        where, args = ["p.model = ?"], [model]
+        if seed is not None:
+            where.append("r.seed = ?")
+            args.append(int(seed))
+        if r_max is not None:
+            where.append("r.r < ?")
+            args.append(int(r_max))
+        q = f"""
+            SELECT p.point_id, p.D, p.mu, p.variant, COUNT(*) AS runs,
+                SUM(r.outcome = 0) AS n_jammed, SUM(r.outcome = 1) AS n_flowed,
+                SUM(r.outcome = 2) AS n_timeout, SUM(r.outcome = 3) AS n_unstable,
+                SUM(r.outcome != 3) AS n_ok,
+                SUM(CASE WHEN r.outcome != 3 THEN r.n_out END) AS s_n_out,
+                SUM(CASE WHEN r.outcome != 3 THEN r.n_out * r.n_out END) AS ss_n_out,
+                SUM(CASE WHEN r.outcome != 3 THEN r.remaining END) AS s_remaining,
+                SUM(CASE WHEN r.outcome != 3 THEN r.remaining * r.remaining END) AS ss_remaining,
+                SUM(r.cpu_s) AS cpu_s
+            FROM realizations r JOIN points p USING (point_id)
+            WHERE {" AND ".join(where)}
+            GROUP BY p.point_id ORDER BY p.D, p.mu, p.variant"""
+        return pd.read_sql_query(q, self._conn, params=args)
+
     def count(self, model: str | None = None) -> int:
         q = "SELECT COUNT(*) FROM realizations r JOIN points p USING (point_id)"
         if model:

@@ -112,3 +112,29 @@ def test_write_atomic_keeps_the_old_file_when_writing_fails(tmp_path):
         write_atomic(p, broken)
     assert p.read_text() == "good"
     assert [x.name for x in tmp_path.iterdir()] == ["table.csv"]
+
+
+def test_sql_summaries_equal_the_pandas_summary(tmp_path):
+    from pipeline.stats import from_sums, point_table
+
+    rng = np.random.default_rng(2)
+    with Study.create(tmp_path / "s") as st:
+        for D in (1.0, 2.0):
+            pid = st.point_id("ca", {"D": D, "mu": 0.2})
+            n = 40
+            chunk = {
+                "outcome": rng.integers(0, 4, n),
+                "n_out": rng.integers(0, 200, n),
+                "remaining": rng.integers(0, 200, n),
+                "arch_size": rng.integers(0, 5, n),
+                "cpu_s": rng.random(n),
+            }
+            st.record(pid, 1, range(n), chunk)
+            st.record(pid, 2, range(5), {k: v[:5] for k, v in chunk.items()})
+        fast = from_sums(st.summaries("ca", seed=1, r_max=30))
+        df = st.realizations("ca")
+    slow = point_table(df[(df.seed == 1) & (df.r < 30)], ["D", "mu"])
+    for col in ("runs", "n_jammed", "n_unstable", "p_jam", "p_jam_low", "n_out_mean",
+                "n_out_sem", "remaining_mean", "remaining_sem", "cpu_s"):
+        np.testing.assert_allclose(fast[col].to_numpy(float), slow[col].to_numpy(float),
+                                   rtol=1e-9, err_msg=col)
