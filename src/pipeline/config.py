@@ -164,12 +164,19 @@ def _model_fields(model: str) -> set[str]:
 
 
 def _model_overrides(where: str, table, model: str) -> dict:
+    """Check a table of model parameters by building the model's frozen parameters from it."""
     if isinstance(table, dict) and not table:
         return {}
     _check_keys(where, table, _model_fields(model))
     for k, v in table.items():
         if isinstance(v, dict | list):
             raise ClogError(f"{where}.{k} must be a single value, got {v!r}")
+    from pipeline.models import get_model
+
+    try:
+        get_model(model).params(**{"D": 4.0, "mu": 0.5, **table})
+    except (TypeError, ValueError) as exc:
+        raise ClogError(f"{where}: {str(exc).splitlines()[0]}") from None
     return dict(table)
 
 

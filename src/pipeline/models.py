@@ -18,6 +18,9 @@ class ModelSpec:
     chunk: int  # realizations per task: large enough to hide scheduling, small enough to resume
 
     def params(self, **kw) -> Any:
+        """The model's frozen parameters. For the DEM, giving ``e`` alone drops ``gamma_n``."""
+        if self.name == "dem" and kw.get("e") is not None and "gamma_n" not in kw:
+            kw["gamma_n"] = None
         return _params_cls(self.name)(**kw)
 
     def run(self, params, states: np.ndarray) -> dict[str, np.ndarray]:
