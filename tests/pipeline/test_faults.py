@@ -1,0 +1,101 @@
+"""Faults: SIGKILL at random moments, Ctrl-C, two writers at once. Each asserts the store's rows."""
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from pipeline.store import DB_NAME
+
+pytestmark = pytest.mark.slow
+
+GRID = ["--D", "1.5:3:0.5", "--mu", "0.2,0.6"]
+RUNS = "1500"
+COLS = "p.D, p.mu, r.seed, r.r, r.outcome, r.n_out, r.remaining, r.arch_size, r.n_steps"
+
+
+def clog(*args, **kw):
+    cmd = [sys.executable, "-c", "from pipeline.cli import main; main()", *args]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def rows(study):
+    conn = sqlite3.connect(study / DB_NAME)
+    try:
+        return conn.execute(
+            f"SELECT {COLS} FROM realizations r JOIN points p USING (point_id)"
+            " ORDER BY p.D, p.mu, r.seed, r.r"
+        ).fetchall()
+    finally:
+        conn.close()
+
+
+def run_to_end(*args):
+    p = clog(*args)
+    out, err = p.communicate(timeout=600)
+    assert p.returncode == 0, err
+    return out, err
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    study = tmp_path_factory.mktemp("ref") / "study"
+    run_to_end("screen", *GRID, "--runs", RUNS, "--out", str(study), "--workers", "2")
+    ref = rows(study)
+    assert len(ref) == 8 * int(RUNS)
+    return ref
+
+
+def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(tmp_path, reference):
+    study = tmp_path / "study"
+    rng = np.random.default_rng(42)
+    counts = []
+    for _ in range(3):
+        p = clog("screen", *GRID, "--runs", RUNS, "--out", str(study), "--workers", "2")
+        time.sleep(float(rng.uniform(1.0, 3.0)))
+        p.send_signal(signal.SIGKILL)
+        p.communicate(timeout=60)
+        counts.append(len(rows(study)) if (study / DB_NAME).exists() else 0)
+    assert counts == sorted(counts)  # nothing already saved was lost
+    assert counts[-1] < len(reference)  # the kills did interrupt real work
+    run_to_end("screen", *GRID, "--runs", RUNS, "--out", str(study), "--workers", "1")
+    assert rows(study) == reference  # same rows, none twice, none missing
+    assert (study / "screen.csv").stat().st_size > 0
+
+
+def test_ctrl_c_saves_finished_work_and_exits_130(tmp_path, reference):
+    study = tmp_path / "study"
+    p = clog("screen", *GRID, "--runs", RUNS, "--out", str(study), "--workers", "2")
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:  # wait until some work is stored
+        time.sleep(0.2)
+        if (study / DB_NAME).exists() and len(rows(study)) > 0:
+            break
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 130
+    last = [line for line in err.strip().splitlines() if line.strip()][-1]
+    assert last.startswith("clog: interrupted")
+    assert "Traceback" not in err
+    saved = rows(study)
+    assert 0 < len(saved) < len(reference)
+    assert set(saved) <= set(reference)
+
+
+def test_two_writers_at_once_lose_and_corrupt_nothing(tmp_path, reference):
+    study = tmp_path / "study"
+    a = clog("screen", *GRID, "--runs", RUNS, "--out", str(study), "--workers", "1")
+    b = clog("screen", *GRID[:2], "--mu", "0.6,0.2", "--runs", RUNS, "--out", str(study),
+             "--workers", "1")
+    for p in (a, b):
+        _, err = p.communicate(timeout=600)
+        assert p.returncode == 0, err
+    assert rows(study) == reference
+    conn = sqlite3.connect(study / DB_NAME)
+    assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    conn.close()
