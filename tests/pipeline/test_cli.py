@@ -1,0 +1,147 @@
+"""The CLI as a user types it (click's CliRunner): results, files, and one-line errors."""
+
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from clog import __version__
+from pipeline.cli import main
+from pipeline.store import DB_NAME, Study
+
+
+def invoke(*args):
+    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+
+
+def one_line_error(res, *needles):
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1, res.output
+    assert "error" in lines[0] and "Traceback" not in res.output
+    for n in needles:
+        assert n in lines[0], lines[0]
+
+
+def test_version_and_help():
+    assert __version__ in invoke("--version").output
+    res = invoke("--help")
+    assert res.exit_code == 0
+    for cmd in ("screen", "refine", "report", "show", "run"):
+        assert cmd in res.output
+
+
+@pytest.fixture(scope="module")
+def small_screen(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli") / "study"
+    res = invoke("screen", "--D", "1:3:1", "--mu", "0,0.5", "--runs", 60, "--seed", 4,
+                 "--out", out, "--workers", 2)
+    assert res.exit_code == 0, res.output
+    return out
+
+
+def test_screen_writes_the_table_and_the_map(small_screen):
+    t = pd.read_csv(small_screen / "screen.csv")
+    assert sorted(t["D"].unique()) == [1.0, 2.0, 3.0] and sorted(t["mu"].unique()) == [0.0, 0.5]
+    assert (t["runs"] == 60).all()
+    assert ((t["p_jam_low"] <= t["p_jam"]) & (t["p_jam"] <= t["p_jam_high"])).all()
+    assert (t["cpu_s"] > 0).all() and t["n_out_sem"].notna().all()
+    pq = pd.read_parquet(small_screen / "screen.parquet")
+    pd.testing.assert_frame_equal(pq, t, check_dtype=False, check_exact=False, rtol=1e-5)
+    assert (small_screen / "screen_pjam.png").stat().st_size > 10_000
+    with Study.open(small_screen) as st:
+        assert st.count("ca") == 6 * 60
+
+
+def test_same_seed_same_table_whatever_the_workers(small_screen, tmp_path):
+    res = invoke("screen", "--D", "1:3:1", "--mu", "0,0.5", "--runs", 60, "--seed", 4,
+                 "--out", tmp_path / "one", "--workers", 1)
+    assert res.exit_code == 0
+    a = pd.read_csv(small_screen / "screen.csv").drop(columns="cpu_s")
+    b = pd.read_csv(tmp_path / "one" / "screen.csv").drop(columns="cpu_s")
+    pd.testing.assert_frame_equal(a, b)
+
+
+def test_rerun_resumes_without_running_anything_twice(small_screen):
+    with Study.open(small_screen) as st:
+        before = st.realizations("ca")
+    res = invoke("screen", "--D", "1:3:1", "--mu", "0,0.5", "--runs", 80, "--seed", 4,
+                 "--out", small_screen)
+    assert res.exit_code == 0
+    with Study.open(small_screen) as st:
+        after = st.realizations("ca")
+    assert len(after) == 6 * 80
+    kept = after.merge(before[["point_id", "r", "created"]], on=["point_id", "r"])
+    assert len(kept) == len(before) and (kept["created_x"] == kept["created_y"]).all()
+
+
+@pytest.mark.parametrize(
+    ("args", "needles"),
+    [
+        (["--D", "-1"], ["D must be"]),
+        (["--D", "0"], ["D must be"]),
+        (["--D", "nan"], ["D", "finite"]),
+        (["--mu", "-0.1"], ["mu"]),
+        (["--mu", "nan"], ["mu", "finite"]),
+        (["--D", "3:1:0.5"], ["D", "empty range"]),
+        (["--mu", ""], ["mu", "empty range"]),
+        (["--runs", "0"], ["runs"]),
+        (["--runs", "many"], ["--runs"]),
+        (["--workers", "0"], ["workers"]),
+        (["--D", "1:2:0"], ["step must be positive"]),
+    ],
+)
+def test_screen_bad_input_is_one_clear_line(tmp_path, args, needles):
+    out = tmp_path / "s"
+    res = invoke("screen", "--runs", 5, *args, "--out", out)  # the last --runs wins
+    one_line_error(res, *needles)
+    assert not (out / DB_NAME).exists()
+
+
+def test_screen_refuses_a_folder_that_is_not_a_study(tmp_path):
+    (tmp_path / "thesis.tex").write_text("precious")
+    res = invoke("screen", "--D", "2", "--mu", "0.5", "--runs", 5, "--out", tmp_path)
+    one_line_error(res, "not a clog study")
+    assert [p.name for p in tmp_path.iterdir()] == ["thesis.tex"]
+
+
+def test_refine_and_report_of_a_missing_study(tmp_path):
+    one_line_error(invoke("refine", "--study", tmp_path / "nope"), "no clog study")
+    one_line_error(invoke("report", "--study", tmp_path / "nope"), "no clog study")
+
+
+def test_refine_of_a_study_without_a_ca_map(tmp_path):
+    Study.create(tmp_path / "empty").close()
+    one_line_error(invoke("refine", "--study", tmp_path / "empty"), "no CA screen")
+
+
+@pytest.mark.parametrize(
+    ("args", "needles"),
+    [
+        (["--budget", "0"], ["budget", "positive"]),
+        (["--budget", "soon"], ["budget"]),
+        (["--target-ci", "0"], ["target-ci"]),
+        (["--target-ci", "nan"], ["target-ci", "finite"]),
+        (["--max-runs", "0"], ["max-runs"]),
+        (["--points", "-2"], ["points"]),
+    ],
+)
+def test_refine_bad_options(small_screen, args, needles):
+    one_line_error(invoke("refine", "--study", small_screen, *args), *needles)
+
+
+def test_malformed_toml_and_unknown_key(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[screen\n")
+    one_line_error(invoke("screen", "--config", bad, "--out", tmp_path / "s"), "malformed TOML")
+    unknown = tmp_path / "unknown.toml"
+    unknown.write_text("[screen]\nrunz = 3\n")
+    one_line_error(invoke("screen", "--config", unknown, "--out", tmp_path / "s"),
+                   "unknown key screen.runz")
+    ranged = tmp_path / "ranged.toml"
+    ranged.write_text("[refine]\ntarget_ci = 3\n")
+    one_line_error(invoke("refine", "--config", ranged, "--study", tmp_path), "refine.target_ci")
+
+
+def test_unknown_model_for_show(tmp_path):
+    res = invoke("show", "--model", "lbm", "--out", tmp_path)
+    one_line_error(res, "lbm")
