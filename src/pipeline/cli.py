@@ -14,6 +14,7 @@ from pathlib import Path
 import click
 
 from clog import __version__
+from pipeline.config import MAX_RUNS, MAX_SEED
 from pipeline.errors import ClogError
 
 
@@ -85,13 +86,13 @@ def _screen_config(cfg, D, mu, runs, seed, grains):
     s = cfg.screen
     ca = dict(s.ca)
     if grains is not None:
-        ca["n_grains"] = _int("grains", grains, 1)
+        ca["n_grains"] = _int("grains", grains, 1, 100_000)
     return dataclasses.replace(
         s,
         D=_range("D", D) if D is not None else s.D,
         mu=_range("mu", mu) if mu is not None else s.mu,
-        runs=_int("runs", runs, 1) if runs is not None else s.runs,
-        seed=_int("seed", seed, 0) if seed is not None else s.seed,
+        runs=_int("runs", runs, 1, MAX_RUNS) if runs is not None else s.runs,
+        seed=_int("seed", seed, 0, MAX_SEED) if seed is not None else s.seed,
         ca=ca,
     )
 
@@ -110,11 +111,11 @@ def _refine_config(cfg, mu, points, target_ci, budget, min_runs, max_runs, seed)
     if budget is not None:
         kw["budget"] = parse_duration("budget", budget)
     if min_runs is not None:
-        kw["min_runs"] = _int("min-runs", min_runs, 1)
+        kw["min_runs"] = _int("min-runs", min_runs, 1, MAX_RUNS)
     if max_runs is not None:
-        kw["max_runs"] = _int("max-runs", max_runs, 1)
+        kw["max_runs"] = _int("max-runs", max_runs, 1, MAX_RUNS)
     if seed is not None:
-        kw["seed"] = _int("seed", seed, 0)
+        kw["seed"] = _int("seed", seed, 0, MAX_SEED)
     r = dataclasses.replace(r, **kw)
     if r.max_runs < r.min_runs:
         raise ClogError(f"max-runs ({r.max_runs}) is below min-runs ({r.min_runs})")

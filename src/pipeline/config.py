@@ -43,6 +43,11 @@ from pathlib import Path
 from pipeline.errors import ClogError
 from pipeline.grid import parse_range
 
+MAX_RUNS = 10**7
+"""The most realizations per point a command accepts."""
+MAX_SEED = 2**63 - 1
+"""Seeds are stored as SQLite integers."""
+
 
 def parse_duration(name: str, value) -> float:
     """Seconds from ``90``, ``"90s"``, ``"20m"`` or ``"1.5h"``; must be positive and finite."""
@@ -196,8 +201,8 @@ def from_dict(data: dict) -> StudyConfig:
     screen = ScreenConfig(
         D=_range("screen.D", s["D"]) if "D" in s else ScreenConfig.D,
         mu=_range("screen.mu", s["mu"]) if "mu" in s else ScreenConfig.mu,
-        runs=_int("screen.runs", s.get("runs", 200), 1, 10**7),
-        seed=_int("screen.seed", s.get("seed", 1), 0),
+        runs=_int("screen.runs", s.get("runs", 200), 1, MAX_RUNS),
+        seed=_int("screen.seed", s.get("seed", 1), 0, MAX_SEED),
         ca=_model_overrides("screen.ca", s.get("ca", {}), "ca"),
     )
     r = dict(data.get("refine", {}))
@@ -217,9 +222,9 @@ def from_dict(data: dict) -> StudyConfig:
         points=_int("refine.points", r.get("points", 3), 1, 100),
         target_ci=_float("refine.target_ci", r.get("target_ci", 0.05), 0, 0.5, lo_open=True),
         budget=parse_duration("refine.budget", r.get("budget", "20m")),
-        min_runs=_int("refine.min_runs", r.get("min_runs", 10), 1, 10**6),
-        max_runs=_int("refine.max_runs", r.get("max_runs", 400), 1, 10**7),
-        seed=_int("refine.seed", r.get("seed", 1), 0),
+        min_runs=_int("refine.min_runs", r.get("min_runs", 10), 1, MAX_RUNS),
+        max_runs=_int("refine.max_runs", r.get("max_runs", 400), 1, MAX_RUNS),
+        seed=_int("refine.seed", r.get("seed", 1), 0, MAX_SEED),
         mapping=mapping,
     )
     if refine.max_runs < refine.min_runs:

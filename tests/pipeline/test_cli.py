@@ -33,8 +33,21 @@ def test_version_and_help():
 @pytest.fixture(scope="module")
 def small_screen(tmp_path_factory):
     out = tmp_path_factory.mktemp("cli") / "study"
-    res = invoke("screen", "--D", "1:3:1", "--mu", "0,0.5", "--runs", 60, "--seed", 4,
-                 "--out", out, "--workers", 2)
+    res = invoke(
+        "screen",
+        "--D",
+        "1:3:1",
+        "--mu",
+        "0,0.5",
+        "--runs",
+        60,
+        "--seed",
+        4,
+        "--out",
+        out,
+        "--workers",
+        2,
+    )
     assert res.exit_code == 0, res.output
     return out
 
@@ -53,8 +66,21 @@ def test_screen_writes_the_table_and_the_map(small_screen):
 
 
 def test_same_seed_same_table_whatever_the_workers(small_screen, tmp_path):
-    res = invoke("screen", "--D", "1:3:1", "--mu", "0,0.5", "--runs", 60, "--seed", 4,
-                 "--out", tmp_path / "one", "--workers", 1)
+    res = invoke(
+        "screen",
+        "--D",
+        "1:3:1",
+        "--mu",
+        "0,0.5",
+        "--runs",
+        60,
+        "--seed",
+        4,
+        "--out",
+        tmp_path / "one",
+        "--workers",
+        1,
+    )
     assert res.exit_code == 0
     a = pd.read_csv(small_screen / "screen.csv").drop(columns="cpu_s")
     b = pd.read_csv(tmp_path / "one" / "screen.csv").drop(columns="cpu_s")
@@ -64,8 +90,9 @@ def test_same_seed_same_table_whatever_the_workers(small_screen, tmp_path):
 def test_rerun_resumes_without_running_anything_twice(small_screen):
     with Study.open(small_screen) as st:
         before = st.realizations("ca")
-    res = invoke("screen", "--D", "1:3:1", "--mu", "0,0.5", "--runs", 80, "--seed", 4,
-                 "--out", small_screen)
+    res = invoke(
+        "screen", "--D", "1:3:1", "--mu", "0,0.5", "--runs", 80, "--seed", 4, "--out", small_screen
+    )
     assert res.exit_code == 0
     with Study.open(small_screen) as st:
         after = st.realizations("ca")
@@ -88,6 +115,10 @@ def test_rerun_resumes_without_running_anything_twice(small_screen):
         (["--runs", "many"], ["--runs"]),
         (["--workers", "0"], ["workers"]),
         (["--D", "1:2:0"], ["step must be positive"]),
+        (["--runs", "99999999999999999999"], ["runs must be in"]),
+        (["--seed", "99999999999999999999"], ["seed must be in"]),
+        (["--seed", "-1"], ["seed must be in"]),
+        (["--grains", "0"], ["grains"]),
     ],
 )
 def test_screen_bad_input_is_one_clear_line(tmp_path, args, needles):
@@ -135,8 +166,9 @@ def test_malformed_toml_and_unknown_key(tmp_path):
     one_line_error(invoke("screen", "--config", bad, "--out", tmp_path / "s"), "malformed TOML")
     unknown = tmp_path / "unknown.toml"
     unknown.write_text("[screen]\nrunz = 3\n")
-    one_line_error(invoke("screen", "--config", unknown, "--out", tmp_path / "s"),
-                   "unknown key screen.runz")
+    one_line_error(
+        invoke("screen", "--config", unknown, "--out", tmp_path / "s"), "unknown key screen.runz"
+    )
     ranged = tmp_path / "ranged.toml"
     ranged.write_text("[refine]\ntarget_ci = 3\n")
     one_line_error(invoke("refine", "--config", ranged, "--study", tmp_path), "refine.target_ci")

@@ -1,6 +1,5 @@
 """Faults: SIGKILL at random moments, Ctrl-C, two writers at once. Each asserts the store's rows."""
 
-import os
 import signal
 import sqlite3
 import subprocess
@@ -90,8 +89,18 @@ def test_ctrl_c_saves_finished_work_and_exits_130(tmp_path, reference):
 def test_two_writers_at_once_lose_and_corrupt_nothing(tmp_path, reference):
     study = tmp_path / "study"
     a = clog("screen", *GRID, "--runs", RUNS, "--out", str(study), "--workers", "1")
-    b = clog("screen", *GRID[:2], "--mu", "0.6,0.2", "--runs", RUNS, "--out", str(study),
-             "--workers", "1")
+    b = clog(
+        "screen",
+        *GRID[:2],
+        "--mu",
+        "0.6,0.2",
+        "--runs",
+        RUNS,
+        "--out",
+        str(study),
+        "--workers",
+        "1",
+    )
     for p in (a, b):
         _, err = p.communicate(timeout=600)
         assert p.returncode == 0, err

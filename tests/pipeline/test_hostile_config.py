@@ -19,8 +19,26 @@ hostile_scalar = st.one_of(
 )
 value = st.recursive(hostile_scalar, lambda c: st.lists(c, max_size=3), max_leaves=4)
 keys = st.sampled_from(
-    ["D", "mu", "runs", "seed", "points", "target_ci", "budget", "min_runs", "max_runs",
-     "D_scale", "mu_offset", "n_grains", "k_n", "sigma", "name", "bogus", "e", "dt"]
+    [
+        "D",
+        "mu",
+        "runs",
+        "seed",
+        "points",
+        "target_ci",
+        "budget",
+        "min_runs",
+        "max_runs",
+        "D_scale",
+        "mu_offset",
+        "n_grains",
+        "k_n",
+        "sigma",
+        "name",
+        "bogus",
+        "e",
+        "dt",
+    ]
 )
 table = st.dictionaries(keys, value, max_size=4)
 config = st.fixed_dictionaries(

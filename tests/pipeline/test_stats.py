@@ -38,7 +38,13 @@ def test_summarize_excludes_unstable_and_counts_outcomes():
     outcome = np.array([JAMMED, JAMMED, FLOWED, TIMEOUT, UNSTABLE])
     n_out = np.array([10, 20, 200, 150, 999])
     s = summarize(outcome, n_out, 200 - n_out, np.ones(5))
-    assert (s["runs"], s["n_jammed"], s["n_flowed"], s["n_timeout"], s["n_unstable"]) == (5, 2, 1, 1, 1)
+    assert (s["runs"], s["n_jammed"], s["n_flowed"], s["n_timeout"], s["n_unstable"]) == (
+        5,
+        2,
+        1,
+        1,
+        1,
+    )
     assert s["p_jam"] == 0.5
     assert s["n_out_mean"] == pytest.approx(95.0)
     assert s["n_out_sem"] == pytest.approx(np.std([10, 20, 200, 150], ddof=1) / 2)

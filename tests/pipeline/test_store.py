@@ -93,7 +93,9 @@ def test_newer_schema_is_refused(tmp_path):
     with Study.create(tmp_path / "s"):
         pass
     conn = sqlite3.connect(tmp_path / "s" / DB_NAME)
-    conn.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION + 1),))
+    conn.execute(
+        "UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION + 1),)
+    )
     conn.commit()
     conn.close()
     with pytest.raises(ClogError, match="newer clog"):
@@ -134,7 +136,18 @@ def test_sql_summaries_equal_the_pandas_summary(tmp_path):
         fast = from_sums(st.summaries("ca", seed=1, r_max=30))
         df = st.realizations("ca")
     slow = point_table(df[(df.seed == 1) & (df.r < 30)], ["D", "mu"])
-    for col in ("runs", "n_jammed", "n_unstable", "p_jam", "p_jam_low", "n_out_mean",
-                "n_out_sem", "remaining_mean", "remaining_sem", "cpu_s"):
-        np.testing.assert_allclose(fast[col].to_numpy(float), slow[col].to_numpy(float),
-                                   rtol=1e-9, err_msg=col)
+    for col in (
+        "runs",
+        "n_jammed",
+        "n_unstable",
+        "p_jam",
+        "p_jam_low",
+        "n_out_mean",
+        "n_out_sem",
+        "remaining_mean",
+        "remaining_sem",
+        "cpu_s",
+    ):
+        np.testing.assert_allclose(
+            fast[col].to_numpy(float), slow[col].to_numpy(float), rtol=1e-9, err_msg=col
+        )
