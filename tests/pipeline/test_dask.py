@@ -1,4 +1,4 @@
-"""The Dask executor on a real LocalCluster (two worker processes) gives the local study bit for bit."""
+"""The Dask executor on a LocalCluster (two worker processes) equals the local study bit for bit."""
 
 import os
 import signal

@@ -71,9 +71,22 @@ def test_readonly_folder_is_a_clear_error(tmp_path):
     assert res.exit_code == 2 and "cannot create" in res.output
 
 
+VALID = {"D": "1.5,2", "mu": "0.5", "runs": "2", "seed": "1", "workers": "1"}
+
+
+@st.composite
+def screen_args(draw):
+    """Valid values with zero, one or several fields replaced by hostile ones."""
+    args = dict(VALID)
+    for name in draw(st.sets(st.sampled_from(sorted(VALID)), max_size=3)):
+        args[name] = draw(numbers if name in ("D", "mu") else counts)
+    return args
+
+
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(D=numbers, mu=numbers, runs=counts, seed=counts, workers=counts, out=paths)
-def test_screen_with_hostile_values(D, mu, runs, seed, workers, out):
+@given(a=screen_args(), out=paths)
+def test_screen_with_hostile_values(a, out):
+    D, mu, runs, seed, workers = a["D"], a["mu"], a["runs"], a["seed"], a["workers"]
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         target = _out(out, root)
