@@ -1,0 +1,120 @@
+"""CA speed benchmark: the default screen against the naive reference step, in one invocation.
+
+Measures, one after the other on the same machine:
+  1. the naive pure-Python reference (tests/naive.py: same rules, same draws) -> grain-updates/s;
+  2. the compiled kernel on one core over the whole default screen -> grain-updates/s,
+     realizations/s;
+  3. the default screen: 21 x 21 points (D = 1, 1.25, ..., 6; mu = 0, 0.05, ..., 1) x 200
+     realizations = 88,200, one ``ca.run_batch`` call per point on all cores -> wall time,
+     realizations/s, against the target of 20 s on 2 cores;
+  4. ratios: kernel / naive per core, and the naive screen time (its update count at the naive
+     rate) over the measured screen wall time.
+A grain update is one visit of one grain in a step (settling included). Seeds come from
+``clog.rng.realization_seeds`` per point (generated before the timed loop; their cost is printed
+apart). Compilation is excluded by a warm-up run. Shared machines drift: read the ratios.
+
+    python bench/bench_ca.py            # full
+    python bench/bench_ca.py --quick    # 1/10 of the realizations per point
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+import naive  # noqa: E402
+from ca import CAParams, run_batch  # noqa: E402
+from ca.run import kernel_args, realize_many  # noqa: E402
+from clog.outcomes import JAMMED  # noqa: E402
+from clog.rng import point_key, realization_seeds  # noqa: E402
+
+D_GRID = np.round(np.arange(1.0, 6.0001, 0.25), 2)
+MU_GRID = np.round(np.arange(0.0, 1.0001, 0.05), 2)
+TARGET_S = 20.0
+
+
+def _kernel(params, states):
+    n = len(states)
+    out = [np.empty(n, t) for t in (np.int8, np.int32, np.int64, np.int32, np.int32, np.int64)]
+    realize_many(states, *kernel_args(params), *out)
+    return out
+
+
+def main(quick: bool = False) -> None:
+    runs = 20 if quick else 200
+    cores = os.cpu_count() or 1
+    points = [(float(D), float(mu)) for mu in MU_GRID for D in D_GRID]
+    n_real = runs * len(points)
+
+    t0 = time.perf_counter()
+    seeds = {pt: realization_seeds(1, point_key(D=pt[0], mu=pt[1]), 0, runs) for pt in points}
+    t_seeds = time.perf_counter() - t0
+
+    run_batch(CAParams(D=3.0, mu=0.5), seeds[3.0, 0.5][:4], n_threads=2)  # compile / load cache
+
+    # 1. naive reference
+    t0 = time.perf_counter()
+    naive_updates = 0
+    i = 0
+    while time.perf_counter() - t0 < (1.0 if quick else 3.0):
+        D, mu = points[(37 * i) % len(points)]
+        res = naive.realize(kernel_args(CAParams(D=D, mu=mu)), seeds[D, mu][i % runs])
+        naive_updates += res[5]
+        i += 1
+    naive_rate = naive_updates / (time.perf_counter() - t0)
+
+    # 2. kernel on one core, whole screen
+    t0 = time.perf_counter()
+    work = 0
+    for D, mu in points:
+        work += int(_kernel(CAParams(D=D, mu=mu), seeds[D, mu])[5].sum())
+    t_one = time.perf_counter() - t0
+    kernel_rate = work / t_one
+
+    # 3. the default screen with run_batch per point on all cores
+    pjam = {}
+    t0 = time.perf_counter()
+    for D, mu in points:
+        res = run_batch(CAParams(D=D, mu=mu), seeds[D, mu])
+        pjam[D, mu] = float(np.mean(res["outcome"] == JAMMED))
+    t_screen = time.perf_counter() - t0
+    target = TARGET_S * runs / 200 * 2 / cores
+
+    print(f"CA benchmark ({'quick' if quick else 'full'}), {cores} cores, {n_real} realizations")
+    print(f"  seeds (clog.rng.realization_seeds, not timed below): {t_seeds:8.2f} s")
+    print(f"  naive reference step:        {naive_rate:12.3e} grain-updates/s")
+    print(
+        f"  kernel, 1 core:              {kernel_rate:12.3e} grain-updates/s, "
+        f"{n_real / t_one:10.0f} realizations/s, {t_one / n_real * 1e3:.4f} ms/realization"
+    )
+    print(
+        f"  screen, run_batch, {cores} cores: {t_screen:8.2f} s wall, "
+        f"{n_real / t_screen:10.0f} realizations/s, {work / t_screen:.3e} grain-updates/s"
+    )
+    print(f"  mean grain updates per realization: {work / n_real:.0f}")
+    print(f"  ratio kernel / naive (per core):    {kernel_rate / naive_rate:10.0f} x")
+    print(
+        f"  ratio naive screen / screen (wall): {work / naive_rate / t_screen:10.0f} x "
+        f"(naive screen ~ {work / naive_rate:.0f} s)"
+    )
+    verdict = "PASS" if t_screen <= target else "FAIL"
+    print(f"  target: screen <= {target:.1f} s on {cores} cores -> {verdict}")
+    d50 = []
+    for mu in MU_GRID:
+        p = np.array([pjam[float(D), float(mu)] for D in D_GRID])
+        k = int(np.argmax(p < 0.5))
+        d50.append(
+            np.nan if k == 0 else D_GRID[k - 1] + 0.25 * (p[k - 1] - 0.5) / (p[k - 1] - p[k])
+        )
+    print("  D_50(mu) by interpolation: " + ", ".join(
+        f"{mu:g}:{d:.2f}" for mu, d in zip(MU_GRID[::4], d50[::4], strict=True)))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main(quick="--quick" in sys.argv[1:])

@@ -1,0 +1,124 @@
+"""Parameters of the lattice cellular automaton (CA) of a 2D funnel silo.
+
+Units are the reference scene's: lengths in grain diameters d, time in CA steps (one step is one
+random-sequential sweep in which every grain in the silo is visited once; a free grain falls one
+lattice row, sqrt(3)/2 d, per step).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+#: Inclination of the funnel walls to the horizontal [degrees]; fixed by the triangular lattice.
+WALL_ANGLE_DEG = 60.0
+#: Height the funnel walls reach [d] (reference scene).
+WALL_HEIGHT = 40.0
+
+
+def hold_probability(mu: float, p_geo: float, p_rough: float, mu_c: float) -> float:
+    """Probability that a wedged grain holds its place (one draw per wedged configuration).
+
+    ``p_hold(mu) = p_geo + (p_rough - p_geo) * mu / (mu + mu_c)``
+
+    The lattice resolves that a grain is pressed between supports on both sides, not the angles
+    of its contacts, which are disorder below the lattice scale. A fraction ``p_geo`` of wedges
+    has contact normals pointing far enough upward to carry the grain with normal forces alone
+    (frictionless grains do arch: To, Lai & Pak, PRL 86, 71, 2001; Arevalo et al. PRE 89,
+    042205, 2014). Another fraction, up to ``p_rough`` in all, can stand only if its contacts
+    mobilize a tangential force ``|F_t| = m |F_n|``; by Coulomb's law it holds if m <= mu. The
+    required ratio m varies from wedge to wedge with the unresolved geometry; we take it
+    log-logistic with median ``mu_c``, P(m <= mu) = mu / (mu + mu_c), which gives the law above.
+    The remaining ``1 - p_rough`` are wedges whose contacts open as the grain drops: no friction
+    holds them. The defaults are calibrated so that D_50(mu), where P_jam = 0.5 for N = 200, runs
+    from about 1.9 d at mu = 0 through 2.6 d at mu = 0.1 to 5 d at mu = 1 (2D hopper
+    experiments and DEM: To et al. 2001; Janda et al. EPL 84, 44002, 2008; Arevalo 2014).
+    """
+    return p_geo + (p_rough - p_geo) * mu / (mu + mu_c)
+
+
+def _finite(name: str, v, lo: float | None = None, lo_open: bool = False, hi: float | None = None):
+    ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+    if ok and lo is not None:
+        ok = v > lo if lo_open else v >= lo
+    if ok and hi is not None:
+        ok = v <= hi
+    if not ok:
+        rng = ""
+        if lo is not None:
+            rng = f" {'>' if lo_open else '>='} {lo}"
+        if hi is not None:
+            rng += f"{' and' if rng else ''} <= {hi}"
+        raise ValueError(f"{name} must be a finite number{rng}, got {v!r}")
+
+
+def _integer(name: str, v, lo: int):
+    if not (isinstance(v, int) and not isinstance(v, bool) and v >= lo):
+        raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
+
+
+@dataclass(frozen=True)
+class CAParams:
+    """All knobs of the CA, with their physical meaning. Validated on construction.
+
+    D:
+        orifice width [d], real, > 0. The lattice spans floor(D) or floor(D) + 1 sites at the
+        orifice (random registry of the funnel on the lattice, mean exactly D); below 1 the
+        orifice is narrower than a grain and passes none.
+    mu:
+        friction coefficient (grain-grain and grain-wall), >= 0; enters through
+        :func:`hold_probability`.
+    n_grains:
+        N, grains filled into the silo.
+    fill_fraction:
+        fraction of funnel sites occupied by the initial random fill (bottom up), before settling
+        with the orifice closed; sets how loose the poured packing is, in (0.5, 1].
+    p_geo:
+        probability that a wedge holds without friction (geometric arching), in [0, 1].
+    p_rough:
+        probability that a wedge holds with unlimited friction, in [p_geo, 1].
+    mu_c:
+        median friction coefficient that a wedge needs to stand, > 0 (see
+        :func:`hold_probability`).
+    jam_window:
+        steps without a discharged grain after which the arch test runs (a run is jammed when no
+        grain left for this many steps and a blocking arch spans the orifice).
+    max_steps:
+        discharge steps before the run is called a timeout.
+    settle_steps:
+        cap on the settling steps with the orifice closed (settling stops earlier, as soon as a
+        step moves no grain).
+    """
+
+    D: float
+    mu: float
+    n_grains: int = 200
+    fill_fraction: float = 0.8
+    p_geo: float = 0.06
+    p_rough: float = 0.57
+    mu_c: float = 0.53
+    jam_window: int = 10
+    max_steps: int = 20000
+    settle_steps: int = 2000
+
+    def __post_init__(self):
+        _finite("D", self.D, lo=0.0, lo_open=True, hi=WALL_HEIGHT)
+        _finite("mu", self.mu, lo=0.0)
+        _integer("n_grains", self.n_grains, 1)
+        _finite("fill_fraction", self.fill_fraction, lo=0.5, lo_open=True, hi=1.0)
+        _finite("p_geo", self.p_geo, lo=0.0, hi=1.0)
+        _finite("p_rough", self.p_rough, lo=self.p_geo, hi=1.0)
+        _finite("mu_c", self.mu_c, lo=0.0, lo_open=True)
+        _integer("jam_window", self.jam_window, 2)
+        _integer("max_steps", self.max_steps, 1)
+        _integer("settle_steps", self.settle_steps, 1)
+        from ca.lattice import geometry_for  # the fill must fit under the wall tops
+
+        geometry_for(self)
+
+    @property
+    def p_hold(self) -> float:
+        """Holding probability of a wedged grain, :func:`hold_probability` at this mu."""
+        return hold_probability(
+            float(self.mu), float(self.p_geo), float(self.p_rough), float(self.mu_c)
+        )

@@ -1,0 +1,109 @@
+"""The CA update: gravity moves and friction-like holding of wedged grains.
+
+One step is a random-sequential sweep over the compact list of grains in the silo: grains are
+visited in a uniformly random order (an inside-out Fisher-Yates shuffle of the grain list done
+while visiting), so the update order has no left/right or top/bottom preference. A visited grain
+at site s, with lower-left a, lower-right b, left neighbour L and right neighbour R:
+
+1. Gravity. If neither a nor b is empty, the grain rests (on grains or the wall) and stays.
+   Otherwise it may move to an empty lower site; if both are empty it picks one with a fair coin.
+   A grain that moves into the exit row (below the orifice) leaves the silo.
+2. Wedging. A grain that could move is *wedged* when it is pressed between supports on both sides
+   so that it can stand without anything under it:
+     - both a and b empty, and L and R both occupied (grain or wall): it hangs between its
+       lateral neighbours (the keystone of an arch);
+     - only b empty, a is the wall, and R occupied: it is jammed between the inclined wall and the
+       neighbour on the side it would move to (mirror: only a empty, b the wall, L occupied).
+   A grain that rests on a single lower contact (a grain or the wall) with nothing pressing from
+   the other side is not wedged: the contact is inclined 60 degrees, steeper than the friction
+   angle arctan(mu) < 60 degrees for every mu <= tan 60 = 1.73, so it slides or rolls on.
+3. Holding. A wedged grain holds its place with probability ``p_hold(mu)``
+   (:func:`ca.params.hold_probability`). The draw is made once per wedged configuration: a grain
+   that holds sets a ``held`` flag on its site and stays, without new draws, for as long as the
+   configuration lasts. The flag clears at once when a lateral neighbour (left or right) leaves
+   its site, since the wedge has lost a support, and when the grain is visited resting on a grain
+   below; a later wedging draws afresh. A held keystone row is therefore permanent, as a real
+   arch is, while a grain that slips out of a row releases its neighbours, so a row becomes an
+   arch only if all its grains hold together.
+   A grain wedged in the orifice row of a sub-grain orifice (D < 1) always holds.
+
+Random draws. Each visit consumes exactly one xoshiro256** output x: the high 32 bits pick the
+next grain (Lemire's multiply-shift), bit 0 is the left/right coin, bits 1..31 the holding draw
+(held when (x & 0xFFFFFFFF) >> 1 < p_hold * 2**31). The NumPy reference in tests/naive.py
+consumes the same draws in the same order and must give the same lattice bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ca.lattice import EMPTY, GRAIN, WALL
+from clog._jit import jit
+from clog.rng import next_u64
+
+HOLD_SCALE = 2**31
+
+
+def hold_threshold(p: float) -> int:
+    """Integer threshold on a 31-bit uniform giving probability p (p = 1 gives 2**31: always)."""
+    return int(min(max(p, 0.0), 1.0) * HOLD_SCALE)
+
+
+@jit
+def sweep(lat, n_cols, pos, held, n, s, thr, thr_orifice):
+    """One random-sequential step over the grains ``pos[:n]`` (flat indices into ``lat``).
+
+    ``held`` (uint8, one per lattice cell) carries the holding flags; ``s`` is the xoshiro
+    state; ``thr`` and ``thr_orifice`` are the holding thresholds in the bulk and in the orifice
+    row. Grains that leave are removed from the list in place. Returns (n, exits, moves).
+    """
+    exits = 0
+    moves = 0
+    orifice_end = 2 * n_cols
+    i = n - 1
+    while i >= 0:
+        x = next_u64(s)
+        j = np.int64(((x >> np.uint64(32)) * np.uint64(i + 1)) >> np.uint64(32))
+        p = pos[j]
+        pos[j] = pos[i]
+        pos[i] = p
+        i -= 1
+        a = p - n_cols - 1
+        b = a + 2
+        fa = lat[a] == EMPTY
+        fb = lat[b] == EMPTY
+        if not (fa or fb):
+            held[p] = 0
+            continue
+        if fa and fb:
+            wedged = lat[p - 2] != EMPTY and lat[p + 2] != EMPTY
+        elif fb:
+            wedged = lat[a] == WALL and lat[p + 2] != EMPTY
+        else:
+            wedged = lat[b] == WALL and lat[p - 2] != EMPTY
+        if wedged:
+            if held[p] != 0:
+                continue
+            t = thr_orifice if p < orifice_end else thr
+            if np.int64((x & np.uint64(0xFFFFFFFF)) >> np.uint64(1)) < t:
+                held[p] = 1
+                continue
+        if fa and fb:
+            dest = a if (x & np.uint64(1)) == np.uint64(0) else b
+        elif fa:
+            dest = a
+        else:
+            dest = b
+        held[p] = 0
+        held[p - 2] = 0
+        held[p + 2] = 0
+        lat[p] = EMPTY
+        moves += 1
+        if dest < n_cols:
+            exits += 1
+            n -= 1
+            pos[i + 1] = pos[n]
+        else:
+            lat[dest] = GRAIN
+            pos[i + 1] = dest
+    return n, exits, moves

@@ -1,0 +1,304 @@
+"""One CA realization and batches of them.
+
+Protocol (the reference scene's, on the lattice): random fill of N grains into the funnel with
+the orifice closed (:func:`ca.lattice.fill_lattice`), settling by the same rules
+(:func:`ca.rules.sweep`) until a step moves no grain, opening, discharge. Outcome codes are
+:mod:`clog.outcomes`:
+
+- FLOWED when the silo is empty;
+- JAMMED when no grain has left for ``jam_window`` steps and a blocking arch spans the orifice
+  (:func:`ca.arch.arch_sites`); the arch test runs every ``jam_window`` quiet steps;
+- TIMEOUT after ``max_steps`` discharge steps otherwise.
+
+A step that moves no grain leaves a state that no later step changes (every grain that could
+move is wedged and holds). The run then ends at once with the outcome and step count that the
+window rule would give, so jammed runs cost no idle sweeps.
+
+Per realization it records outcome, grains discharged, discharge steps (for a jam: the step at
+which it is declared, last exit + a multiple of ``jam_window``; otherwise the steps run),
+grains remaining, arch size (0 if none) and CPU seconds. ``cpu_s`` in :func:`run_batch` is the
+measured thread CPU time of each chunk of realizations shared out in proportion to each
+realization's grain updates (grain visits, settling included), since compiled code cannot read a
+clock; :func:`run_realization` times its one realization directly.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ca.arch import arch_sites
+from ca.lattice import Geometry, build_lattice, fill_lattice, geometry_for, orifice_sites, set_exit
+from ca.params import CAParams
+from ca.rules import HOLD_SCALE, hold_threshold, sweep
+from clog._jit import jit
+from clog.outcomes import FLOWED, JAMMED, TIMEOUT
+from clog.rng import uniform
+
+
+@jit
+def realize(
+    s, n_lo, frac, n_rows, n_cols, k0, n_grains, phi_thr, thr, thr_orifice, window,
+    max_steps, settle_steps, lat, pos, held, buf, stack, arch_out, frames, frame_steps, rec,
+):  # fmt: skip
+    """Run one realization from xoshiro state ``s`` (advanced in place) in the given buffers.
+
+    Returns (outcome, n_out, steps, remaining, arch_size, grain_updates, n0, n_frames);
+    the final state is left in ``lat`` and the arch's flat sites in ``arch_out``.
+    With ``rec`` it stores subsampled lattice frames (doubling the interval when full).
+    """
+    n0 = n_lo + 1 if uniform(s) < frac else n_lo
+    build_lattice(lat, n_rows, n_cols, k0, n0, True)
+    n = fill_lattice(lat, n_rows, n_cols, k0, n0, n_grains, phi_thr, s, pos, buf)
+    held[:] = 0
+    work = np.int64(0)
+    for _ in range(settle_steps):
+        work += n
+        n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr, thr_orifice)
+        if mv == 0:
+            break
+    set_exit(lat, n_cols, k0, n0, False)
+    n_frames = 0
+    every = 1
+    cap = frames.shape[0]
+    if rec:
+        frames[0, :] = lat
+        frame_steps[0] = 0
+        n_frames = 1
+    outcome = TIMEOUT
+    arch = 0
+    step = 0
+    last_exit = 0
+    while step < max_steps:
+        work += n
+        n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr, thr_orifice)
+        step += 1
+        if ex > 0:
+            last_exit = step
+        if rec and step % every == 0:
+            if n_frames == cap:
+                for q in range(cap // 2):
+                    frames[q, :] = frames[2 * q, :]
+                    frame_steps[q] = frame_steps[2 * q]
+                n_frames = cap // 2
+                every *= 2
+            if step % every == 0:
+                frames[n_frames, :] = lat
+                frame_steps[n_frames] = step
+                n_frames += 1
+        if n == 0:
+            outcome = FLOWED
+            break
+        quiet = step - last_exit
+        if mv == 0 or quiet % window == 0 and quiet > 0:
+            k = arch_sites(lat, n_rows, n_cols, stack, arch_out)
+            if k > 0:
+                outcome = JAMMED
+                arch = k
+                if quiet % window != 0:
+                    step += window - quiet % window
+                break
+            if mv == 0:
+                step = max_steps
+                break
+    return outcome, n_grains - n, step, n, arch, work, n0, n_frames
+
+
+@jit
+def realize_many(
+    states, n_lo, frac, n_rows, n_cols, k0, n_grains, phi_thr, thr, thr_orifice, window,
+    max_steps, settle_steps, outcome, n_out, steps, remaining, arch_size, work,
+):  # fmt: skip
+    """Run ``realize`` for every row of ``states``, writing the result arrays; buffers are
+    allocated once per call, none inside the step loop."""
+    n_cells = n_rows * n_cols
+    lat = np.empty(n_cells, dtype=np.uint8)
+    pos = np.empty(n_grains, dtype=np.int64)
+    held = np.empty(n_cells, dtype=np.uint8)
+    buf = np.empty(n_cols, dtype=np.int64)
+    stack = np.empty(n_cells, dtype=np.int64)
+    arch_out = np.empty(n_cells, dtype=np.int64)
+    frames = np.empty((1, n_cells), dtype=np.uint8)
+    frame_steps = np.empty(1, dtype=np.int64)
+    s = np.empty(4, dtype=np.uint64)
+    for i in range(states.shape[0]):
+        s[:] = states[i]
+        o, no, st, rem, ar, w, _, _ = realize(
+            s, n_lo, frac, n_rows, n_cols, k0, n_grains, phi_thr, thr, thr_orifice, window,
+            max_steps, settle_steps, lat, pos, held, buf, stack, arch_out, frames, frame_steps,
+            False,
+        )  # fmt: skip
+        outcome[i] = o
+        n_out[i] = no
+        steps[i] = st
+        remaining[i] = rem
+        arch_size[i] = ar
+        work[i] = w
+
+
+def kernel_args(params: CAParams) -> tuple:
+    """Scalars the kernels take for ``params``: (n_lo, frac, n_rows, n_cols, k0, n_grains,
+    phi_thr, thr, thr_orifice, window, max_steps, settle_steps)."""
+    n_lo, _, frac = orifice_sites(params.D)
+    g = geometry_for(params)
+    thr = hold_threshold(params.p_hold)
+    thr_orifice = HOLD_SCALE if params.D < 1.0 else thr
+    return (
+        n_lo, float(frac), g.n_rows, g.n_cols, g.k0, params.n_grains,
+        hold_threshold(params.fill_fraction), thr, thr_orifice, params.jam_window,
+        params.max_steps, params.settle_steps,
+    )  # fmt: skip
+
+
+def _check_params(params) -> CAParams:
+    if not isinstance(params, CAParams):
+        raise ValueError(f"params must be a CAParams, got {type(params).__name__}")
+    return params
+
+
+def _check_states(states) -> np.ndarray:
+    states = np.asarray(states)
+    if states.dtype != np.uint64 or states.ndim != 2 or states.shape[1] != 4:
+        raise ValueError(
+            f"states must be a uint64 array of shape (n, 4), got {states.dtype} {states.shape}"
+        )
+    if states.shape[0] and not states.any(axis=1).all():
+        raise ValueError("states must not contain the all-zero xoshiro state")
+    return np.ascontiguousarray(states)
+
+
+RESULT_KEYS = ("outcome", "n_out", "steps", "remaining", "arch_size", "cpu_s")
+
+
+def run_batch(
+    params: CAParams, states: np.ndarray, n_threads: int | None = None
+) -> dict[str, np.ndarray]:
+    """Run one realization per row of ``states`` (uint64 (n, 4) xoshiro states) at ``params``.
+
+    Realizations run in chunks on a pool of ``n_threads`` threads (default: all cores) over the
+    GIL-free kernel; each is a pure function of (params, its state), so every result but
+    ``cpu_s`` is bit-identical whatever ``n_threads``. Returns arrays of length n: outcome (int8,
+    :mod:`clog.outcomes`), n_out (int32), steps (int64), remaining (int32), arch_size (int32),
+    cpu_s (float64; chunk CPU time apportioned by grain updates).
+    """
+    params = _check_params(params)
+    states = _check_states(states)
+    if n_threads is None:
+        n_threads = os.cpu_count() or 1
+    if not (isinstance(n_threads, int) and not isinstance(n_threads, bool) and n_threads >= 1):
+        raise ValueError(f"n_threads must be a positive integer or None, got {n_threads!r}")
+    n = states.shape[0]
+    args = kernel_args(params)
+    outcome = np.empty(n, dtype=np.int8)
+    n_out = np.empty(n, dtype=np.int32)
+    steps = np.empty(n, dtype=np.int64)
+    remaining = np.empty(n, dtype=np.int32)
+    arch_size = np.empty(n, dtype=np.int32)
+    work = np.empty(n, dtype=np.int64)
+    cpu_s = np.zeros(n, dtype=np.float64)
+
+    def chunk(bounds):
+        a, b = bounds
+        t0 = time.thread_time()
+        realize_many(
+            states[a:b], *args, outcome[a:b], n_out[a:b], steps[a:b], remaining[a:b],
+            arch_size[a:b], work[a:b],
+        )  # fmt: skip
+        dt = time.thread_time() - t0
+        w = work[a:b].astype(np.float64)
+        cpu_s[a:b] = dt * w / w.sum()
+
+    if n:
+        n_threads = min(n_threads, n)
+        n_chunks = min(n, 4 * n_threads) if n_threads > 1 else 1
+        edges = np.linspace(0, n, n_chunks + 1).round().astype(int)
+        bounds = list(zip(edges[:-1], edges[1:], strict=True))
+        if n_threads == 1:
+            for bd in bounds:
+                chunk(bd)
+        else:
+            with ThreadPoolExecutor(n_threads) as ex:
+                list(ex.map(chunk, bounds))
+    return {
+        "outcome": outcome,
+        "n_out": n_out,
+        "steps": steps,
+        "remaining": remaining,
+        "arch_size": arch_size,
+        "cpu_s": cpu_s,
+    }
+
+
+@dataclass(frozen=True)
+class CAResult:
+    """One realization. Scalars as in :func:`run_batch`; with ``record``: ``frames`` (F, n_rows,
+    n_cols) uint8 lattice states from the opening on (subsampled, interval doubling when the
+    buffer fills), ``frame_steps`` (F,) their discharge steps, ``lattice`` the final state,
+    ``arch`` its (k, 2) arch sites or None, ``geometry`` the lattice geometry (walls)."""
+
+    outcome: int
+    n_out: int
+    steps: int
+    remaining: int
+    arch_size: int
+    cpu_s: float
+    geometry: Geometry
+    lattice: np.ndarray | None = field(default=None, repr=False)
+    frames: np.ndarray | None = field(default=None, repr=False)
+    frame_steps: np.ndarray | None = field(default=None, repr=False)
+    arch: np.ndarray | None = field(default=None, repr=False)
+
+
+def run_realization(
+    params: CAParams, state: np.ndarray, record: bool = False, max_frames: int = 256
+) -> CAResult:
+    """Run one realization from the xoshiro state ``state`` (uint64 (4,)); the same state gives
+    the same result as the matching row of :func:`run_batch`. ``record`` keeps up to
+    ``max_frames`` lattice frames, the final lattice and the arch."""
+    params = _check_params(params)
+    states = _check_states(np.asarray(state).reshape(1, -1) if np.ndim(state) == 1 else state)
+    if states.shape[0] != 1:
+        raise ValueError(f"state must be one uint64 xoshiro state (4,), got {states.shape}")
+    if not (isinstance(max_frames, int) and max_frames >= 2):
+        raise ValueError(f"max_frames must be an integer >= 2, got {max_frames!r}")
+    args = kernel_args(params)
+    g = geometry_for(params)
+    n_cells = g.n_rows * g.n_cols
+    lat = np.empty(n_cells, dtype=np.uint8)
+    pos = np.empty(params.n_grains, dtype=np.int64)
+    held = np.empty(n_cells, dtype=np.uint8)
+    buf = np.empty(g.n_cols, dtype=np.int64)
+    stack = np.empty(n_cells, dtype=np.int64)
+    arch_out = np.empty(n_cells, dtype=np.int64)
+    n_fr = max_frames if record else 1
+    frames = np.empty((n_fr, n_cells), dtype=np.uint8)
+    frame_steps = np.empty(n_fr, dtype=np.int64)
+    s = states[0].copy()
+    t0 = time.thread_time()
+    o, no, st, rem, ar, _, n0, nf = realize(
+        s, *args, lat, pos, held, buf, stack, arch_out, frames, frame_steps, bool(record)
+    )
+    dt = time.thread_time() - t0
+    geom = Geometry(n0=int(n0), n_rows=g.n_rows, n_cols=g.n_cols, k0=g.k0, D=params.D)
+    extra = {}
+    if record:
+        shape = (g.n_rows, g.n_cols)
+        arch = None
+        if ar > 0:
+            rows, cols = np.divmod(arch_out[:ar], g.n_cols)
+            order = np.lexsort((rows, cols))
+            arch = np.stack([rows[order], cols[order]], axis=1)
+        extra = {
+            "lattice": lat.reshape(shape).copy(),
+            "frames": frames[:nf].reshape((nf, *shape)).copy(),
+            "frame_steps": frame_steps[:nf].copy(),
+            "arch": arch,
+        }
+    return CAResult(
+        outcome=int(o), n_out=int(no), steps=int(st), remaining=int(rem), arch_size=int(ar),
+        cpu_s=float(dt), geometry=geom, **extra,
+    )  # fmt: skip

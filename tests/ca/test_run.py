@@ -1,0 +1,126 @@
+import numpy as np
+import pytest
+
+from ca import CAParams, find_arch, run_batch, run_realization
+from ca.lattice import GRAIN
+from clog.outcomes import FLOWED, JAMMED, TIMEOUT
+from clog.rng import point_key, realization_seeds
+
+KEYS = {"outcome", "n_out", "steps", "remaining", "arch_size", "cpu_s"}
+DTYPES = {
+    "outcome": np.int8,
+    "n_out": np.int32,
+    "steps": np.int64,
+    "remaining": np.int32,
+    "arch_size": np.int32,
+    "cpu_s": np.float64,
+}
+
+
+@pytest.fixture(scope="module")
+def batch():
+    p = CAParams(D=3.0, mu=0.1)
+    states = realization_seeds(1, point_key(D=3.0, mu=0.1), 0, 60)
+    return p, states, run_batch(p, states, n_threads=1)
+
+
+def test_batch_shapes_dtypes_and_records(batch):
+    p, states, res = batch
+    assert set(res) == KEYS
+    for k, v in res.items():
+        assert v.shape == (len(states),) and v.dtype == DTYPES[k]
+    o = res["outcome"]
+    assert set(np.unique(o)) == {JAMMED, FLOWED}
+    assert np.all(res["n_out"] + res["remaining"] == p.n_grains)
+    assert np.all(res["remaining"][o == FLOWED] == 0)
+    assert np.all(res["arch_size"][o == FLOWED] == 0)
+    jam = o == JAMMED
+    assert np.all(res["remaining"][jam] > 0) and np.all(res["arch_size"][jam] >= 3)
+    assert np.all(res["steps"][jam] >= p.jam_window)
+    assert np.all(res["cpu_s"] > 0)
+
+
+def test_batch_is_bit_identical_whatever_the_threads(batch):
+    p, states, res = batch
+    for n_threads in (2, 3):
+        other = run_batch(p, states, n_threads=n_threads)
+        for k in KEYS - {"cpu_s"}:
+            assert np.array_equal(res[k], other[k]), k
+    half = run_batch(p, states[25:], n_threads=2)
+    assert np.array_equal(half["steps"], res["steps"][25:])
+
+
+def test_realization_matches_batch_and_records(batch):
+    p, states, res = batch
+    for i in range(12):
+        r = run_realization(p, states[i], record=True)
+        got = (r.outcome, r.n_out, r.steps, r.remaining, r.arch_size)
+        want = tuple(
+            int(res[k][i]) for k in ("outcome", "n_out", "steps", "remaining", "arch_size")
+        )
+        assert got == want
+        g = r.geometry
+        assert r.lattice.shape == (g.n_rows, g.n_cols)
+        assert r.frames.shape[1:] == (g.n_rows, g.n_cols)
+        assert r.frame_steps[0] == 0 and np.all(np.diff(r.frame_steps) > 0)
+        counts = (r.frames == GRAIN).sum(axis=(1, 2))
+        assert counts[0] == p.n_grains and np.all(np.diff(counts) <= 0)
+        assert (r.lattice == GRAIN).sum() == r.remaining
+        arch = find_arch(r.lattice, g)
+        if r.outcome == JAMMED:
+            assert np.array_equal(arch, r.arch) and len(arch) == r.arch_size
+        else:
+            assert arch is None and r.arch is None
+
+
+def test_frames_are_subsampled_when_the_buffer_fills():
+    p = CAParams(D=6.0, mu=0.0)
+    r = run_realization(p, np.array([9, 8, 7, 6], np.uint64), record=True, max_frames=8)
+    assert r.outcome == FLOWED and r.steps > 16
+    assert 4 <= len(r.frames) <= 8
+    steps = r.frame_steps
+    assert steps[0] == 0 and np.all(np.diff(steps) == steps[1])
+
+
+def test_timeout_when_the_run_is_cut_short():
+    p = CAParams(D=6.0, mu=0.0, max_steps=5)
+    res = run_batch(p, realization_seeds(2, point_key(x=1), 0, 10))
+    assert np.all(res["outcome"] == TIMEOUT) and np.all(res["steps"] == 5)
+    assert np.all(res["remaining"] > 0)
+
+
+def test_input_validation():
+    p = CAParams(D=3.0, mu=0.1)
+    with pytest.raises(ValueError, match="^states must be a uint64 array"):
+        run_batch(p, np.zeros((3, 4), dtype=np.int64))
+    with pytest.raises(ValueError, match="^states must not contain"):
+        run_batch(p, np.zeros((3, 4), dtype=np.uint64))
+    with pytest.raises(ValueError, match="^n_threads must be"):
+        run_batch(p, np.ones((3, 4), dtype=np.uint64), n_threads=0)
+    with pytest.raises(ValueError, match="^params must be a CAParams"):
+        run_batch({"D": 3.0}, np.ones((3, 4), dtype=np.uint64))
+    with pytest.raises(ValueError, match="^state must be one"):
+        run_realization(p, np.ones((2, 4), dtype=np.uint64))
+    assert all(len(v) == 0 for v in run_batch(p, np.ones((0, 4), dtype=np.uint64)).values())
+
+
+def test_plot_state_draws_walls_grains_and_arch(batch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ca import plot_state
+
+    p, states, res = batch
+    i = int(np.flatnonzero(res["outcome"] == JAMMED)[0])
+    r = run_realization(p, states[i], record=True)
+    ax = plot_state(r)
+    faces = ax.collections[0].get_facecolors()
+    assert len(faces) == r.remaining
+    assert np.sum(np.all(np.isclose(faces[:, :3], matplotlib.colors.to_rgb("tab:red")), 1)) == (
+        r.arch_size
+    )
+    fig, ax2 = plt.subplots()
+    assert plot_state(r.frames[0], ax=ax2, geometry=r.geometry) is ax2
+    plt.close("all")

@@ -1,0 +1,214 @@
+"""Slow, obviously correct references for the CA (pure Python on a 2D NumPy lattice).
+
+Everything here is written from the rules as stated in docs/ca.md and ca.rules, on (row, column)
+coordinates, with a pure-Python xoshiro256** (Python integers), so that the compiled kernels can
+be checked bit for bit: same draws, same order, same lattice.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+EMPTY, GRAIN, WALL, VOID = 0, 1, 2, 3
+_M = (1 << 64) - 1
+
+
+class Xoshiro:
+    """xoshiro256** (Blackman & Vigna 2021) on Python integers."""
+
+    def __init__(self, state):
+        self.s = [int(v) for v in state]
+
+    def next(self) -> int:
+        s = self.s
+        result = _rotl((s[1] * 5) & _M, 7) * 9 & _M
+        t = (s[1] << 17) & _M
+        s[2] ^= s[0]
+        s[3] ^= s[1]
+        s[1] ^= s[2]
+        s[0] ^= s[3]
+        s[2] ^= t
+        s[3] = _rotl(s[3], 45)
+        return result
+
+    def uniform(self) -> float:
+        return (self.next() >> 11) * (1.0 / 9007199254740992.0)
+
+    def state(self) -> np.ndarray:
+        return np.array(self.s, dtype=np.uint64)
+
+
+def _rotl(x: int, k: int) -> int:
+    return ((x << k) | (x >> (64 - k))) & _M
+
+
+def funnel_lattice(n_rows: int, n_cols: int, k0: int, n0: int, closed: bool) -> np.ndarray:
+    """The empty funnel from its continuum description: a site (r, k) (parity k + r + k0 + 1
+    even) at x = (k - kc) / 2 with kc = k0 + n0 - 1 is in the funnel if r >= 1 and
+    |x| <= (n0 + r - 2) / 2 (row r holds n0 + r - 1 sites, widening by half a site per side per
+    row: walls at 60 degrees); the exit cells (r = 0) under the orifice are |x| <= n0 / 2."""
+    lat = np.full((n_rows, n_cols), VOID, dtype=np.uint8)
+    kc = k0 + n0 - 1
+    for r in range(n_rows):
+        for k in range(n_cols):
+            if (k + r + k0 + 1) % 2:
+                continue
+            x = (k - kc) / 2
+            if r >= 1:
+                lat[r, k] = EMPTY if abs(x) <= (n0 + r - 2) / 2 else WALL
+            else:
+                lat[r, k] = (WALL if closed else EMPTY) if abs(x) <= n0 / 2 else WALL
+    return lat
+
+
+def fill(lat: np.ndarray, k0: int, n0: int, n_grains: int, phi_thr: int, rng: Xoshiro):
+    """Bottom-up random fill (see ca.lattice.fill_lattice); returns the grain list [(r, k)]."""
+    pos = []
+    n_rows = lat.shape[0]
+    for r in range(1, n_rows):
+        if len(pos) == n_grains:
+            break
+        sites = [(r, k0 - (r - 1) + 2 * q) for q in range(n0 + r - 1)]
+        for i in range(len(sites) - 1, -1, -1):
+            if len(pos) == n_grains:
+                break
+            x = rng.next()
+            j = ((x >> 32) * (i + 1)) >> 32
+            sites[i], sites[j] = sites[j], sites[i]
+            if ((x & 0xFFFFFFFF) >> 1) < phi_thr:
+                lat[sites[i]] = GRAIN
+                pos.append(sites[i])
+    for r in range(1, n_rows):
+        for q in range(n0 + r - 1):
+            if len(pos) == n_grains:
+                return pos
+            site = (r, k0 - (r - 1) + 2 * q)
+            if lat[site] == EMPTY:
+                lat[site] = GRAIN
+                pos.append(site)
+    return pos
+
+
+def step(lat, pos, held, rng: Xoshiro, thr: int, thr_orifice: int):
+    """One random-sequential step (the rules of ca.rules, written out). ``held`` is a 2D array of
+    per-site flags like ``lat``. Mutates lat, pos, held; returns (exits, moves)."""
+    exits = moves = 0
+    for i in range(len(pos) - 1, -1, -1):
+        x = rng.next()
+        j = ((x >> 32) * (i + 1)) >> 32
+        pos[i], pos[j] = pos[j], pos[i]
+        r, k = site = pos[i]
+        lower_left, lower_right = (r - 1, k - 1), (r - 1, k + 1)
+        left, right = (r, k - 2), (r, k + 2)
+        free_ll = lat[lower_left] == EMPTY
+        free_lr = lat[lower_right] == EMPTY
+        if not free_ll and not free_lr:
+            held[site] = 0
+            continue
+        if free_ll and free_lr:
+            wedged = lat[left] != EMPTY and lat[right] != EMPTY
+        elif free_lr:
+            wedged = lat[lower_left] == WALL and lat[right] != EMPTY
+        else:
+            wedged = lat[lower_right] == WALL and lat[left] != EMPTY
+        if wedged:
+            if held[site]:
+                continue
+            threshold = thr_orifice if r == 1 else thr
+            if ((x & 0xFFFFFFFF) >> 1) < threshold:
+                held[site] = 1
+                continue
+        if free_ll and free_lr:
+            dest = lower_left if x & 1 == 0 else lower_right
+        else:
+            dest = lower_left if free_ll else lower_right
+        held[site] = held[left] = held[right] = 0
+        lat[site] = EMPTY
+        moves += 1
+        if dest[0] == 0:
+            exits += 1
+            pos[i] = pos[-1]
+            pos.pop()
+        else:
+            lat[dest] = GRAIN
+            pos[i] = dest
+    return exits, moves
+
+
+def arch(lat: np.ndarray):
+    """Arch grains by the definition in ca.arch (cavity flood fill), as a sorted list of
+    (row, col), or None."""
+    n_rows, n_cols = lat.shape
+    cavity = {(0, k) for k in range(n_cols) if lat[0, k] == EMPTY}
+    todo = list(cavity)
+    front = set()
+    while todo:
+        r, k = todo.pop()
+        if r + 1 >= n_rows:
+            continue
+        for u in ((r + 1, k - 1), (r + 1, k + 1)):
+            if lat[u] == EMPTY and u not in cavity:
+                cavity.add(u)
+                todo.append(u)
+            elif lat[u] == GRAIN:
+                front.add(u)
+    grains = np.argwhere(lat == GRAIN)
+    if not front or max(r for r, _ in cavity) >= grains[:, 0].max():
+        return None
+    return sorted(front, key=lambda s: (s[1], s[0]))
+
+
+def realize(args: tuple, state, record_steps: bool = False):
+    """A whole realization (fill, settle closed, open, discharge, jam test) from kernel_args
+    ``args`` (see ca.run.kernel_args); returns (outcome, n_out, steps, remaining, arch_size,
+    grain_updates, n0, final lattice)."""
+    (n_lo, frac, n_rows, n_cols, k0, n_grains, phi_thr, thr, thr_or, window, max_steps,
+     settle_steps) = args  # fmt: skip
+    rng = Xoshiro(state)
+    n0 = n_lo + 1 if rng.uniform() < frac else n_lo
+    lat = funnel_lattice(n_rows, n_cols, k0, n0, closed=True)
+    pos = fill(lat, k0, n0, n_grains, phi_thr, rng)
+    held = np.zeros(lat.shape, dtype=np.uint8)
+    work = 0
+    for _ in range(settle_steps):
+        work += len(pos)
+        _, moves = step(lat, pos, held, rng, thr, thr_or)
+        if moves == 0:
+            break
+    open_lat = funnel_lattice(n_rows, n_cols, k0, n0, closed=False)
+    lat[0] = open_lat[0]
+    outcome, arch_size, t, last_exit = 2, 0, 0, 0
+    while t < max_steps:
+        work += len(pos)
+        exits, moves = step(lat, pos, held, rng, thr, thr_or)
+        t += 1
+        if exits:
+            last_exit = t
+        if not pos:
+            outcome = 1
+            break
+        quiet = t - last_exit
+        if moves == 0 or (quiet > 0 and quiet % window == 0):
+            a = arch(lat)
+            if a is not None:
+                outcome, arch_size = 0, len(a)
+                if quiet % window:
+                    t += window - quiet % window
+                break
+            if moves == 0:
+                t = max_steps
+                break
+    return outcome, n_grains - len(pos), t, len(pos), arch_size, work, n0, lat
+
+
+def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval (Wilson 1927) for k successes in n trials, 95% by default."""
+    if n == 0:
+        return 0.0, 1.0
+    p = k / n
+    den = 1.0 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, mid - half), min(1.0, mid + half)
