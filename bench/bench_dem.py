@@ -1,0 +1,320 @@
+"""DEM speed benchmark on the reference scene (/work/shared/reference-scene.md) against LAMMPS.
+
+One invocation measures, one after the other on the same machine:
+  1. our settling phase (200 grains, 20 tau, shutter closed), single thread -> particle-steps/s;
+  2. the frictionless noiseless scene (mu = 0, sigma = 0) against the full one (ratio);
+  3. realizations per second of a batch on all cores;
+  4. LAMMPS single-core (OMP_NUM_THREADS=1, no mpirun) on bench/lammps/reference.in, and the
+     ratio ours / LAMMPS for the settling phase (and the discharge phase);
+and prints a table. Particle-steps per second = time steps x grains / wall time of the loop.
+Compilation is excluded by a warm-up run. Absolute times on shared machines drift: read ratios.
+
+    python bench/bench_dem.py            # full: 20 tau settle, LAMMPS with 10 tau discharge
+    python bench/bench_dem.py --quick    # short: 2 tau settle, 1 tau discharge
+    python bench/bench_dem.py --lammps-only
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import click
+import numpy as np
+
+from clog.rng import realization_seeds
+
+LAMMPS_INPUT = Path(__file__).resolve().parent / "lammps" / "reference.in"
+
+
+@dataclass(frozen=True)
+class LammpsTiming:
+    """One LAMMPS run of bench/lammps/reference.in: loop times (s) and grain-steps per phase."""
+
+    version: str
+    settle_steps: int
+    settle_grains: int
+    settle_loop_s: float
+    discharge_steps: int
+    discharge_grain_steps: float
+    discharge_loop_s: float
+    settle_cpu_share: float = 1.0
+    discharge_cpu_share: float = 1.0
+
+    @property
+    def settle_rate(self) -> float:
+        """Particle-steps per second of the settling phase = steps x grains / loop time."""
+        return self.settle_steps * self.settle_grains / self.settle_loop_s
+
+    @property
+    def discharge_rate(self) -> float:
+        """Particle-steps per second of the discharge phase (grain count integrated over steps)."""
+        return self.discharge_grain_steps / self.discharge_loop_s
+
+    @property
+    def settle_cpu_rate(self) -> float:
+        """Settling particle-steps per CPU second (loop time x LAMMPS's own '% CPU use')."""
+        return self.settle_rate / self.settle_cpu_share
+
+    @property
+    def discharge_cpu_rate(self) -> float:
+        """Discharge particle-steps per CPU second."""
+        return self.discharge_rate / self.discharge_cpu_share
+
+
+def _parse_lammps_screen(text: str) -> LammpsTiming:
+    version = re.search(r"LAMMPS \((.+?)\)", text)
+    loops = re.findall(
+        r"Loop time of ([0-9.eE+-]+) on \d+ procs for (\d+) steps with (\d+) atoms", text
+    )
+    cpu = [float(c) / 100.0 for c in re.findall(r"([0-9.]+)% CPU use", text)]
+    if len(cpu) < 2:
+        cpu = [1.0, 1.0]
+    settle = re.search(r"PHASE settle N (\d+) steps (\d+)", text)
+    if settle is None or len(loops) < 2:
+        raise RuntimeError("LAMMPS output lacks the two 'Loop time' lines; see the screen file")
+    # discharge thermo rows: step time nin ke, between the 'v_nin' header and the second loop line
+    block = text.split("v_nin", 1)[1].split("Loop time", 1)[0]
+    rows = [ln.split() for ln in block.strip().splitlines()[1:]]
+    steps = np.array([float(r[0]) for r in rows if len(r) == 4])
+    nin = np.array([float(r[2]) for r in rows if len(r) == 4])
+    grain_steps = float(np.sum(0.5 * (nin[1:] + nin[:-1]) * np.diff(steps)))
+    return LammpsTiming(
+        version=version.group(1) if version else "unknown",
+        settle_steps=int(loops[0][1]),
+        settle_grains=int(settle.group(1)),
+        settle_loop_s=float(loops[0][0]),
+        discharge_steps=int(loops[1][1]),
+        discharge_grain_steps=grain_steps,
+        discharge_loop_s=float(loops[1][0]),
+        settle_cpu_share=cpu[0],
+        discharge_cpu_share=cpu[1],
+    )
+
+
+def run_lammps(D: float, mu: float, seed: int, settle: float, tmax: float) -> LammpsTiming:
+    """Run the reference scene in LAMMPS single-core (OMP_NUM_THREADS=1, no mpirun) and parse it."""
+    lmp = shutil.which("lmp")
+    if lmp is None:
+        raise RuntimeError("lmp is not installed")
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    with tempfile.TemporaryDirectory() as tmp:
+        screen = Path(tmp) / "screen.txt"
+        cmd = [lmp, "-in", str(LAMMPS_INPUT), "-log", "none", "-screen", str(screen)]
+        for k, v in {"D": D, "mu": mu, "seed": seed, "settle": settle, "tmax": tmax}.items():
+            cmd += ["-var", k, str(v)]
+        subprocess.run(cmd, check=True, cwd=tmp, env=env, stdout=subprocess.DEVNULL)
+        return _parse_lammps_screen(screen.read_text())
+
+
+# ---------------------------------------------------------------- our engine
+
+
+def _scene(D: float, mu: float, sigma: float, settle: float, tmax: float):
+    from dem import Scene
+
+    return Scene(D=D, mu=mu, sigma=sigma, t_settle=settle, t_max=tmax, dt=DT)
+
+
+EARLY_STOPS: dict[str, int] = {}
+"""Settling runs that stopped before t_settle (a blow-up or a grain out of the silo), by scene."""
+
+
+def _clocks():
+    return time.perf_counter(), time.thread_time()
+
+
+def our_settle_rates(scene, seeds: np.ndarray) -> list[tuple[float, float]]:
+    """(wall, CPU) particle-steps/s of the settling phase for each seed, after a warm-up.
+
+    Times the compiled time loop alone, as dem.run.settle_only does (placement and list
+    building excluded), on the wall clock and on this thread's CPU clock. A run that stops
+    early (status != 0) is timed over the steps it did and counted in EARLY_STOPS.
+    """
+    from dem import integrate as ig
+    from dem.run import build_system, settle_only
+
+    settle_only(replace(scene, t_settle=0.01), seeds[0])  # compile or load the kernel variant
+    expected = int(round(scene.t_settle / scene.dt_eff))
+    key = repr((scene.mu, scene.sigma))
+    rates = []
+    for st in seeds:
+        s = build_system(scene, st)
+        w0, c0 = _clocks()
+        ig.step(s, expected)
+        w1, c1 = _clocks()
+        n_steps = s.steps
+        if n_steps < expected:
+            EARLY_STOPS[key] = EARLY_STOPS.get(key, 0) + 1
+        ps = n_steps * scene.n_grains
+        rates.append((ps / (w1 - w0), ps / max(c1 - c0, 1e-9)))
+    return rates
+
+
+def our_discharge_rate(scene, seed: np.ndarray, tmax: float, chunk: int = 1000):
+    """(wall, CPU) particle-steps/s of the discharge: settle, open, time chunks of steps.
+
+    The grain count is integrated over the steps (trapezoid per chunk), as for LAMMPS.
+    """
+    from dem import integrate as ig
+    from dem.run import build_system
+    from dem.walls import funnel_walls
+
+    s = build_system(scene, seed)
+    if ig.step(s, int(round(scene.t_settle / scene.dt_eff))):
+        raise RuntimeError("our settling phase blew up")
+    ig.set_walls(s, funnel_walls(scene.D, scene.wall_angle_deg, scene.wall_height, shutter=False))
+    n_total = int(round(tmax / scene.dt_eff))
+    grain_steps = 0.0
+    wall = cpu = 0.0
+    done = 0
+    while done < n_total:
+        k = min(chunk, n_total - done)
+        n0 = int(s.alive.sum())
+        w0, c0 = _clocks()
+        st = ig.step(s, k)
+        w1, c1 = _clocks()
+        wall += w1 - w0
+        cpu += c1 - c0
+        grain_steps += 0.5 * (n0 + int(s.alive.sum())) * k
+        done += k
+        if st:
+            raise RuntimeError("our discharge blew up")
+    return grain_steps / wall, grain_steps / max(cpu, 1e-9)
+
+
+def our_batch_rate(scene, seeds: np.ndarray, n_threads: int | None) -> tuple[float, dict]:
+    """Realizations per second of run_batch (full protocol) on n_threads (None: all cores)."""
+    from dem import run_batch
+
+    run_batch(replace(scene, t_settle=0.01, t_max=0.01), seeds[:1], n_threads=1)  # warm-up
+    t0 = time.perf_counter()
+    out = run_batch(scene, seeds, n_threads=n_threads)
+    return len(seeds) / (time.perf_counter() - t0), out
+
+
+def profile_settle(scene, seed: np.ndarray, chunks: int = 10) -> list[tuple[float, float, int]]:
+    """Settling rate per chunk: (t in tau, particle-steps/s, listed pairs)."""
+    from dem import integrate as ig
+    from dem.run import build_system
+
+    s = build_system(scene, seed)
+    ig.kernel_for(s)
+    n = int(round(scene.t_settle / scene.dt_eff)) // chunks
+    rows = []
+    for _ in range(chunks):
+        t0 = time.perf_counter()
+        ig.step(s, n)
+        dt = time.perf_counter() - t0
+        rows.append((s.time, n * scene.n_grains / dt, int(s.counts[ig.K_PAIRS])))
+    return rows
+
+
+# ---------------------------------------------------------------- main
+
+DT = 1e-4
+"""Time step of both codes (tau), as in the reference scene and bench/lammps/reference.in."""
+
+
+def _spread(v, what: str) -> str:
+    return f"{what}; {min(v):.3g}..{max(v):.3g}" if len(v) > 1 else what
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.3e}" if np.isfinite(x) else "n/a"
+
+
+@click.command()
+@click.option("--quick", is_flag=True, help="short phases (2 tau settle, 1 tau discharge)")
+@click.option("--lammps-only", is_flag=True, help="time LAMMPS alone")
+@click.option("--no-lammps", is_flag=True, help="skip LAMMPS")
+@click.option("--profile", is_flag=True, help="print our settling rate per tenth of the phase")
+@click.option("--D", "D", default=4.0, show_default=True, help="orifice width (d)")
+@click.option("--mu", default=0.5, show_default=True, help="friction coefficient")
+@click.option("--sigma", default=0.05, show_default=True, help="noise strength of the noisy row")
+@click.option("--seed", default=12345, show_default=True)
+@click.option("--repeats", default=3, show_default=True, help="timed settling runs per scene")
+def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats):
+    settle, tmax = (2.0, 1.0) if quick else (20.0, 10.0)
+    repeats = max(1, repeats)
+    have_lmp = not no_lammps and shutil.which("lmp") is not None
+    rows: list[tuple[str, str, str]] = []
+    seeds = realization_seeds(seed, (0,), 0, repeats)
+    ref = _scene(D, mu, 0.0, settle, tmax)
+    if not lammps_only:
+        our_settle_rates(replace(ref, t_settle=0.01), seeds[:1])  # warm-up: compile / load
+    # interleaved, one LAMMPS run then ours, so that both see the same machine load
+    lam, o_set, o_dis = [], [], []
+    for r in range(repeats):
+        if have_lmp:
+            lam.append(run_lammps(D, mu, seed + r, settle, tmax))
+        if not lammps_only:
+            o_set.append(our_settle_rates(ref, seeds[r : r + 1])[0])
+            o_dis.append(our_discharge_rate(ref, seeds[r], tmax))
+    note = f"median of {repeats}, 1 core"
+    if have_lmp:
+        ls = [t.settle_rate for t in lam]
+        ld = [t.discharge_rate for t in lam]
+        lsc = [t.settle_cpu_rate for t in lam]
+        ldc = [t.discharge_cpu_rate for t in lam]
+        rows.append((f"LAMMPS {lam[0].version}: settle", _fmt(np.median(ls)), _spread(ls, note)))
+        rows.append(("LAMMPS: discharge", _fmt(np.median(ld)), _spread(ld, note)))
+    elif not no_lammps:
+        rows.append(("LAMMPS", "n/a", "lmp not installed"))
+    if not lammps_only:
+        osw = [r[0] for r in o_set]
+        odw = [r[0] for r in o_dis]
+        ref_rate = float(np.median(osw))
+        stops = EARLY_STOPS.get(repr((ref.mu, ref.sigma)), 0)
+        extra = f"; {stops} of {repeats} stopped early" if stops else ""
+        rows.append(
+            (f"ours: settle, mu={mu:g} sigma=0", _fmt(ref_rate), _spread(osw, note) + extra)
+        )
+        rows.append(("ours: discharge", _fmt(np.median(odw)), _spread(odw, note)))
+        if have_lmp:
+            for label, a_, b_ in (
+                ("RATIO ours / LAMMPS, settle, wall clock", osw, ls),
+                ("RATIO ours / LAMMPS, discharge, wall clock", odw, ld),
+                ("RATIO ours / LAMMPS, settle, CPU time", [r[1] for r in o_set], lsc),
+                ("RATIO ours / LAMMPS, discharge, CPU time", [r[1] for r in o_dis], ldc),
+            ):
+                ratio = np.array(a_) / np.array(b_)
+                rows.append((label, f"{np.median(ratio):.2f}", _spread(ratio, "x")))
+        variants = {
+            "ours: settle, mu=0 sigma=0 (frictionless, noiseless)": replace(ref, mu=0.0),
+            f"ours: settle, mu={mu:g} sigma={sigma:g} (noise on)": replace(ref, sigma=sigma),
+        }
+        for name, sc in variants.items():
+            rv = [r[0] for r in our_settle_rates(sc, seeds)]
+            stops = EARLY_STOPS.get(repr((sc.mu, sc.sigma)), 0)
+            extra = f"; {stops} of {len(rv)} stopped early" if stops else ""
+            rows.append((name, _fmt(np.median(rv)), _spread(rv, note) + extra))
+            rows.append((f"  ratio to mu={mu:g} sigma=0", f"{np.median(rv) / ref_rate:.2f}", "x"))
+        n_real = 4 if quick else 2 * (os.cpu_count() or 1)
+        full = replace(ref, t_settle=settle, t_max=5.0 if quick else 100.0)
+        bseeds = realization_seeds(seed, (1,), 0, n_real)
+        r1, _ = our_batch_rate(full, bseeds, 1)
+        rn, out = our_batch_rate(full, bseeds, None)
+        outc = np.bincount(out["outcome"], minlength=4)
+        what = f"{n_real} realizations, t_max={full.t_max:g} tau, realizations/s"
+        rows.append(("ours: batch, 1 thread", f"{r1:.3g}", what))
+        rows.append((f"ours: batch, {os.cpu_count()} threads", f"{rn:.3g}", what))
+        rows.append(("  threads speed-up", f"{rn / r1:.2f}", f"outcomes J/F/T/U {outc.tolist()}"))
+        if profile:
+            for t, rate, npairs in profile_settle(ref, seeds[0]):
+                rows.append((f"  profile t={t:5.1f} tau", _fmt(rate), f"{npairs} listed pairs"))
+    w = max(len(r[0]) for r in rows)
+    print(f"reference scene, D={D:g}, mu={mu:g}, 200 grains, dt={DT:g}, settle {settle:g} tau")
+    print(f"{'quantity':<{w}}  {'value':>10}  note (particle-steps/s unless said)")
+    for name, val, note in rows:
+        print(f"{name:<{w}}  {val:>10}  {note}")
+
+
+if __name__ == "__main__":
+    main()
