@@ -65,7 +65,7 @@ def run_screen(
     model = get_model("ca")
     with Study.create(out) as study:
         tasks = plan(study, model, params, spec.runs, spec.seed, chunk=executor.chunk(model.chunk))
-        todo = sum(len(t.rs) for t in tasks)
+        todo = tasks.todo
         total = len(params) * spec.runs
         cb = progress(total, total - todo) if progress else None
         execute(study, tasks, executor, cb)

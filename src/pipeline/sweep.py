@@ -8,7 +8,7 @@ whether the sweep was interrupted and resumed.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,7 +24,7 @@ class Task:
     point_id: int
     params: object
     seed: int
-    rs: tuple[int, ...]
+    rs: Sequence[int]  # realization indices (a range when contiguous)
 
 
 def seeding_key(model: str, params) -> tuple[int, ...]:
@@ -33,12 +33,55 @@ def seeding_key(model: str, params) -> tuple[int, ...]:
 
 def task_states(task: Task) -> np.ndarray:
     key = seeding_key(task.model.name, task.params)
-    return np.concatenate([realization_seeds(task.seed, key, r, r + 1) for r in task.rs])
+    rs = task.rs
+    if isinstance(rs, range) and rs.step == 1:
+        return realization_seeds(task.seed, key, rs.start, rs.stop)
+    return np.concatenate([realization_seeds(task.seed, key, r, r + 1) for r in rs])
 
 
 def run_task(task: Task) -> dict:
     """Executed on a worker: plain arrays in, plain arrays out."""
     return task.model.run(task.params, task_states(task))
+
+
+@dataclass
+class Plan:
+    """The missing realizations of a sweep, yielded lazily as tasks (memory does not grow with
+    the number of realizations); ``todo`` counts them."""
+
+    model: ModelSpec
+    points: list  # (point_id, params, missing ranges)
+    seed: int
+    chunk: int
+
+    @property
+    def todo(self) -> int:
+        return sum(len(r) for _, _, ranges in self.points for r in ranges)
+
+    def __iter__(self):
+        for pid, p, ranges in self.points:
+            for rg in ranges:
+                for i in range(rg.start, rg.stop, self.chunk):
+                    yield Task(
+                        self.model, pid, p, self.seed, range(i, min(i + self.chunk, rg.stop))
+                    )
+
+    def __len__(self) -> int:
+        return sum(-(-len(r) // self.chunk) for _, _, ranges in self.points for r in ranges)
+
+
+def _missing_ranges(done: set[int], runs: int) -> list[range]:
+    out, start = [], None
+    for r in range(runs):
+        if r in done:
+            if start is not None:
+                out.append(range(start, r))
+                start = None
+        elif start is None:
+            start = r
+    if start is not None:
+        out.append(range(start, runs))
+    return out
 
 
 def plan(
@@ -49,24 +92,22 @@ def plan(
     seed: int,
     variant: str = "",
     chunk: int | None = None,
-) -> list[Task]:
+) -> Plan:
     """Tasks for the realizations ``0 .. runs-1`` of each point not yet in the study.
 
     ``chunk`` realizations go in one task (default: the model's own chunk size).
     """
-    chunk = chunk or model.chunk
-    tasks = []
+    points = []
     for p in params_list:
         pid = study.point_id(model.name, params_dict(p), variant)
-        done = study.done(pid, seed)
-        missing = [r for r in range(runs) if r not in done]
-        for i in range(0, len(missing), chunk):
-            tasks.append(Task(model, pid, p, seed, tuple(missing[i : i + chunk])))
-    return tasks
+        ranges = _missing_ranges(study.done(pid, seed), runs)
+        if ranges:
+            points.append((pid, p, ranges))
+    return Plan(model, points, seed, chunk or model.chunk)
 
 
 def execute(
-    study: Study, tasks: Sequence[Task], executor, progress: Callable[[int], None] | None = None
+    study: Study, tasks: Iterable[Task], executor, progress: Callable[[int], None] | None = None
 ) -> int:
     """Run ``tasks`` on ``executor`` and record each chunk as it finishes; returns rows added."""
     added = 0
