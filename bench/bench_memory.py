@@ -45,9 +45,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         peak_of(["screen", "--D", "2", "--mu", "0.5", "--runs", "5", "--out", f"{tmp}/warm"])
         base = None
-        print(
-            f"{'grid':>8} {'runs':>6} {'realizations':>13} {'peak MiB':>9} {'ratio':>6} {'wall s':>7}"
-        )
+        head = ("grid", "runs", "realizations", "peak MiB", "ratio", "wall s")
+        print("{:>8} {:>6} {:>13} {:>9} {:>6} {:>7}".format(*head))
         for i, (name, D, mu, runs) in enumerate(cases):
             mib, wall = peak_of(
                 [
