@@ -100,6 +100,11 @@ def _interval(sub: pd.DataFrame, y: str):
     return v - Z95 * sem, v + Z95 * sem
 
 
+def _nonneg(err):
+    """Error-bar lengths with NaN as 0 and rounding below 0 (Wilson ends at 0 or 1) clipped."""
+    return np.clip(np.where(np.isfinite(err), err, 0.0), 0.0, None)
+
+
 def curves(
     table: pd.DataFrame,
     x: str,
@@ -129,7 +134,7 @@ def curves(
         ax.errorbar(
             sub[x].to_numpy(float),
             yv,
-            yerr=np.where(np.isfinite(err), err, 0.0),
+            yerr=_nonneg(err),
             fmt=MARKERS[i % len(MARKERS)],
             linestyle=linestyle,
             ms=4,
@@ -225,12 +230,12 @@ def variants_vs_D(table, mu: float, y: str = "n_out_mean", ax=None, title=None):
         ax.errorbar(
             g["D"].to_numpy(float),
             yv,
-            yerr=np.where(np.isfinite(err), err, 0.0),
+            yerr=_nonneg(err),
             fmt=MARKERS[i % len(MARKERS)] + "-",
             ms=4,
             capsize=2,
             color=f"C{i % 10}",
-            label=name or "base",
+            label=(name or "base").replace("$", r"\$"),
         )
     ax.set_xlabel(_LABEL["D"])
     ax.set_ylabel(_LABEL[y])
@@ -257,7 +262,7 @@ def pjam_difference(diff: pd.DataFrame, ax=None, title=None):
         ax.errorbar(
             g["D"].to_numpy(float),
             dp,
-            yerr=err,
+            yerr=_nonneg(err),
             fmt=MARKERS[i % len(MARKERS)],
             ms=4,
             capsize=2,
@@ -270,6 +275,29 @@ def pjam_difference(diff: pd.DataFrame, ax=None, title=None):
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
     ax.set_title(title or r"DEM minus CA: $P_\mathrm{jam}$ per point")
+    return ax
+
+
+def d50_difference(d50: pd.DataFrame, ax=None, title=None):
+    """D50(DEM) - D50(CA mapped to DEM units) against the DEM's friction, +- 1 s.e.
+
+    ``d50`` has columns mu, dD50, dD50_se (see ``pipeline.report.d50_comparison``).
+    """
+    ax = _axes(ax)
+    ax.axhline(0.0, color="0.5", lw=0.8)
+    ok = d50[np.isfinite(d50["dD50"].to_numpy(float))].sort_values("mu")
+    ax.errorbar(
+        ok["mu"].to_numpy(float),
+        ok["dD50"].to_numpy(float),
+        yerr=_nonneg(ok["dD50_se"].to_numpy(float)),
+        fmt="o",
+        ms=5,
+        capsize=2,
+        color="C2",
+    )
+    ax.set_xlabel(r"DEM friction $\mu$")
+    ax.set_ylabel(r"$D_{50}^\mathrm{DEM} - (a D_{50}^\mathrm{CA} + b)$ [d] ($\pm$ 1 s.e.)")
+    ax.set_title(title or r"DEM minus mapped CA: $D_{50}$ per friction")
     return ax
 
 
@@ -317,7 +345,8 @@ def error_vs_cpu(convergence: dict, ax=None, title=None):
     """Wilson half-width of P_jam against the CPU seconds spent, per model (log-log).
 
     ``convergence`` maps a label to a DataFrame with columns cpu_s (cumulative) and halfwidth;
-    a dotted line of slope -1/2 through each curve's last point shows the 1/sqrt(n) fall.
+    a dotted line of slope -1/2 through each curve's last point (from its tenth realization on)
+    shows the 1/sqrt(n) fall.
     """
     ax = _axes(ax)
     for i, (label, c) in enumerate(convergence.items()):
@@ -328,7 +357,9 @@ def error_vs_cpu(convergence: dict, ax=None, title=None):
             continue
         ax.loglog(cpu[ok], hw[ok], "-", color=f"C{i % 10}", lw=1.2, label=label)
         x1, y1 = cpu[ok][-1], hw[ok][-1]
-        g = np.geomspace(cpu[ok][0], x1, 20)
+        n = c["n"].to_numpy(float)[ok] if "n" in c else np.arange(1, ok.sum() + 1)
+        first = int(np.argmax(n >= min(10, n[-1])))  # below ~10 runs Wilson is not 1/sqrt(n)
+        g = np.geomspace(cpu[ok][first], x1, 20)
         ax.loglog(g, y1 * np.sqrt(x1 / g), ":", color=f"C{i % 10}", lw=1)
     ax.set_xlabel("CPU seconds spent at the point (cumulative over realizations)")
     ax.set_ylabel(r"95 % Wilson half-width of $P_\mathrm{jam}$")
@@ -344,9 +375,10 @@ def grains(snapshot: dict, arch=None, ax=None, forces: bool = True, title=None):
 
     ``snapshot`` holds ``pos`` (N, 2) and ``radius`` (N,) in grain diameters, optionally
     ``alive`` (N,) bool, ``walls`` (K, 4) segments x0, y0, x1, y1, and the contacts as
-    ``pairs`` (M, 2) grain indices with ``fn`` (M,) normal force magnitudes [m g]. Forces are
-    drawn as segments between the centres with width proportional to ``fn``; ``arch`` holds the
-    indices of the arch grains. Returns the axes.
+    ``pairs`` (M, 2) grain indices (``j = -1 - w`` for wall ``w``) with ``fn`` (M,) normal force
+    magnitudes [m g]. Forces are drawn as segments between the centres (to the touching point for
+    a wall) with width proportional to ``fn``; ``arch`` holds the indices of the arch grains.
+    Returns the axes.
     """
     from matplotlib.collections import EllipseCollection, LineCollection
 
@@ -378,11 +410,9 @@ def grains(snapshot: dict, arch=None, ax=None, forces: bool = True, title=None):
     pairs = np.asarray(snapshot.get("pairs", np.zeros((0, 2))), int).reshape(-1, 2)
     fn = np.asarray(snapshot.get("fn", np.zeros(len(pairs))), float).reshape(-1)
     if forces and len(pairs):
-        inner = (pairs[:, 0] >= 0) & (pairs[:, 1] >= 0)
-        p, f = pairs[inner], fn[inner]
-        if len(p) and np.nanmax(f) > 0:
-            seg = np.stack([pos[p[:, 0]], pos[p[:, 1]]], axis=1)
-            lw = 0.3 + 3.5 * f / np.nanmax(f)
+        seg, f = force_segments(pos, pairs, fn, walls)
+        if len(seg) and np.nanmax(f) > 0:
+            lw = 0.3 + 3.5 * np.clip(f, 0, None) / np.nanmax(f)
             ax.add_collection(LineCollection(seg, colors="k", linewidths=lw, alpha=0.8))
     if alive.any():
         lo = pos[alive].min(axis=0) - 1.5
@@ -394,3 +424,25 @@ def grains(snapshot: dict, arch=None, ax=None, forces: bool = True, title=None):
     ax.set_ylabel("y [d]")
     ax.set_title(title or "grains, arch (red) and normal contact forces")
     return ax
+
+
+def force_segments(pos, pairs, fn, walls):
+    """Segments of the contact force network: centre to centre for two grains, centre to the
+    nearest point of the wall for ``j = -1 - w``. Returns (segments (M, 2, 2), fn (M,))."""
+    pos = np.asarray(pos, float)
+    pairs = np.asarray(pairs, int).reshape(-1, 2)
+    fn = np.asarray(fn, float).reshape(-1)
+    walls = np.asarray(walls, float).reshape(-1, 4)
+    i, j = pairs[:, 0], pairs[:, 1]
+    grain = j >= 0
+    w = -1 - j
+    wall = (~grain) & (w < len(walls))
+    a = pos[i[grain]]
+    b = pos[j[grain]]
+    segs = [np.stack([a, b], axis=1)]
+    if wall.any():
+        p = pos[i[wall]]
+        wa, wb = walls[w[wall], :2], walls[w[wall], 2:]
+        t = np.clip(np.sum((p - wa) * (wb - wa), axis=1) / np.sum((wb - wa) ** 2, axis=1), 0, 1)
+        segs.append(np.stack([p, wa + t[:, None] * (wb - wa)], axis=1))
+    return np.concatenate(segs), np.concatenate([fn[grain], fn[wall]])

@@ -78,7 +78,7 @@ def params_dict(params) -> dict:
     return dataclasses.asdict(params)
 
 
-MODELS = {"ca": ModelSpec("ca", chunk=50), "dem": ModelSpec("dem", chunk=1)}
+MODELS = {"ca": ModelSpec("ca", chunk=200), "dem": ModelSpec("dem", chunk=1)}
 
 
 def get_model(name: str) -> ModelSpec:

@@ -16,7 +16,6 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
-import math
 import os
 import sqlite3
 import time
@@ -222,14 +221,15 @@ class Study:
         ``results`` may also hold ``extra``: a list of per-realization JSON-able dicts.
         """
         r = [int(x) for x in r]
+        n = len(r)
         now = time.time()
-        extra = results.get("extra") or [{}] * len(r)
-        rows = []
-        for i, ri in enumerate(r):
-            vals = [_sql(results[c][i]) if c in results else None for c in COLUMNS]
-            rows.append(
-                (point_id, seed, ri, *vals, json.dumps(_jsonable(extra[i])), __version__, now)
-            )
+        cols = [_column(results[c], n) if c in results else [None] * n for c in COLUMNS]
+        extra = results.get("extra")
+        extra = ["{}"] * n if not extra else [json.dumps(_jsonable(e)) for e in extra]
+        rows = [
+            (point_id, seed, ri, *vals, ex, __version__, now)
+            for ri, ex, *vals in zip(r, extra, *cols, strict=True)
+        ]
         with _transaction(self._conn):
             before = self._conn.total_changes
             self._conn.executemany(
@@ -300,12 +300,17 @@ class Study:
         return int(self._conn.execute(q).fetchone()[0])
 
 
-def _sql(v):
-    if isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
+def _column(values, n: int) -> list:
+    """A result column as Python scalars, non-finite floats as NULL."""
+    a = np.asarray(values)
+    if a.shape != (n,):
+        raise ValueError(f"result column has shape {a.shape}, expected ({n},)")
+    out = a.tolist()
+    if a.dtype.kind == "f" and not np.isfinite(a).all():
+        bad = np.flatnonzero(~np.isfinite(a))
+        for i in bad:
+            out[i] = None
+    return out
 
 
 def _check_header(db: Path) -> None:

@@ -1,0 +1,231 @@
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.collections import EllipseCollection, LineCollection
+from matplotlib.container import ErrorbarContainer
+
+from clog.outcomes import FLOWED, JAMMED, UNSTABLE
+from pipeline import figures
+from pipeline.stats import Z95, logistic, point_table, wilson
+
+
+@pytest.fixture(autouse=True)
+def _close_figures():
+    yield
+    plt.close("all")
+
+
+def _realizations(seed=4):
+    """Synthetic realizations on a 4 x 3 (D, mu) grid with a known logistic P_jam."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for D in (1.0, 2.0, 3.0, 4.0):
+        for mu in (0.2, 0.5, 0.8):
+            p = logistic(D, 1.5 + 2 * mu, 0.4)
+            for r in range(30):
+                jam = rng.random() < p
+                n_out = int(rng.integers(1, 60)) if jam else 200
+                outcome = JAMMED if jam else FLOWED
+                if r == 29 and D == 2.0:
+                    outcome = UNSTABLE
+                rows.append(
+                    dict(model="ca", variant="", D=D, mu=mu, outcome=outcome, n_out=n_out,
+                         remaining=200 - n_out, cpu_s=0.01)
+                )  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+@pytest.fixture(scope="module")
+def table():
+    return point_table(_realizations(), ["D", "mu"])
+
+
+def _bars(container):
+    """(x, y, y_low, y_high) of an ErrorbarContainer's vertical bars."""
+    line, _, (bars,) = container.lines[0], container.lines[1], container.lines[2]
+    x, y = line.get_data()
+    segs = bars.get_segments()
+    lo = np.array([s[:, 1].min() for s in segs])
+    hi = np.array([s[:, 1].max() for s in segs])
+    return np.asarray(x, float), np.asarray(y, float), lo, hi
+
+
+def test_pick_spreads_values_and_keeps_the_ends():
+    assert figures.pick([3, 1, 2]) == [1.0, 2.0, 3.0]
+    got = figures.pick(np.linspace(0, 1, 21), k=4)
+    assert len(got) == 4 and got[0] == 0.0 and got[-1] == 1.0
+    assert np.all(np.diff(got) > 0.25)
+
+
+def test_pjam_vs_D_error_bars_are_the_wilson_intervals(table):
+    ax = figures.pjam_vs_D(table, mus=[0.2, 0.8])
+    conts = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    assert len(conts) == 2
+    for c, mu in zip(conts, (0.2, 0.8), strict=True):
+        sub = table[table["mu"] == mu].sort_values("D")
+        x, y, lo, hi = _bars(c)
+        n = (sub["runs"] - sub["n_unstable"]).to_numpy()
+        wl, wh = wilson(sub["n_jammed"].to_numpy(), n)
+        assert x.tolist() == sub["D"].tolist()
+        np.testing.assert_allclose(y, sub["n_jammed"] / n)
+        np.testing.assert_allclose(lo, wl, atol=1e-12)
+        np.testing.assert_allclose(hi, wh, atol=1e-12)
+    assert ax.get_legend() is not None
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == [r"$\mu$ = 0.2", r"$\mu$ = 0.8"]
+
+
+def test_pjam_vs_D_draws_the_fitted_logistic(table):
+    fits = {0.5: {"D50": 2.5, "width": 0.4}, 0.2: {"D50": float("nan"), "width": 1.0}}
+    ax = figures.pjam_vs_D(table, mus=[0.2, 0.5], fits=fits)
+    curves = [ln for ln in ax.get_lines() if len(ln.get_xdata()) == 200]
+    assert len(curves) == 1  # the NaN fit draws nothing
+    x, y = curves[0].get_data()
+    np.testing.assert_allclose(y, logistic(np.asarray(x), 2.5, 0.4))
+    assert x.min() == 1.0 and x.max() == 4.0
+
+
+def test_mean_curves_have_95_percent_normal_intervals(table):
+    ax = figures.nout_vs_D(table, mus=[0.5])
+    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    sub = table[table["mu"] == 0.5].sort_values("D")
+    x, y, lo, hi = _bars(c)
+    np.testing.assert_allclose(y, sub["n_out_mean"])
+    np.testing.assert_allclose(hi - y, Z95 * sub["n_out_sem"])
+    np.testing.assert_allclose(y - lo, Z95 * sub["n_out_sem"])
+    ax = figures.remaining_vs_mu(table, Ds=[1.0, 2.0, 4.0])
+    conts = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    assert len(conts) == 3
+    x, y, _, _ = _bars(conts[2])
+    assert x.tolist() == [0.2, 0.5, 0.8]
+    np.testing.assert_allclose(y, table[table["D"] == 4.0].sort_values("mu")["remaining_mean"])
+
+
+def test_pjam_vs_mu_and_nout_vs_mu_group_by_D(table):
+    for fn in (figures.pjam_vs_mu, figures.nout_vs_mu):
+        ax = fn(table)
+        conts = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+        assert len(conts) == 4  # four D values, all shown
+        for c in conts:
+            assert len(c.lines[0].get_xdata()) == 3
+
+
+def test_variants_one_curve_each_and_dollar_signs_are_literal(table):
+    t = pd.concat(
+        [
+            table.assign(variant=""),
+            table.assign(variant="noise=$0.1$", n_out_mean=table["n_out_mean"] + 5),
+        ]
+    )
+    ax = figures.variants_vs_D(t, 0.5)
+    conts = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    assert len(conts) == 2
+    labels = [tx.get_text() for tx in ax.get_legend().get_texts()]
+    assert labels == ["base", r"noise=\$0.1\$"]
+    y0, y1 = conts[0].lines[0].get_ydata(), conts[1].lines[0].get_ydata()
+    np.testing.assert_allclose(np.asarray(y1) - np.asarray(y0), 5.0)
+    ax.figure.canvas.draw()  # mathtext would fail on an unescaped, unbalanced label
+
+
+def test_pjam_difference_bars_are_the_given_interval():
+    diff = pd.DataFrame(
+        {
+            "D": [2.0, 3.0, 2.0],
+            "mu": [0.1, 0.1, 0.4],
+            "dp": [0.1, -0.2, np.nan],
+            "dp_low": [-0.1, -0.5, np.nan],
+            "dp_high": [0.3, 0.05, np.nan],
+        }
+    )
+    ax = figures.pjam_difference(diff)
+    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]  # NaN row dropped
+    x, y, lo, hi = _bars(c)
+    assert x.tolist() == [2.0, 3.0]
+    np.testing.assert_allclose(lo, [-0.1, -0.5])
+    np.testing.assert_allclose(hi, [0.3, 0.05])
+
+
+def test_d50_calibration_line_is_the_fit():
+    cal = pd.DataFrame(
+        {"D50_ca": [2.0, 3.0, 4.0], "D50_ca_se": [0.1] * 3, "D50_dem": [3.0, 4.5, 6.0],
+         "D50_dem_se": [0.2] * 3}
+    )  # fmt: skip
+    fit = {"slope": 1.5, "slope_se": 0.1, "intercept": 0.0, "intercept_se": 0.2}
+    ax = figures.d50_calibration(cal, fit)
+    (line,) = [ln for ln in ax.get_lines() if len(ln.get_xdata()) == 50]
+    x, y = line.get_data()
+    np.testing.assert_allclose(y, 1.5 * np.asarray(x))
+    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    assert c.has_xerr and c.has_yerr
+
+
+def test_error_vs_cpu_reference_falls_as_one_over_sqrt_n():
+    n = np.arange(1, 101)
+    lo, hi = wilson(n // 2, n)
+    conv = {"CA": pd.DataFrame({"n": n, "cpu_s": 0.01 * n, "halfwidth": (hi - lo) / 2})}
+    ax = figures.error_vs_cpu(conv)
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "log"
+    data, ref = ax.get_lines()
+    np.testing.assert_allclose(data.get_xdata(), 0.01 * n)
+    x, y = (np.asarray(v, float) for v in ref.get_data())
+    slope = np.diff(np.log(y)) / np.diff(np.log(x))
+    np.testing.assert_allclose(slope, -0.5)
+    assert x[0] == pytest.approx(0.1) and x[-1] == pytest.approx(1.0)  # from the 10th run on
+    assert y[-1] == pytest.approx((hi[-1] - lo[-1]) / 2)
+
+
+def test_grains_draws_discs_arch_and_forces():
+    pos = np.array([[-0.5, 0.5], [0.5, 0.5], [0.0, 1.4], [3.0, 9.0]])
+    walls = np.array([[-1.0, 0.0, -10.0, 15.6], [1.0, 0.0, 10.0, 15.6]])
+    snap = {
+        "pos": pos,
+        "radius": np.full(4, 0.5),
+        "alive": np.array([True, True, True, False]),
+        "pairs": np.array([[0, 1], [0, 2], [0, -1], [1, -2]]),
+        "fn": np.array([4.0, 1.0, 2.0, 2.0]),
+        "walls": walls,
+    }
+    ax = figures.grains(snap, arch=[0, 1])
+    (discs,) = [c for c in ax.collections if isinstance(c, EllipseCollection)]
+    assert len(discs.get_offsets()) == 3  # the grain that left is not drawn
+    fc = discs.get_facecolor()
+    assert fc[0][0] > 0.8 and fc[0][1] < 0.2 and fc[2][0] < 0.8  # arch grains red
+    lines = [c for c in ax.collections if isinstance(c, LineCollection)]
+    wall_lc, force_lc = lines
+    assert len(wall_lc.get_segments()) == 2
+    segs = force_segments = force_lc.get_segments()
+    assert len(force_segments) == 4
+    np.testing.assert_allclose(segs[0], [[-0.5, 0.5], [0.5, 0.5]])
+    # the wall contact ends on the wall: the foot of the perpendicular from the centre
+    a, b = walls[0, :2], walls[0, 2:]
+    foot = segs[2][1]
+    assert abs(np.cross(b - a, foot - a)) < 1e-9
+    assert np.dot(segs[2][0] - foot, b - a) == pytest.approx(0.0, abs=1e-9)
+    lw = force_lc.get_linewidths()
+    np.testing.assert_allclose(lw, 0.3 + 3.5 * np.array([4.0, 1.0, 2.0, 2.0]) / 4.0)
+
+
+def test_pjam_heatmap_keeps_its_signature_and_overlays_lines(table, tmp_path):
+    line = pd.DataFrame({"mu": [0.2, 0.5], "D50": [1.9, 2.5], "D50_se": [0.1, 0.2]})
+    ax = figures.pjam_heatmap(table, d50={"CA": line})
+    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    assert np.asarray(c.lines[0].get_xdata()).tolist() == [1.9, 2.5]
+    figures.save(ax, tmp_path / "h.png")
+    assert (tmp_path / "h.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(tmp_path.glob(".*"))  # no temporary left behind
+
+
+def test_d50_difference_plots_each_friction_with_its_error():
+    d50 = pd.DataFrame(
+        {"mu": [0.4, 0.2, 0.6], "dD50": [0.3, -0.1, np.nan], "dD50_se": [0.1, 0.2, 0.1]}
+    )
+    ax = figures.d50_difference(d50)
+    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    x, y, lo, hi = _bars(c)
+    assert x.tolist() == [0.2, 0.4]
+    np.testing.assert_allclose(lo, [-0.3, 0.2])
+    np.testing.assert_allclose(hi, [0.1, 0.4])
