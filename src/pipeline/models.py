@@ -23,6 +23,25 @@ class ModelSpec:
             kw["gamma_n"] = None
         return _params_cls(self.name)(**kw)
 
+    def warm(self, params) -> None:
+        """Compile (or load from Numba's cache) the kernels ``params`` needs, outside timing.
+
+        Without it the first chunk of a sweep would carry the compile time in its CPU seconds.
+        Runs one tiny realization with the same kernel-selecting flags, and records nothing.
+        """
+        state = np.array([[1, 2, 3, 4]], dtype=np.uint64)
+        if self.name == "ca":
+            import ca
+
+            ca.run_batch(params, state, n_threads=1)
+            return
+        import dem
+
+        tiny = dataclasses.replace(
+            params, n_grains=2, t_settle=0.01, t_max=0.01, jam_window=0.01, t_remaining=0.0
+        )
+        dem.run_batch(tiny, state, n_threads=1)
+
     def run(self, params, states: np.ndarray) -> dict[str, np.ndarray]:
         """Run realizations on one thread and return the store's columns."""
         if self.name == "ca":

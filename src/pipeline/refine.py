@@ -113,6 +113,8 @@ def run_refine(
                 "dem": cfg.dem,
             },
         )
+        for variant in {p.variant for p in points}:
+            model.warm(next(p.scene for p in points if p.variant == variant))
         targets = {p.point_id: rc.min_runs for p in points}
         bar = None
         budget_hit = False

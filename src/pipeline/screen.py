@@ -67,6 +67,8 @@ def run_screen(
         tasks = plan(study, model, params, spec.runs, spec.seed, chunk=executor.chunk(model.chunk))
         todo = tasks.todo
         total = len(params) * spec.runs
+        if todo:
+            model.warm(params[0])
         cb = progress(total, total - todo) if progress else None
         execute(study, tasks, executor, cb)
         table = screen_table(study, params, spec)

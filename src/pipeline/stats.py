@@ -125,7 +125,10 @@ def fit_transition(D, k, n) -> dict:
         se = np.array([math.nan, math.nan])
     w = math.exp(logw)
     out.update(D50=float(x50), width=float(w), D50_se=float(se[0]), width_se=float(se[1] * w))
-    out["ok"] = bool(res.success and D.min() - np.ptp(D) <= x50 <= D.max() + np.ptp(D))
+    # completely separated data (P jumps from 1 to 0 between two widths) drive w -> 0 with no
+    # finite standard error: not a usable fit
+    finite = bool(np.isfinite(se).all() and se[0] > 0)
+    out["ok"] = bool(res.success and finite and D.min() - np.ptp(D) <= x50 <= D.max() + np.ptp(D))
     return out
 
 

@@ -28,6 +28,24 @@ def fit_map(table: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["mu", "D50", "D50_se", "width", "width_se", "ok"])
 
 
+def empirical_band(D, p, p_lo: float = 0.1) -> tuple[float, float] | None:
+    """Band from the data alone, for maps too sharp to fit: from the widest D with
+    P_jam >= 1 - p_lo below the 0.5 crossing to the narrowest D with P_jam <= p_lo above it."""
+    D = np.asarray(D, float)
+    p = np.asarray(p, float)
+    order = np.argsort(D)
+    D, p = D[order], p[order]
+    cross = np.flatnonzero((p[:-1] >= 0.5) & (p[1:] < 0.5))
+    if cross.size == 0:
+        return None
+    i = int(cross[0])
+    above = np.flatnonzero((p >= 1 - p_lo) & (np.arange(D.size) <= i))
+    below = np.flatnonzero((p <= p_lo) & (np.arange(D.size) > i))
+    lo = D[above.max()] if above.size else D[i]
+    hi = D[below.min()] if below.size else D[min(i + 1, D.size - 1)]
+    return float(lo), float(hi)
+
+
 def band(fit: dict, p_lo: float = 0.1) -> tuple[float, float]:
     """The D range where the fitted P_jam lies in [p_lo, 1 - p_lo]."""
     if not fit["ok"]:
@@ -50,12 +68,18 @@ def choose_points(table: pd.DataFrame, mus, n_points: int, p_lo: float = 0.1) ->
     for want in mus:
         i = int(np.argmin(np.abs(grid_mu - want)))
         fit = fits.iloc[i].to_dict()
-        if not fit["ok"]:
-            raise ClogError(
-                f"the CA map shows no jamming transition at mu = {fit['mu']:g} within"
-                f" D = {D_min:g}..{D_max:g}; widen the screen's D range"
-            )
-        lo, hi = band(fit, p_lo)
+        if fit["ok"]:
+            lo, hi = band(fit, p_lo)
+        else:
+            g = table[np.isclose(table["mu"], fit["mu"])]
+            n = g["n_jammed"] + g["n_flowed"] + g["n_timeout"]
+            emp = empirical_band(g["D"], g["n_jammed"] / n.where(n > 0), p_lo)
+            if emp is None:
+                raise ClogError(
+                    f"the CA map shows no jamming transition at mu = {fit['mu']:g} within"
+                    f" D = {D_min:g}..{D_max:g}; widen the screen's D range"
+                )
+            lo, hi = emp
         lo, hi = max(lo, D_min), min(hi, D_max)
         Ds = [0.5 * (lo + hi)] if n_points == 1 else np.linspace(lo, hi, n_points)
         for D in Ds:

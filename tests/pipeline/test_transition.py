@@ -62,3 +62,19 @@ def test_next_target_grows_until_the_interval_is_tight():
     assert next_target(380, 190, 380, 0.05, 1000) == 384  # +4 at least when still too wide
     assert next_target(400, 200, 400, 0.05, 400) == 400  # capped
     assert next_target(50, 0, 50, 0.05, 400) == 50  # Wilson half-width 0.036: done
+
+
+def test_a_map_too_sharp_to_fit_still_gives_a_band():
+    from pipeline.stats import fit_transition
+    from pipeline.transition import empirical_band
+
+    D = np.arange(1.0, 4.01, 0.5)
+    k = np.array([100, 100, 100, 0, 0, 0, 0])
+    assert not fit_transition(D, k, np.full(7, 100))["ok"]  # separated: no finite error
+    assert empirical_band(D, k / 100) == (2.0, 2.5)
+    rows = [
+        {"D": d, "mu": 0.5, "n_jammed": kk, "n_flowed": 100 - kk, "n_timeout": 0}
+        for d, kk in zip(D, k, strict=True)
+    ]
+    pts = choose_points(pd.DataFrame(rows), [0.5], 3)
+    assert pts["D_ca"].tolist() == [2.0, 2.25, 2.5]
