@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import sqlite3
 import sys
 from pathlib import Path
 
@@ -26,6 +27,9 @@ class _Group(click.Group):
             rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except ClogError as exc:
             click.echo(f"clog: error: {exc}", err=True)
+            sys.exit(2)
+        except sqlite3.DatabaseError as exc:
+            click.echo(f"clog: error: the study database is corrupt or unreadable: {exc}", err=True)
             sys.exit(2)
         except click.UsageError as exc:
             cmd = exc.ctx.command_path if exc.ctx else "clog"

@@ -177,3 +177,32 @@ def test_malformed_toml_and_unknown_key(tmp_path):
 def test_unknown_model_for_show(tmp_path):
     res = invoke("show", "--model", "lbm", "--out", tmp_path)
     one_line_error(res, "lbm")
+
+
+def test_corrupt_and_newer_studies_are_refused_untouched(small_screen, tmp_path):
+    import shutil
+    import sqlite3
+
+    bad = tmp_path / "corrupt"
+    bad.mkdir()
+    (bad / DB_NAME).write_bytes(b"\x00garbage" * 100)
+    for cmd in (
+        ["report", "--study", bad],
+        ["refine", "--study", bad],
+        ["screen", "--D", "2", "--mu", "0.5", "--runs", 2, "--out", bad],
+    ):
+        one_line_error(invoke(*cmd), "corrupt")
+    assert (bad / DB_NAME).read_bytes() == b"\x00garbage" * 100
+
+    newer = tmp_path / "newer"
+    shutil.copytree(small_screen, newer)
+    conn = sqlite3.connect(newer / DB_NAME)
+    conn.execute("UPDATE meta SET value = '999' WHERE key = 'schema_version'")
+    conn.commit()
+    conn.close()
+    before = (newer / DB_NAME).read_bytes()
+    one_line_error(invoke("report", "--study", newer), "newer clog")
+    one_line_error(
+        invoke("screen", "--D", "2", "--mu", "0.5", "--runs", 2, "--out", newer), "newer clog"
+    )
+    assert (newer / DB_NAME).read_bytes() == before
