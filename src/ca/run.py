@@ -10,6 +10,9 @@ the orifice closed (:func:`ca.lattice.fill_lattice`), settling by the same rules
   (:func:`ca.arch.arch_sites`); the arch test runs every ``jam_window`` quiet steps;
 - TIMEOUT after ``max_steps`` discharge steps otherwise.
 
+With ``record``, a jammed run goes on (after its observables are fixed) until no grain moves,
+so that its final lattice shows the pile come to rest on the arch.
+
 A step that moves no grain leaves a state that no later step changes (every grain that could
 move is wedged and holds). The run then ends at once with the outcome and step count that the
 window rule would give, so jammed runs cost no idle sweeps.
@@ -105,7 +108,19 @@ def realize(
             if mv == 0:
                 step = max_steps
                 break
-    return outcome, n_grains - n, step, n, arch, work, n0, n_frames
+    n_left = n
+    if rec and outcome == JAMMED:
+        # for the pictures only: let the grains still falling onto the arch come to rest (the
+        # arch is held, so nothing leaves); the recorded observables are those above
+        for _ in range(settle_steps):
+            n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr, thr_orifice)
+            if n_frames < cap:
+                frames[n_frames, :] = lat
+                frame_steps[n_frames] = frame_steps[n_frames - 1] + every
+                n_frames += 1
+            if mv == 0:
+                break
+    return outcome, n_grains - n_left, step, n_left, arch, work, n0, n_frames
 
 
 @jit

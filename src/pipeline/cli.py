@@ -323,10 +323,10 @@ def show(model, D, mu, seed, r, out):
 @_apply(
     _refine_opts[:1]
     + [
-        click.option("--points", default=None, type=int, help="DEM points per mu  [3]"),
-        click.option("--target-ci", default=None, type=float, help="target half-width  [0.15]"),
-        click.option("--budget", default=None, help="refine wall-clock budget  [5m]"),
-        click.option("--max-runs", default=None, type=int, help="most DEM runs per point  [40]"),
+        click.option("--points", default=None, type=int, help="DEM points per mu  [4]"),
+        click.option("--target-ci", default=None, type=float, help="target half-width  [0.1]"),
+        click.option("--budget", default=None, help="refine wall-clock budget  [6m]"),
+        click.option("--max-runs", default=None, type=int, help="most DEM runs per point  [60]"),
     ]
 )
 @_workers_opt
@@ -338,7 +338,7 @@ def run(out, runs, mu, points, target_ci, budget, max_runs, ex, config_path):
         cfg = dataclasses.replace(
             cfg,
             refine=dataclasses.replace(
-                cfg.refine, mu=(0.5,), target_ci=0.15, budget=300.0, min_runs=12, max_runs=40
+                cfg.refine, points=4, target_ci=0.1, budget=360.0, min_runs=12, max_runs=60
             ),
         )
     scfg = _screen_config(cfg, None, None, runs, None, None)
