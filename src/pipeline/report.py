@@ -906,10 +906,14 @@ def _html(study_path: Path, meta: dict, mapping: Mapping, sections, build_s: flo
         f" Report built in {build_s:.1f} s.",
         "</p>",
     ]
+    settings = []
     for key in ("screen", "refine"):
         if meta.get(key) is not None:
-            text = json.dumps(meta[key], sort_keys=True, default=str)
-            parts.append(f"<p class='files'>{esc(key)}: <code>{esc(text)}</code></p>")
+            value = {k: v for k, v in meta[key].items() if k != "fits"}  # fits: in fits.csv
+            text = json.dumps(value, sort_keys=True, default=str)
+            settings.append(f"<p class='files'>{esc(key)}: <code>{esc(text)}</code></p>")
+    if settings:
+        parts += ["<details><summary>study settings</summary>", *settings, "</details>"]
     for s in sections:
         parts.append(f"<h2>{esc(s.title)}</h2>")
         if s.text:
