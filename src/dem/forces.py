@@ -1,0 +1,187 @@
+"""Force and torque accumulation over the neighbour and wall lists (one physics step's forces).
+
+For every listed pair in contact, the normal law and (when mu > 0) the Cundall-Strack law of
+:mod:`dem.contact` give F = F_n n + F_t t on i and -F on j (t = (-n_y, n_x)), and torques
+-R_i F_t on i and -R_j F_t on j, i.e. -R (n x F_t) as LAMMPS gran/hooke/history. Shear history
+is reset when a contact opens. Walls act the same way with m_eff = m_i. With sigma > 0 each
+grain also gets a Gaussian force sigma xi / sqrt(dt) per component, so that its impulse over
+dt has variance sigma^2 dt.
+
+Kernel flags (compile-time literals): friction, rotation, noise, poly (per-grain radii/masses).
+"""
+
+from __future__ import annotations
+
+import math
+
+from clog._jit import jit
+from clog.rng import uniform
+from dem.contact import normal_force, tangential_force
+from dem.walls import closest_point
+
+OVERLAP = 5
+"""Status code: an overlap above 10 % of a diameter."""
+
+
+@jit
+def accumulate_forces(
+    x, y, vx, vy, w, vxp, vyp, wp, fx, fy, tq, rad, mass, alive,
+    start, nbj, psx, n_wl, wl_i, wl_w, wsx, walls, n_wmax,
+    k_n, g_n, k_t, g_t, mu, dt, sigma, rng, counts,
+    friction, rotation, noise, poly,
+):  # fmt: skip
+    """Zero and accumulate fx, fy, tq. Returns 0, or OVERLAP (grain index in counts[3]).
+
+    v, w: half-step velocities (they advance the shear, s += v_t dt, midpoint rule);
+    vp, wp: predicted full-step velocities v(t+dt/2) + (dt/2) a(t) (they enter the dampers), so
+    that the dissipative forces are second-order accurate in dt.
+    """
+    n = x.size
+    r0 = rad[0]
+    m0 = mass[0]
+    meff0 = 0.5 * m0
+    lim0 = 0.2 * r0
+    for i in range(n):
+        fx[i] = 0.0
+        fy[i] = 0.0
+        if rotation:
+            tq[i] = 0.0
+    if noise:
+        amp = sigma / math.sqrt(dt)
+        for i in range(n):
+            if alive[i]:  # both Box-Muller deviates of one pair of uniforms
+                rr = amp * math.sqrt(-2.0 * math.log(1.0 - uniform(rng)))
+                ph = 2.0 * math.pi * uniform(rng)
+                fx[i] = rr * math.cos(ph)
+                fy[i] = rr * math.sin(ph)
+    status = 0
+    for i in range(n):
+        k0 = start[i]
+        k1 = start[i + 1]
+        if k0 == k1:
+            continue
+        xi = x[i]
+        yi = y[i]
+        vxi = vx[i]
+        vyi = vy[i]
+        pxi = vxp[i]
+        pyi = vyp[i]
+        if poly:
+            ri = rad[i]
+            mi = mass[i]
+        else:
+            ri = r0
+            mi = m0
+        if rotation:
+            wi = w[i] * ri
+            pwi = wp[i] * ri
+        fxi = 0.0
+        fyi = 0.0
+        tqi = 0.0
+        for k in range(k0, k1):
+            j = nbj[k]
+            dx = xi - x[j]
+            dy = yi - y[j]
+            rsq = dx * dx + dy * dy
+            if poly:
+                rj = rad[j]
+                radsum = ri + rj
+            else:
+                rj = r0
+                radsum = 2.0 * r0
+            if rsq >= radsum * radsum:
+                if friction:
+                    psx[k] = 0.0
+                continue
+            r = math.sqrt(rsq)
+            rinv = 1.0 / r
+            nx = dx * rinv
+            ny = dy * rinv
+            overlap = radsum - r
+            if poly:
+                mj = mass[j]
+                meff = mi * mj / (mi + mj)
+                if overlap > 0.1 * radsum:
+                    status = OVERLAP
+                    counts[3] = i
+            else:
+                meff = meff0
+                if overlap > lim0:
+                    status = OVERLAP
+                    counts[3] = i
+            prx = pxi - vxp[j]
+            pry = pyi - vyp[j]
+            pn = prx * nx + pry * ny
+            fn = normal_force(k_n, g_n, meff, overlap, pn)
+            fcx = fn * nx
+            fcy = fn * ny
+            if friction:
+                u = ny * (vx[j] - vxi) + nx * (vyi - vy[j])
+                up = ny * (vxp[j] - pxi) + nx * (pyi - vyp[j])
+                if rotation:
+                    u -= wi + rj * w[j]
+                    up -= pwi + rj * wp[j]
+                ft, sh = tangential_force(k_t, g_t, meff, mu, fn, u, up, psx[k], dt)
+                psx[k] = sh
+                fcx -= ft * ny
+                fcy += ft * nx
+                if rotation:
+                    tqi -= ri * ft
+                    tq[j] -= rj * ft
+            fxi += fcx
+            fyi += fcy
+            fx[j] -= fcx
+            fy[j] -= fcy
+        fx[i] += fxi
+        fy[i] += fyi
+        if rotation:
+            tq[i] += tqi
+    for k in range(n_wl):
+        i = wl_i[k]
+        wv = wl_w[k]
+        h = i * n_wmax + wv
+        xi = x[i]
+        yi = y[i]
+        cx, cy = closest_point(xi, yi, walls[wv, 0], walls[wv, 1], walls[wv, 2], walls[wv, 3])
+        dx = xi - cx
+        dy = yi - cy
+        rsq = dx * dx + dy * dy
+        if poly:
+            ri = rad[i]
+            mi = mass[i]
+        else:
+            ri = r0
+            mi = m0
+        if rsq >= ri * ri:
+            if friction:
+                wsx[h] = 0.0
+            continue
+        r = math.sqrt(rsq)
+        rinv = 1.0 / r
+        nx = dx * rinv
+        ny = dy * rinv
+        overlap = ri - r
+        if overlap > 0.2 * ri:
+            status = OVERLAP
+            counts[3] = i
+        prx = vxp[i]
+        pry = vyp[i]
+        pn = prx * nx + pry * ny
+        fn = normal_force(k_n, g_n, mi, overlap, pn)
+        fcx = fn * nx
+        fcy = fn * ny
+        if friction:
+            u = nx * vy[i] - ny * vx[i]
+            up = nx * pry - ny * prx
+            if rotation:
+                u -= ri * w[i]
+                up -= ri * wp[i]
+            ft, sh = tangential_force(k_t, g_t, mi, mu, fn, u, up, wsx[h], dt)
+            wsx[h] = sh
+            fcx -= ft * ny
+            fcy += ft * nx
+            if rotation:
+                tq[i] -= ri * ft
+        fx[i] += fcx
+        fy[i] += fcy
+    return status

@@ -1,0 +1,105 @@
+"""Verlet/cell-list forces against the naive all-pairs reference (tests/naive_dem.py)."""
+
+import numpy as np
+import pytest
+
+import naive_dem
+from dem import integrate as ig
+
+
+def packing(seed, n_side=9, radius_noise=0.0):
+    """A jittered triangular packing in a box of 4 walls: many contacts, some gaps."""
+    rng = np.random.default_rng(seed)
+    xs, ys = [], []
+    for r in range(n_side):
+        for c in range(n_side):
+            xs.append(0.985 * (c + 0.5 * (r % 2)))
+            ys.append(0.985 * 0.866 * r)
+    x = np.array(xs) + rng.uniform(-0.02, 0.02, len(xs))
+    y = np.array(ys) + rng.uniform(-0.02, 0.02, len(xs))
+    rad = 0.5 * (1 + radius_noise * rng.uniform(-1, 1, x.size))
+    x *= 1 + 0.5 * radius_noise
+    y *= 1 + 0.5 * radius_noise
+    mass = (rad / 0.5) ** 2
+    vx, vy = rng.normal(0, 0.5, (2, x.size))
+    w = rng.normal(0, 2.0, x.size)
+    lo, hi = -0.6, n_side * 0.87 * (1 + 0.5 * radius_noise)
+    n_side = n_side * (1 + 0.5 * radius_noise)
+    top = hi + 1
+    box = np.array(
+        [[lo, lo, n_side, lo], [n_side, lo, n_side, top], [n_side, top, lo, top], [lo, top, lo, lo]]
+    )
+    return x, y, vx, vy, w, rad, mass, box
+
+
+P = ig.Params(k_n=2e5, gamma_n=50.0, k_t=2e5 * 2 / 7, gamma_t=25.0, mu=0.5, g=1.0, dt=1e-4,
+              skin=0.01)  # fmt: skip
+
+
+def both(seed, radius_noise=0.0, rotation=True, **kw):
+    x, y, vx, vy, w, rad, mass, box = packing(seed, radius_noise=radius_noise)
+    s = ig.make_system(x, y, vx, vy, rad, mass, box, P, w=w, rotation=rotation, **kw)
+    ig.init(s)
+    nv = naive_dem.NaiveState(x.copy(), y.copy(), vx.copy(), vy.copy(), w.copy() if rotation
+                              else np.zeros_like(w), rad, mass, box)  # fmt: skip
+    naive_dem.init(nv, P, rotation)
+    return s, nv
+
+
+def compare(s, nv, tol, rotation=True):
+    for a, b in ((s.x, nv.x), (s.y, nv.y), (s.vx, nv.vx), (s.vy, nv.vy), (s.w, nv.w)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=tol)
+    scale = np.max(np.abs(nv.fx)) + 1.0
+    np.testing.assert_allclose(s.fx, nv.fx, rtol=0, atol=tol * scale)
+    np.testing.assert_allclose(s.fy, nv.fy, rtol=0, atol=tol * scale)
+    if rotation:
+        np.testing.assert_allclose(s.tq, nv.tq, rtol=0, atol=tol * scale)
+    else:
+        assert not s.tq.any() and not s.w.any()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_initial_forces_match_all_pairs(seed):
+    s, nv = both(seed)
+    assert 100 < s.counts[ig.K_PAIRS]
+    assert np.count_nonzero(nv.fx) > 50
+    compare(s, nv, 1e-12)
+
+
+@pytest.mark.parametrize(("radius_noise", "rotation"), [(0.0, True), (0.1, True), (0.0, False)])
+def test_trajectories_and_shear_history_match_all_pairs(radius_noise, rotation):
+    s, nv = both(7, radius_noise=radius_noise, rotation=rotation)
+    assert s.poly == (radius_noise > 0)
+    for _ in range(250):
+        naive_dem.step(nv, P, rotation)
+    assert ig.step(s, 250) == 0
+    assert s.ctl[ig.C_REBUILDS] >= 3  # history crossed list rebuilds
+    compare(s, nv, 1e-9, rotation)
+    hist = s.pair_history()
+    assert len(hist) > (20 if radius_noise else 50)
+    assert set(hist) == {k for k, v in nv.shear.items() if v != 0}
+    for key, sh in hist.items():
+        assert sh == pytest.approx(nv.shear[key], rel=0, abs=1e-12)
+    walls = s.wall_history()
+    assert len(walls) > 3
+    assert set(walls) == {k for k, v in nv.wshear.items() if v != 0}
+    for key, sh in walls.items():
+        assert sh == pytest.approx(nv.wshear[key], rel=0, abs=1e-12)
+
+
+def test_overflow_reallocates_and_redoes_the_step_exactly():
+    big, _ = both(3)
+    small, _ = both(3, pair_capacity=8, cell_capacity=2)
+    assert small.regrows >= 2  # both the cell and the pair arrays grew
+    ig.step(big, 300)
+    ig.step(small, 300)
+    assert np.array_equal(big.gr, small.gr)
+    # an overflow in the middle of a run resumes the same step
+    tight, _ = both(3)
+    tight.nnbj = tight.nnbj[: tight.counts[ig.K_PAIRS]].copy()
+    tight.nbj = tight.nbj[: tight.counts[ig.K_PAIRS]].copy()
+    for name in ("psx", "nsx"):
+        setattr(tight, name, getattr(tight, name)[: tight.counts[ig.K_PAIRS]].copy())
+    ig.step(tight, 300)
+    assert tight.regrows >= 1
+    assert np.array_equal(big.gr, tight.gr)

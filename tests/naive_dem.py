@@ -1,0 +1,144 @@
+"""Slow, obviously correct DEM reference: all pairs, all walls, pure NumPy/Python (tests only).
+
+Same physics as dem (LAMMPS gran/hooke/history with the 2D scalar shear along t = (-n_y, n_x),
+velocity Verlet, shear advanced with the half-step velocities, dampers fed the predicted
+full-step velocities), written without lists, cells or compile-time variants: every pair i < j
+and every (grain, wall) is tested at every step. Shear histories live in dicts keyed by (i, j)
+and (i, wall).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class NaiveState:
+    x: np.ndarray
+    y: np.ndarray
+    vx: np.ndarray
+    vy: np.ndarray
+    w: np.ndarray
+    rad: np.ndarray
+    mass: np.ndarray
+    walls: np.ndarray
+    shear: dict = field(default_factory=dict)
+    wshear: dict = field(default_factory=dict)
+    fx: np.ndarray | None = None
+    fy: np.ndarray | None = None
+    tq: np.ndarray | None = None
+
+
+def _tangential(kt, gt, meff, mu, fn, u, up, s, dt):
+    """Scalar Cundall-Strack law along t = (-n_y, n_x): returns (F_t, new shear)."""
+    s = s + u * dt
+    ft = -(kt * s + meff * gt * up)
+    cap = mu * abs(fn)
+    if abs(ft) > cap:
+        if s != 0.0:
+            s = (cap / abs(ft)) * (s + meff * gt * up / kt) - meff * gt * up / kt
+            ft = math.copysign(cap, ft)
+        else:
+            ft = 0.0
+    return ft, s
+
+
+def forces(st: NaiveState, p, rotation=True, pvel=None, pw=None):
+    """Forces and torques on every grain; updates st.shear / st.wshear (dt = p.dt).
+
+    The shear advances with the velocities st.vx, st.vy, st.w; the dampers use pvel, pw
+    (the predicted full-step velocities; default: the same velocities).
+    """
+    n = st.x.size
+    f = np.zeros((n, 2))
+    t = np.zeros(n)
+    pos = np.stack([st.x, st.y], axis=1)
+    vel = np.stack([st.vx, st.vy], axis=1)
+    w = st.w if rotation else np.zeros(n)
+    pvel = vel if pvel is None else pvel
+    pw = w if (pw is None or not rotation) else pw
+    friction = p.mu > 0.0
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = pos[i] - pos[j]
+            r = math.hypot(*d)
+            rs = st.rad[i] + st.rad[j]
+            if r >= rs:
+                st.shear.pop((i, j), None)
+                continue
+            nrm = d / r
+            meff = st.mass[i] * st.mass[j] / (st.mass[i] + st.mass[j])
+            vr = vel[i] - vel[j]
+            ur = pvel[i] - pvel[j]
+            un = np.dot(ur, nrm)
+            fn = p.k_n * (rs - r) - meff * p.gamma_n * un
+            fc = fn * nrm
+            if friction:
+                tan = np.array([-nrm[1], nrm[0]])
+                # contact-point velocity of i relative to j: v_i - v_j - (R_i w_i + R_j w_j) t
+                u = np.dot(vr, tan) - (st.rad[i] * w[i] + st.rad[j] * w[j])
+                up = np.dot(ur, tan) - (st.rad[i] * pw[i] + st.rad[j] * pw[j])
+                s0 = st.shear.get((i, j), 0.0)
+                ft, s = _tangential(p.k_t, p.gamma_t, meff, p.mu, fn, u, up, s0, p.dt)
+                st.shear[(i, j)] = s
+                fc = fc + ft * tan
+                tor = np.cross(nrm, ft * tan)  # z component of n x F_t
+                t[i] -= st.rad[i] * tor
+                t[j] -= st.rad[j] * tor
+            f[i] += fc
+            f[j] -= fc
+    for i in range(n):
+        for k, (ax, ay, bx, by) in enumerate(st.walls):
+            a = np.array([ax, ay])
+            e = np.array([bx - ax, by - ay])
+            tt = min(1.0, max(0.0, np.dot(pos[i] - a, e) / np.dot(e, e)))
+            d = pos[i] - (a + tt * e)
+            r = math.hypot(*d)
+            if r >= st.rad[i]:
+                st.wshear.pop((i, k), None)
+                continue
+            nrm = d / r
+            m = st.mass[i]
+            un = np.dot(pvel[i], nrm)
+            fn = p.k_n * (st.rad[i] - r) - m * p.gamma_n * un
+            fc = fn * nrm
+            if friction:
+                tan = np.array([-nrm[1], nrm[0]])
+                u = np.dot(vel[i], tan) - st.rad[i] * w[i]
+                up = np.dot(pvel[i], tan) - st.rad[i] * pw[i]
+                s0 = st.wshear.get((i, k), 0.0)
+                ft, s = _tangential(p.k_t, p.gamma_t, m, p.mu, fn, u, up, s0, p.dt)
+                st.wshear[(i, k)] = s
+                fc = fc + ft * tan
+                t[i] -= st.rad[i] * np.cross(nrm, ft * tan)
+            f[i] += fc
+    return f[:, 0], f[:, 1], t
+
+
+def init(st: NaiveState, p, rotation=True):
+    st.fx, st.fy, st.tq = forces(st, p, rotation)
+
+
+def step(st: NaiveState, p, rotation=True):
+    """One velocity Verlet step (gravity p.g along -y, I = m R^2 / 2); dampers see the
+    predicted velocity v(t + dt/2) + (dt/2) a(t)."""
+    h = 0.5 * p.dt
+    inertia = 0.5 * st.mass * st.rad**2
+    ax = h * st.fx / st.mass
+    ay = h * (st.fy / st.mass - p.g)
+    aw = h * st.tq / inertia
+    st.vx = st.vx + ax
+    st.vy = st.vy + ay
+    if rotation:
+        st.w = st.w + aw
+    st.x = st.x + p.dt * st.vx
+    st.y = st.y + p.dt * st.vy
+    pvel = np.stack([st.vx + ax, st.vy + ay], axis=1)
+    st.fx, st.fy, st.tq = forces(st, p, rotation, pvel, st.w + aw)
+    st.vx = st.vx + h * st.fx / st.mass
+    st.vy = st.vy + h * (st.fy / st.mass - p.g)
+    if rotation:
+        st.w = st.w + h * st.tq / inertia
