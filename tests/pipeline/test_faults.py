@@ -14,7 +14,7 @@ from pipeline.store import DB_NAME
 pytestmark = pytest.mark.slow
 
 GRID = ["--D", "1.5:3:0.5", "--mu", "0.2,0.6"]
-RUNS = "1500"
+RUNS = "6000"
 COLS = "p.D, p.mu, r.seed, r.r, r.outcome, r.n_out, r.remaining, r.arch_size, r.n_steps"
 
 
@@ -34,6 +34,22 @@ def rows(study):
         conn.close()
 
 
+def count(study):
+    return len(rows(study)) if (study / DB_NAME).exists() else 0
+
+
+def wait_for_rows(study, before, proc, timeout=120):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            if count(study) > before:
+                return
+        except sqlite3.OperationalError:  # the schema is being created
+            pass
+        time.sleep(0.05)
+    raise AssertionError("the screen wrote no rows")
+
+
 def run_to_end(*args):
     p = clog(*args)
     out, err = p.communicate(timeout=600)
@@ -46,7 +62,7 @@ def reference(tmp_path_factory):
     study = tmp_path_factory.mktemp("ref") / "study"
     run_to_end("screen", *GRID, "--runs", RUNS, "--out", str(study), "--workers", "2")
     ref = rows(study)
-    assert len(ref) == 8 * int(RUNS)
+    assert len(ref) == 8 * int(RUNS)  # 48,000 realizations: several seconds of work
     return ref
 
 
@@ -55,11 +71,13 @@ def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(tmp_p
     rng = np.random.default_rng(42)
     counts = []
     for _ in range(3):
+        before = count(study)
         p = clog("screen", *GRID, "--runs", RUNS, "--out", str(study), "--workers", "2")
-        time.sleep(float(rng.uniform(1.0, 3.0)))
+        wait_for_rows(study, before, p)  # the run is under way and writing
+        time.sleep(float(rng.uniform(0.0, 0.4)))  # a random moment inside it
         p.send_signal(signal.SIGKILL)
         p.communicate(timeout=60)
-        counts.append(len(rows(study)) if (study / DB_NAME).exists() else 0)
+        counts.append(count(study))
     assert counts == sorted(counts)  # nothing already saved was lost
     assert counts[-1] < len(reference)  # the kills did interrupt real work
     run_to_end("screen", *GRID, "--runs", RUNS, "--out", str(study), "--workers", "1")
@@ -70,11 +88,7 @@ def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(tmp_p
 def test_ctrl_c_saves_finished_work_and_exits_130(tmp_path, reference):
     study = tmp_path / "study"
     p = clog("screen", *GRID, "--runs", RUNS, "--out", str(study), "--workers", "2")
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:  # wait until some work is stored
-        time.sleep(0.2)
-        if (study / DB_NAME).exists() and len(rows(study)) > 0:
-            break
+    wait_for_rows(study, 0, p)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=60)
     assert p.returncode == 130

@@ -1,0 +1,150 @@
+"""clog refine: transition band, adaptive rounds, resume after a budget stop or SIGKILL."""
+
+import shutil
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from clog.outcomes import UNSTABLE
+from pipeline.config import load
+from pipeline.executors import LocalExecutor
+from pipeline.refine import run_refine
+from pipeline.screen import ScreenSpec, run_screen
+from pipeline.stats import wilson
+from pipeline.store import DB_NAME, Study
+
+CONFIG = """
+[refine]
+mu = [0.5]
+points = 3
+target_ci = 0.2
+min_runs = 4
+max_runs = 12
+budget = "10m"
+seed = 2
+[dem]
+n_grains = 40
+t_settle = 4.0
+t_max = 15.0
+jam_window = 2.0
+t_remaining = 4.0
+"""
+COLS = "p.D, p.mu, p.variant, r.seed, r.r, r.outcome, r.n_out, r.remaining, r.arch_size, r.n_steps"
+
+
+def dem_rows(study):
+    conn = sqlite3.connect(study / DB_NAME)
+    try:
+        return conn.execute(
+            f"SELECT {COLS} FROM realizations r JOIN points p USING (point_id)"
+            " WHERE p.model = 'dem' ORDER BY p.D, p.mu, p.variant, r.seed, r.r"
+        ).fetchall()
+    finally:
+        conn.close()
+
+
+@pytest.fixture(scope="module")
+def config(tmp_path_factory):
+    p = tmp_path_factory.mktemp("cfg") / "study.toml"
+    p.write_text(CONFIG)
+    return p
+
+
+@pytest.fixture(scope="module")
+def screened(tmp_path_factory):
+    out = tmp_path_factory.mktemp("screen") / "study"
+    with LocalExecutor(2) as ex:
+        run_screen(
+            out, ScreenSpec(D=tuple(np.arange(1.0, 6.01, 0.5)), mu=(0.25, 0.5), runs=60, seed=1), ex
+        )
+    return out
+
+
+@pytest.fixture(scope="module")
+def refined(screened, config, tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref") / "study"
+    shutil.copytree(screened, out)
+    with LocalExecutor(2) as ex:
+        table = run_refine(out, load(config), ex)
+    return out, table
+
+
+def test_points_lie_in_the_ca_band_and_reach_the_target_or_the_cap(refined):
+    out, table = refined
+    with Study.open(out) as st:
+        meta = st.get_meta("refine")
+        df = st.realizations("dem")
+    assert meta["mapping"] == {
+        "D": {"scale": 1.0, "offset": 0.0},
+        "mu": {"scale": 1.0, "offset": 0.0},
+    }
+    assert len(table) == 3 and (table["mu_dem"] == 0.5).all()
+    fit = next(f for f in meta["fits"] if f["mu"] == 0.5)
+    D = np.sort(table["D_dem"].to_numpy())
+    assert D[0] < fit["D50"] < D[-1] and D[1] == pytest.approx(fit["D50"], abs=0.01)
+    for row in table.itertuples():
+        g = df[df["D"] == row.D_dem]
+        ok = g["outcome"] != UNSTABLE
+        lo, hi = wilson(int((g["outcome"] == 0).sum()), int(ok.sum()))
+        assert row.runs == len(g) and 4 <= row.runs <= 12
+        assert (row.p_jam_low, row.p_jam_high) == pytest.approx((lo, hi))
+        assert (hi - lo) / 2 <= 0.2 or row.runs == 12  # target reached, or the cap
+    assert (table["cpu_s"] > 0).all()
+
+
+def test_budget_stop_then_rerun_equals_an_uninterrupted_refine(screened, config, refined, tmp_path):
+    out = tmp_path / "study"
+    shutil.copytree(screened, out)
+    cfg = load(config)
+    import dataclasses
+
+    short = dataclasses.replace(cfg, refine=dataclasses.replace(cfg.refine, budget=0.3))
+    with LocalExecutor(2) as ex:
+        partial = run_refine(out, short, ex)
+    assert partial.attrs["budget_hit"]
+    assert len(dem_rows(out)) < len(dem_rows(refined[0]))
+    with LocalExecutor(1) as ex:
+        final = run_refine(out, cfg, ex)
+    assert dem_rows(out) == dem_rows(refined[0])
+    cols = ["D_dem", "runs", "n_jammed", "p_jam", "p_jam_low", "p_jam_high", "n_out_mean"]
+    pd.testing.assert_frame_equal(final[cols], refined[1][cols])
+
+
+@pytest.mark.slow
+def test_sigkill_during_refine_then_resume(screened, config, refined, tmp_path):
+    out = tmp_path / "study"
+    shutil.copytree(screened, out)
+    cmd = [
+        sys.executable,
+        "-c",
+        "from pipeline.cli import main; main()",
+        "refine",
+        "--study",
+        str(out),
+        "--config",
+        str(config),
+        "--workers",
+        "2",
+    ]
+    rng = np.random.default_rng(7)
+    seen = []
+    for _ in range(2):
+        before = len(dem_rows(out))
+        p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 120
+        while len(dem_rows(out)) == before and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(float(rng.uniform(0.0, 0.5)))
+        p.send_signal(signal.SIGKILL)
+        p.communicate(timeout=60)
+        seen.append(len(dem_rows(out)))
+    assert seen == sorted(seen) and seen[-1] < len(dem_rows(refined[0]))
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert dem_rows(out) == dem_rows(refined[0])
