@@ -89,3 +89,45 @@ def test_a_worker_killed_mid_run_still_completes_the_study(cluster, local_study,
     assert killed.is_set()
     assert rows(tmp_path / "study") == rows(local_study)
     client.wait_for_workers(2, timeout=60)  # the nanny restarted it
+
+
+def test_dask_refine_equals_local(cluster, tmp_path):
+    import shutil
+
+    import numpy as np
+
+    from pipeline.config import from_dict
+    from pipeline.refine import run_refine
+
+    cfg = from_dict(
+        {
+            "refine": {
+                "mu": [0.5],
+                "points": 2,
+                "target_ci": 0.3,
+                "min_runs": 3,
+                "max_runs": 6,
+                "seed": 5,
+            },
+            "dem": {
+                "n_grains": 30,
+                "t_settle": 3.0,
+                "t_max": 10.0,
+                "jam_window": 2.0,
+                "t_remaining": 3.0,
+            },
+        }
+    )
+    base = tmp_path / "base"
+    with LocalExecutor(2) as ex:
+        run_screen(
+            base, ScreenSpec(D=tuple(np.arange(1.0, 6.01, 0.5)), mu=(0.5,), runs=40, seed=1), ex
+        )
+    shutil.copytree(base, tmp_path / "dask")
+    with LocalExecutor(2) as ex:
+        local = run_refine(base, cfg, ex)
+    _, client = cluster
+    with DaskExecutor(client=client) as ex:
+        remote = run_refine(tmp_path / "dask", cfg, ex)
+    assert rows(tmp_path / "dask") == rows(base)
+    assert remote.drop(columns="cpu_s").equals(local.drop(columns="cpu_s"))
