@@ -1,4 +1,4 @@
-"""DEM speed benchmark on the reference scene (/work/shared/reference-scene.md) against LAMMPS.
+"""DEM speed benchmark on the reference scene (../shared/reference-scene.md) against LAMMPS.
 
 One invocation measures, one after the other on the same machine:
   1. our settling phase (200 grains, 20 tau, shutter closed), single thread -> particle-steps/s;

@@ -346,3 +346,53 @@ def run(out, runs, mu, points, target_ci, budget, max_runs, ex, config_path):
     _do_screen(out, scfg, ex)
     _do_refine(out, cfg, ex)
     _do_report(out, None)
+
+
+@main.command()
+@click.option(
+    "--D", "D", type=float, default=3.0, show_default=True, help="orifice width [grain diameters]"
+)
+@click.option("--mu", type=float, default=0.5, show_default=True, help="friction coefficient")
+@click.option("--runs", type=int, default=20, show_default=True, help="realizations per rung")
+@click.option("--seed", type=int, default=1, show_default=True)
+@click.option(
+    "--dt",
+    "dt_fractions",
+    default="10,20,50,100,200",
+    show_default=True,
+    help="time-step ladder as fractions of t_c (dt = t_c / value)",
+)
+@click.option(
+    "--kn",
+    "k_ns",
+    default="2e4,2e5,2e6",
+    show_default=True,
+    help="stiffness ladder k_n [m g / d], each with dt = t_c / 50",
+)
+@click.option("--out", default="convergence", show_default=True, type=click.Path(path_type=Path))
+@_workers_opt
+def convergence(D, mu, runs, seed, dt_fractions, k_ns, out, ex):
+    """DEM work-precision ladder over dt and k_n at one point, and the scheme's order."""
+    from pipeline.config import _int
+    from pipeline.convergence import run_convergence
+    from pipeline.grid import parse_range
+
+    _int("runs", runs, 1, 100_000)
+    fr = tuple(parse_range("dt", dt_fractions))
+    kn = tuple(parse_range("kn", k_ns))
+    if min(fr) <= 0 or min(kn) <= 0:
+        raise ClogError("dt fractions and stiffnesses must be positive")
+    with _executor(ex) as executor:
+        table = run_convergence(
+            out,
+            D,
+            mu,
+            runs,
+            seed,
+            dt_fractions=fr,
+            k_ns=kn,
+            executor=executor,
+            progress=_progress("convergence"),
+        )
+    click.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    click.echo(f"convergence: wrote {out}/")
