@@ -114,12 +114,12 @@ def realize(
         # arch is held, so nothing leaves); the recorded observables are those above
         for _ in range(settle_steps):
             n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr, thr_orifice)
+            if mv == 0:
+                break
             if n_frames < cap:
                 frames[n_frames, :] = lat
                 frame_steps[n_frames] = frame_steps[n_frames - 1] + every
                 n_frames += 1
-            if mv == 0:
-                break
     return outcome, n_grains - n_left, step, n_left, arch, work, n0, n_frames
 
 
