@@ -41,6 +41,7 @@ import math
 import numpy as np
 
 from clog._jit import jit
+from dem.walls import closest_point
 
 DEFAULT_TOL = 1e-3
 """Contact tolerance on the gap, in units of d."""
@@ -113,20 +114,6 @@ def _walls(D, wall_angle_deg, wall_height) -> np.ndarray:
 # ---------------------------------------------------------------- kernels
 
 
-@jit(inline="always")
-def _closest_on_segment(px, py, ax, ay, bx, by):
-    """Closest point of segment [a, b] to p (end points included)."""
-    ex = bx - ax
-    ey = by - ay
-    ll = ex * ex + ey * ey
-    s = ((px - ax) * ex + (py - ay) * ey) / ll
-    if s < 0.0:
-        s = 0.0
-    elif s > 1.0:
-        s = 1.0
-    return ax + s * ex, ay + s * ey
-
-
 @jit
 def _wall_touch(pos, radius, alive, walls, tol):
     n = pos.shape[0]
@@ -136,7 +123,7 @@ def _wall_touch(pos, radius, alive, walls, tol):
         if not alive[i]:
             continue
         for w in range(2):
-            cx, cy = _closest_on_segment(
+            cx, cy = closest_point(
                 pos[i, 0], pos[i, 1], walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3]
             )
             dx = pos[i, 0] - cx
@@ -321,7 +308,7 @@ def _spanning_arch(pos, radius, alive, walls, tol, max_height):
     ybest = np.inf
     for i in range(n):
         if left[i] and spans_right[_find(parent, i)]:
-            _, qy = _closest_on_segment(
+            _, qy = closest_point(
                 pos[i, 0], pos[i, 1], walls[0, 0], walls[0, 1], walls[0, 2], walls[0, 3]
             )
             if qy < ybest:
@@ -337,7 +324,7 @@ def _spanning_arch(pos, radius, alive, walls, tol, max_height):
     chain[0] = start
     where[start] = 0
     c = start
-    qx, qy = _closest_on_segment(
+    qx, qy = closest_point(
         pos[c, 0], pos[c, 1], walls[0, 0], walls[0, 1], walls[0, 2], walls[0, 3]
     )
     bx = qx - pos[c, 0]
@@ -347,7 +334,7 @@ def _spanning_arch(pos, radius, alive, walls, tol, max_height):
         best = 7.0
         nxt = -3
         if right[c]:
-            qx, qy = _closest_on_segment(
+            qx, qy = closest_point(
                 pos[c, 0], pos[c, 1], walls[1, 0], walls[1, 1], walls[1, 2], walls[1, 3]
             )
             a = _ccw_angle(bx, by, qx - pos[c, 0], qy - pos[c, 1])
@@ -355,7 +342,7 @@ def _spanning_arch(pos, radius, alive, walls, tol, max_height):
                 best = a
                 nxt = -2
         if left[c] and c != chain[0]:
-            qx, qy = _closest_on_segment(
+            qx, qy = closest_point(
                 pos[c, 0], pos[c, 1], walls[0, 0], walls[0, 1], walls[0, 2], walls[0, 3]
             )
             a = _ccw_angle(bx, by, qx - pos[c, 0], qy - pos[c, 1])
@@ -402,13 +389,13 @@ def _spanning_arch(pos, radius, alive, walls, tol, max_height):
     py = np.empty(k + 2)
     first = chain[0]
     last = chain[k - 1]
-    px[0], py[0] = _closest_on_segment(
+    px[0], py[0] = closest_point(
         pos[first, 0], pos[first, 1], walls[0, 0], walls[0, 1], walls[0, 2], walls[0, 3]
     )
     for s in range(k):
         px[s + 1] = pos[chain[s], 0]
         py[s + 1] = pos[chain[s], 1]
-    px[k + 1], py[k + 1] = _closest_on_segment(
+    px[k + 1], py[k + 1] = closest_point(
         pos[last, 0], pos[last, 1], walls[1, 0], walls[1, 1], walls[1, 2], walls[1, 3]
     )
     inchain = np.zeros(n, dtype=np.bool_)
