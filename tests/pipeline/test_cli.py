@@ -9,6 +9,9 @@ from pipeline.cli import main
 from pipeline.store import DB_NAME, Study
 
 
+SMALL = ["--D", "1:3:1", "--mu", "0,0.5", "--runs", 60, "--seed", 4]
+
+
 def invoke(*args):
     return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
 
@@ -35,14 +38,7 @@ def small_screen(tmp_path_factory):
     out = tmp_path_factory.mktemp("cli") / "study"
     res = invoke(
         "screen",
-        "--D",
-        "1:3:1",
-        "--mu",
-        "0,0.5",
-        "--runs",
-        60,
-        "--seed",
-        4,
+        *SMALL,
         "--out",
         out,
         "--workers",
@@ -68,14 +64,7 @@ def test_screen_writes_the_table_and_the_map(small_screen):
 def test_same_seed_same_table_whatever_the_workers(small_screen, tmp_path):
     res = invoke(
         "screen",
-        "--D",
-        "1:3:1",
-        "--mu",
-        "0,0.5",
-        "--runs",
-        60,
-        "--seed",
-        4,
+        *SMALL,
         "--out",
         tmp_path / "one",
         "--workers",
