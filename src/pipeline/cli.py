@@ -194,7 +194,7 @@ def _do_refine(study, cfg, ex):
         click.echo(
             "refine: budget spent before every interval reached the target; rerun to continue"
         )
-    click.echo(f"refine: wrote {study}/refine.csv")
+    click.echo(f"refine: wrote {study}/refine.csv and refine.parquet")
     return table
 
 
@@ -396,3 +396,16 @@ def convergence(D, mu, runs, seed, dt_fractions, k_ns, out, ex):
         )
     click.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     click.echo(f"convergence: wrote {out}/")
+
+
+@main.command()
+@click.option("--study", default="study", show_default=True, type=click.Path(path_type=Path))
+@click.option(
+    "--out", default=None, type=click.Path(path_type=Path), help="folder  [default: STUDY/export]"
+)
+def export(study, out):
+    """Export every realization, point and per-point summary as CSV and Parquet."""
+    from pipeline.export import export as run_export
+
+    for p in run_export(study, out):
+        click.echo(str(p))

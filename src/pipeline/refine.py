@@ -166,6 +166,7 @@ def run_refine(
     write_atomic(
         Path(path) / "refine.csv", lambda tmp: result.to_csv(tmp, index=False, float_format="%.6g")
     )
+    write_atomic(Path(path) / "refine.parquet", lambda tmp: result.to_parquet(tmp, index=False))
     return result
 
 

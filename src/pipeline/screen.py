@@ -98,13 +98,8 @@ def screen_table(study: Study, params: Sequence, spec: ScreenSpec) -> pd.DataFra
 def write_outputs(out: Path, table: pd.DataFrame) -> dict[str, Path]:
     paths = {"csv": out / "screen.csv", "png": out / "screen_pjam.png"}
     write_atomic(paths["csv"], lambda tmp: table.to_csv(tmp, index=False, float_format="%.6g"))
-    try:
-        import pyarrow  # noqa: F401
-
-        paths["parquet"] = out / "screen.parquet"
-        write_atomic(paths["parquet"], lambda tmp: table.to_parquet(tmp, index=False))
-    except ImportError:
-        pass
+    paths["parquet"] = out / "screen.parquet"
+    write_atomic(paths["parquet"], lambda tmp: table.to_parquet(tmp, index=False))
     if len(np.unique(table["D"])) >= 1:
         ax = figures.pjam_heatmap(table, title=r"CA screen: $P_\mathrm{jam}(D, \mu)$")
         figures.save(ax, paths["png"])

@@ -195,3 +195,17 @@ def test_corrupt_and_newer_studies_are_refused_untouched(small_screen, tmp_path)
         invoke("screen", "--D", "2", "--mu", "0.5", "--runs", 2, "--out", newer), "newer clog"
     )
     assert (newer / DB_NAME).read_bytes() == before
+
+
+def test_export_round_trips_through_pandas(small_screen, tmp_path):
+    res = invoke("export", "--study", small_screen, "--out", tmp_path / "x")
+    assert res.exit_code == 0, res.output
+    real = pd.read_parquet(tmp_path / "x" / "realizations.parquet")
+    assert len(real) == len(pd.read_csv(tmp_path / "x" / "realizations.csv"))
+    with Study.open(small_screen) as st:
+        assert len(real) == st.count()
+        stored = st.realizations()
+    pd.testing.assert_frame_equal(real, stored)
+    summ = pd.read_csv(tmp_path / "x" / "ca_points_summary.csv")
+    assert (summ["runs"] >= 60).all() and set(summ["D"]) == {1.0, 2.0, 3.0}
+    one_line_error(invoke("export", "--study", tmp_path / "none"), "no clog study")
