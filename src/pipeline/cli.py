@@ -10,6 +10,7 @@ import dataclasses
 import functools
 import sqlite3
 import sys
+import warnings
 from pathlib import Path
 
 import click
@@ -23,6 +24,7 @@ class _Group(click.Group):
     """A click group whose user errors are one line on stderr (exit 2), Ctrl-C exit 130."""
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        warnings.formatwarning = lambda message, *a, **k: f"clog: warning: {message}\n"
         try:
             rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except ClogError as exc:

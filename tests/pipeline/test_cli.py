@@ -209,3 +209,40 @@ def test_export_round_trips_through_pandas(small_screen, tmp_path):
     summ = pd.read_csv(tmp_path / "x" / "ca_points_summary.csv")
     assert (summ["runs"] >= 60).all() and set(summ["D"]) == {1.0, 2.0, 3.0}
     one_line_error(invoke("export", "--study", tmp_path / "none"), "no clog study")
+
+
+def test_unstable_time_step_is_refused_with_its_limit(small_screen, tmp_path):
+    cfg = tmp_path / "stiff.toml"
+    cfg.write_text("[dem]\nk_n = 1e7\ndt = 0.01\n")
+    res = invoke("refine", "--study", small_screen, "--config", cfg)
+    one_line_error(res, "dem:", "stability limit")
+
+
+def test_time_step_past_a_tenth_of_the_contact_time_warns_in_one_line(small_screen, tmp_path):
+    import subprocess
+    import sys
+
+    import shutil
+
+    study = shutil.copytree(small_screen, tmp_path / "study")
+    cfg = tmp_path / "coarse.toml"
+    cfg.write_text("[dem]\ndt = 0.0008\n[refine]\nbudget = 0.001\nmu = [0.5]\npoints = 1\n")
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "from pipeline.cli import main; main()",
+            "refine",
+            "--study",
+            str(study),
+            "--config",
+            str(cfg),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    warn = [ln for ln in p.stderr.splitlines() if "warning" in ln]
+    assert warn, p.stderr
+    assert all(ln.startswith("clog: warning: dt=0.0008 tau exceeds t_c/10") for ln in warn)
+    assert "Traceback" not in p.stderr
