@@ -8,7 +8,6 @@ from clog import __version__
 from pipeline.cli import main
 from pipeline.store import DB_NAME, Study
 
-
 SMALL = ["--D", "1:3:1", "--mu", "0,0.5", "--runs", 60, "--seed", 4]
 
 
@@ -219,10 +218,9 @@ def test_unstable_time_step_is_refused_with_its_limit(small_screen, tmp_path):
 
 
 def test_time_step_past_a_tenth_of_the_contact_time_warns_in_one_line(small_screen, tmp_path):
+    import shutil
     import subprocess
     import sys
-
-    import shutil
 
     study = shutil.copytree(small_screen, tmp_path / "study")
     cfg = tmp_path / "coarse.toml"
