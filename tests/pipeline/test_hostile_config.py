@@ -1,4 +1,4 @@
-"""Property-based: the TOML loader meets random and hostile values with a clear error or a config."""
+"""Property-based: the TOML loader meets random and hostile values with a clear error."""
 
 import math
 import string

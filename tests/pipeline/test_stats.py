@@ -8,7 +8,7 @@ from pipeline.stats import fit_transition, logistic, summarize, wilson
 @pytest.mark.parametrize(
     ("k", "n", "low", "high"),
     [
-        # Reference values of the Wilson score interval (z = 1.95996), e.g. Newcombe, Stat. Med. 17, 857 (1998)
+        # Wilson score interval (z = 1.95996), e.g. Newcombe, Stat. Med. 17, 857 (1998)
         (0, 10, 0.0, 0.27753),
         (5, 10, 0.23659, 0.76341),
         (81, 263, 0.25529, 0.36621),
