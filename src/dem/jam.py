@@ -324,9 +324,7 @@ def _spanning_arch(pos, radius, alive, walls, tol, max_height):
     chain[0] = start
     where[start] = 0
     c = start
-    qx, qy = closest_point(
-        pos[c, 0], pos[c, 1], walls[0, 0], walls[0, 1], walls[0, 2], walls[0, 3]
-    )
+    qx, qy = closest_point(pos[c, 0], pos[c, 1], walls[0, 0], walls[0, 1], walls[0, 2], walls[0, 3])
     bx = qx - pos[c, 0]
     by = qy - pos[c, 1]
     done = False
