@@ -1,4 +1,4 @@
-"""The code passes the project's linter (ruff, pinned in the test extra; rules in pyproject.toml)."""
+"""The code passes the linter (ruff, pinned in the test extra; rules in pyproject.toml)."""
 
 import shutil
 import subprocess
