@@ -46,8 +46,9 @@ def _tangential(kt, gt, meff, mu, fn, u, up, s, dt):
     return ft, s
 
 
-def forces(st: NaiveState, p, rotation=True, pvel=None, pw=None):
-    """Forces and torques on every grain; updates st.shear / st.wshear (dt = p.dt).
+def forces(st: NaiveState, p, rotation=True, pvel=None, pw=None, shear_dt=None):
+    """Forces and torques on every grain; updates st.shear / st.wshear (by shear_dt, default
+    p.dt; init uses 0: the forces at t = 0 see the shear history as given).
 
     The shear advances with the velocities st.vx, st.vy, st.w; the dampers use pvel, pw
     (the predicted full-step velocities; default: the same velocities).
@@ -61,6 +62,7 @@ def forces(st: NaiveState, p, rotation=True, pvel=None, pw=None):
     pvel = vel if pvel is None else pvel
     pw = w if (pw is None or not rotation) else pw
     friction = p.mu > 0.0
+    sdt = p.dt if shear_dt is None else shear_dt
     for i in range(n):
         for j in range(i + 1, n):
             d = pos[i] - pos[j]
@@ -79,10 +81,12 @@ def forces(st: NaiveState, p, rotation=True, pvel=None, pw=None):
             if friction:
                 tan = np.array([-nrm[1], nrm[0]])
                 # contact-point velocity of i relative to j: v_i - v_j - (R_i w_i + R_j w_j) t
-                u = np.dot(vr, tan) - (st.rad[i] * w[i] + st.rad[j] * w[j])
+                dm = d - 0.5 * sdt * vr  # the shear advances along the midpoint tangent
+                tm = np.array([-dm[1], dm[0]]) / math.hypot(*dm)
+                u = np.dot(vr, tm) - (st.rad[i] * w[i] + st.rad[j] * w[j])
                 up = np.dot(ur, tan) - (st.rad[i] * pw[i] + st.rad[j] * pw[j])
                 s0 = st.shear.get((i, j), 0.0)
-                ft, s = _tangential(p.k_t, p.gamma_t, meff, p.mu, fn, u, up, s0, p.dt)
+                ft, s = _tangential(p.k_t, p.gamma_t, meff, p.mu, fn, u, up, s0, sdt)
                 st.shear[(i, j)] = s
                 fc = fc + ft * tan
                 tor = np.cross(nrm, ft * tan)  # z component of n x F_t
@@ -107,10 +111,14 @@ def forces(st: NaiveState, p, rotation=True, pvel=None, pw=None):
             fc = fn * nrm
             if friction:
                 tan = np.array([-nrm[1], nrm[0]])
-                u = np.dot(vel[i], tan) - st.rad[i] * w[i]
+                pm = pos[i] - 0.5 * sdt * vel[i]
+                tm_ = min(1.0, max(0.0, np.dot(pm - a, e) / np.dot(e, e)))
+                dm = pm - (a + tm_ * e)
+                tm = np.array([-dm[1], dm[0]]) / math.hypot(*dm)
+                u = np.dot(vel[i], tm) - st.rad[i] * w[i]
                 up = np.dot(pvel[i], tan) - st.rad[i] * pw[i]
                 s0 = st.wshear.get((i, k), 0.0)
-                ft, s = _tangential(p.k_t, p.gamma_t, m, p.mu, fn, u, up, s0, p.dt)
+                ft, s = _tangential(p.k_t, p.gamma_t, m, p.mu, fn, u, up, s0, sdt)
                 st.wshear[(i, k)] = s
                 fc = fc + ft * tan
                 t[i] -= st.rad[i] * np.cross(nrm, ft * tan)
@@ -119,7 +127,7 @@ def forces(st: NaiveState, p, rotation=True, pvel=None, pw=None):
 
 
 def init(st: NaiveState, p, rotation=True):
-    st.fx, st.fy, st.tq = forces(st, p, rotation)
+    st.fx, st.fy, st.tq = forces(st, p, rotation, shear_dt=0.0)
 
 
 def step(st: NaiveState, p, rotation=True):

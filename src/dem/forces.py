@@ -27,12 +27,18 @@ OVERLAP = 5
 def accumulate_forces(
     x, y, vx, vy, w, vxp, vyp, wp, fx, fy, tq, rad, mass, alive,
     start, nbj, psx, n_wl, wl_i, wl_w, wsx, walls, n_wmax,
-    k_n, g_n, k_t, g_t, mu, dt, sigma, rng, counts,
+    k_n, g_n, k_t, g_t, mu, dt, dt_shear, sigma, rng, counts, obs,
     friction, rotation, noise, poly,
 ):  # fmt: skip
     """Zero and accumulate fx, fy, tq. Returns 0, or OVERLAP (grain index in counts[3]).
 
-    v, w: half-step velocities (they advance the shear, s += v_t dt, midpoint rule);
+    obs[0], obs[1]: running maxima of the pair and wall overlaps (d), raised in place.
+    dt_shear: the step that advances the shear (dt; 0 at init, where F(0) must use s(0), as
+    LAMMPS's setup, which does not update the shear history).
+
+    v, w: half-step velocities (they advance the shear, s += v_t dt, midpoint rule, with the
+    tangent taken at the midpoint positions x - (dt/2) v, so that the shear is second-order
+    accurate when the contact normal turns);
     vp, wp: predicted full-step velocities v(t+dt/2) + (dt/2) a(t) (they enter the dampers), so
     that the dissipative forces are second-order accurate in dt.
     """
@@ -55,6 +61,8 @@ def accumulate_forces(
                 fx[i] = rr * math.cos(ph)
                 fy[i] = rr * math.sin(ph)
     status = 0
+    omax = obs[0]
+    hs = 0.5 * dt_shear
     for i in range(n):
         k0 = start[i]
         k1 = start[i + 1]
@@ -98,6 +106,8 @@ def accumulate_forces(
             nx = dx * rinv
             ny = dy * rinv
             overlap = radsum - r
+            if overlap > omax:
+                omax = overlap
             if poly:
                 mj = mass[j]
                 meff = mi * mj / (mi + mj)
@@ -116,12 +126,16 @@ def accumulate_forces(
             fcx = fn * nx
             fcy = fn * ny
             if friction:
-                u = ny * (vx[j] - vxi) + nx * (vyi - vy[j])
+                # the shear advances along the tangent at the step's midpoint x - (dt/2) v
+                mx = dx - hs * (vxi - vx[j])
+                my = dy - hs * (vyi - vy[j])
+                mr = 1.0 / math.sqrt(mx * mx + my * my)
+                u = (my * (vx[j] - vxi) + mx * (vyi - vy[j])) * mr
                 up = ny * (vxp[j] - pxi) + nx * (pyi - vyp[j])
                 if rotation:
                     u -= wi + rj * w[j]
                     up -= pwi + rj * wp[j]
-                ft, sh = tangential_force(k_t, g_t, meff, mu, fn, u, up, psx[k], dt)
+                ft, sh = tangential_force(k_t, g_t, meff, mu, fn, u, up, psx[k], dt_shear)
                 psx[k] = sh
                 fcx -= ft * ny
                 fcy += ft * nx
@@ -136,6 +150,8 @@ def accumulate_forces(
         fy[i] += fyi
         if rotation:
             tq[i] += tqi
+    obs[0] = omax
+    wmax = obs[1]
     for k in range(n_wl):
         i = wl_i[k]
         wv = wl_w[k]
@@ -161,6 +177,8 @@ def accumulate_forces(
         nx = dx * rinv
         ny = dy * rinv
         overlap = ri - r
+        if overlap > wmax:
+            wmax = overlap
         if overlap > 0.2 * ri:
             status = OVERLAP
             counts[3] = i
@@ -171,12 +189,18 @@ def accumulate_forces(
         fcx = fn * nx
         fcy = fn * ny
         if friction:
-            u = nx * vy[i] - ny * vx[i]
+            mxi = xi - hs * vx[i]
+            myi = yi - hs * vy[i]
+            cx, cy = closest_point(mxi, myi, walls[wv, 0], walls[wv, 1], walls[wv, 2], walls[wv, 3])
+            mx = mxi - cx
+            my = myi - cy
+            mr = 1.0 / math.sqrt(mx * mx + my * my)
+            u = (mx * vy[i] - my * vx[i]) * mr
             up = nx * pry - ny * prx
             if rotation:
                 u -= ri * w[i]
                 up -= ri * wp[i]
-            ft, sh = tangential_force(k_t, g_t, mi, mu, fn, u, up, wsx[h], dt)
+            ft, sh = tangential_force(k_t, g_t, mi, mu, fn, u, up, wsx[h], dt_shear)
             wsx[h] = sh
             fcx -= ft * ny
             fcy += ft * nx
@@ -184,4 +208,5 @@ def accumulate_forces(
                 tq[i] -= ri * ft
         fx[i] += fcx
         fy[i] += fcy
+    obs[1] = wmax
     return status

@@ -45,7 +45,7 @@ STATUS_TEXT = {
 
 @jit
 def _advance(
-    gr, alive, walls, n_walls, geo, par, rng, ctl, counts,
+    gr, alive, walls, n_walls, geo, par, rng, ctl, counts, obs,
     start, nbj, psx, nstart, nnbj, nsx, head, nxt, wl_i, wl_w, wsx,
     n_steps, friction, rotation, noise, poly,
 ):  # fmt: skip
@@ -94,6 +94,9 @@ def _advance(
     ctl[C_STATUS] = 0
     done = 0
     init = n_steps == 0
+    dt_shear = dt  # init: F(0) sees the shear history as it is (LAMMPS setup)
+    if init:
+        dt_shear = 0.0
     while done < n_steps or init:
         if ctl[C_MID] == 0 and not init:
             need = False
@@ -163,7 +166,7 @@ def _advance(
         st = accumulate_forces(
             x, y, vx, vy, w, vxp, vyp, wp, fx, fy, tq, rad, mass, alive,
             start, nbj, psx, counts[K_WALL], wl_i, wl_w, wsx, walls, N_WALLS_MAX,
-            k_n, g_n, k_t, g_t, mu, dt, sigma, rng, counts,
+            k_n, g_n, k_t, g_t, mu, dt, dt_shear, sigma, rng, counts, obs,
             friction, rotation, noise, poly,
         )  # fmt: skip
         if init:
@@ -227,6 +230,11 @@ class System:
     @property
     def flags(self) -> tuple[bool, bool, bool, bool]:
         return (self.friction, self.rotation, self.noise, self.poly)
+
+    @property
+    def max_overlap(self) -> float:
+        """Largest overlap (d) of any pair or wall contact seen at a force evaluation."""
+        return float(self.obs.max())
 
     @property
     def n_out(self) -> int:
@@ -308,6 +316,7 @@ def make_system(
     s.rng = np.zeros(4, np.uint64) if rng_state is None else rng_state
     s.ctl = np.zeros(8, dtype=np.int64)
     s.counts = np.zeros(4, dtype=np.int64)
+    s.obs = np.zeros(2)  # running max pair / wall overlap (d) since make_system
     s.start = np.zeros(n + 1, dtype=np.int32)
     cap = pair_capacity if pair_capacity is not None else 4 * n + 16
     s.nbj = np.zeros(cap, dtype=np.int32)
@@ -345,7 +354,7 @@ _ENTRIES: dict = {}
 
 def _kernel_args(s: System, n_steps: int):
     return (
-        s.gr, s.alive, s.walls, s.n_walls, s.geo, s.par, s.rng, s.ctl, s.counts,
+        s.gr, s.alive, s.walls, s.n_walls, s.geo, s.par, s.rng, s.ctl, s.counts, s.obs,
         s.start, s.nbj, s.psx, s.nstart, s.nnbj, s.nsx, s.head, s.nxt,
         s.wl_i, s.wl_w, s.wsx, n_steps, *s.flags,
     )  # fmt: skip

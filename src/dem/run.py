@@ -45,7 +45,8 @@ class DEMResult:
     t_remaining of discharge (or at the end, if the run ended before); arch: the jam's arch, grain
     indices left to right (empty unless jammed); flow_rate: n_out / time of the last exit
     (grains/tau; 0 if none left); cpu_s: CPU seconds of this thread; n_steps: time steps done;
-    snapshot: None, or the final state (see :func:`snapshot`).
+    snapshot: None, or the final state (see :func:`snapshot`); max_overlap: the largest overlap
+    (d) of any pair or wall contact at any force evaluation of the run.
     """
 
     outcome: int
@@ -58,6 +59,7 @@ class DEMResult:
     cpu_s: float
     n_steps: int
     snapshot: dict | None = None
+    max_overlap: float = math.nan
 
 
 @jit
@@ -209,6 +211,7 @@ def _result(scene, s, c0, snap, outcome, reason, t_jam, arch, remaining, s_open)
         cpu_s=time.thread_time() - c0,
         n_steps=s.steps,
         snapshot=snapshot(s, scene) if snap else None,
+        max_overlap=s.max_overlap,
     )
 
 
@@ -227,7 +230,10 @@ def _protocol(scene: Scene, s: ig.System, c0: float, snap: bool) -> DEMResult:
     n_max = _steps(scene.t_max, dt)
     n_rem = _steps(scene.t_remaining, dt)
     remaining = -1 if n_rem > 0 else int(s.alive.sum())
-    marks = sorted({*range(n_win, n_max + 1, n_win), n_max, *([n_rem] if 0 < n_rem else [])})
+    # t_remaining past t_max: the grains inside are counted at the end of the run
+    marks = sorted(
+        {*range(n_win, n_max + 1, n_win), n_max, *([n_rem] if 0 < n_rem <= n_max else [])}
+    )
     win_pos = np.stack([s.x, s.y], axis=1)
     win_out = s.n_out
     geo = dict(D=scene.D, wall_angle_deg=scene.wall_angle_deg, wall_height=scene.wall_height)
@@ -341,6 +347,7 @@ def snapshot(s: ig.System, scene: Scene | None = None) -> dict:
 BATCH_KEYS = {
     "outcome": np.int8, "n_out": np.int32, "t_jam": np.float64, "remaining": np.int32,
     "arch_size": np.int32, "flow_rate": np.float64, "cpu_s": np.float64, "n_steps": np.int64,
+    "max_overlap": np.float64,
 }  # fmt: skip
 
 
@@ -380,4 +387,5 @@ def run_batch(scene: Scene, states, n_threads: int | None = None) -> dict[str, n
             out["flow_rate"][r] = res.flow_rate
             out["cpu_s"][r] = res.cpu_s
             out["n_steps"][r] = res.n_steps
+            out["max_overlap"][r] = res.max_overlap
     return out

@@ -397,6 +397,14 @@ def convergence(D, mu, runs, seed, dt_fractions, k_ns, out, ex):
             progress=_progress("convergence"),
         )
     click.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    from pipeline.convergence import order_check
+
+    oc = order_check(mu=mu)
+    click.echo(
+        f"order of the scheme (fixed trajectory against dt/4 refinements, {oc['n_contacts']}"
+        f" contacts, none opened or closed: {not oc['contacts_changed']}): positions"
+        f" {oc['order']:.2f}, velocities {oc['order_velocity']:.2f} (velocity Verlet: 2)"
+    )
     click.echo(f"convergence: wrote {out}/")
 
 

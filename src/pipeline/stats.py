@@ -39,8 +39,9 @@ def wilson(k, n, z: float = Z95):
             )
             / denom
         )
-    low = np.where(n > 0, np.clip(centre - half, 0, 1), 0.0)
-    high = np.where(n > 0, np.clip(centre + half, 0, 1), 1.0)
+    # the interval ends exactly at 0 when k = 0 and at 1 when k = n (no round-off residue)
+    low = np.where((n > 0) & (k > 0), np.clip(centre - half, 0, 1), 0.0)
+    high = np.where((n > 0) & (k < n), np.clip(centre + half, 0, 1), 1.0)
     if low.ndim == 0:
         return float(low), float(high)
     return low, high

@@ -244,3 +244,32 @@ def test_time_step_past_a_tenth_of_the_contact_time_warns_in_one_line(small_scre
     assert warn, p.stderr
     assert all(ln.startswith("clog: warning: dt=0.0008 tau exceeds t_c/10") for ln in warn)
     assert "Traceback" not in p.stderr
+
+
+def test_convergence_command_prints_the_ladder_and_the_order(tmp_path):
+    res = invoke(
+        "convergence",
+        "--D",
+        3,
+        "--mu",
+        0.5,
+        "--runs",
+        2,
+        "--dt",
+        "10,20",
+        "--kn",
+        "2e5",
+        "--out",
+        tmp_path / "cv",
+        "--workers",
+        2,
+    )
+    assert res.exit_code == 0, res.output
+    table = pd.read_csv(tmp_path / "cv" / "convergence.csv")
+    assert set(table["ladder"]) == {"dt", "k_n"} and (table["cpu_s_total"] > 0).all()
+    assert table.loc[table["ladder"] == "dt", "dt_fraction"].tolist() == [10.0, 20.0]
+    assert (tmp_path / "cv" / "convergence.png").stat().st_size > 0
+    line = next(ln for ln in res.output.splitlines() if ln.startswith("order of the scheme"))
+    order = float(line.split("positions")[1].split(",")[0])
+    assert abs(order - 2.0) < 0.3
+    one_line_error(invoke("convergence", "--dt", "0", "--out", tmp_path / "x"), "dt")

@@ -140,7 +140,7 @@ def test_sigkill_during_refine_then_resume(screened, config, refined, tmp_path):
         deadline = time.monotonic() + 120
         while len(dem_rows(out)) == before and p.poll() is None and time.monotonic() < deadline:
             time.sleep(0.05)
-        time.sleep(float(rng.uniform(0.0, 0.5)))
+        time.sleep(float(rng.uniform(0.0, 0.1)))  # a DEM realization here takes ~0.1 s
         p.send_signal(signal.SIGKILL)
         p.communicate(timeout=60)
         seen.append(len(dem_rows(out)))

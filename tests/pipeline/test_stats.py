@@ -30,6 +30,11 @@ def test_wilson_coverage_is_near_nominal():
     assert 0.93 < cover < 0.97
 
 
+def test_wilson_ends_are_exact_at_zero_and_all():
+    lo, hi = wilson(np.array([0, 7]), np.array([7, 7]))
+    assert lo[0] == 0.0 and hi[1] == 1.0
+
+
 def test_wilson_empty_is_uninformative():
     assert wilson(0, 0) == (0.0, 1.0)
 
