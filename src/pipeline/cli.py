@@ -244,7 +244,7 @@ _refine_opts = [
         "--target-ci",
         default=None,
         type=float,
-        help="Wilson 95%% half-width to reach  [default: 0.05]",
+        help="Wilson 95 % half-width to reach  [default: 0.05]",
     ),
     click.option(
         "--budget", default=None, help="wall-clock budget, e.g. 90s, 20m, 1h  [default: 20m]"
