@@ -135,14 +135,17 @@ def run_refine(
                     bar.total = total
             if tasks:
 
+                cut = []
+
                 def timed(ts=tasks):
                     for t in ts:
                         if time.monotonic() >= t_end:
+                            cut.append(t)
                             return
                         yield t
 
                 execute(study, timed(), executor, bar)
-                if time.monotonic() >= t_end:
+                if cut:  # the budget ran out before this round's last task was started
                     budget_hit = True
                     break
                 continue
