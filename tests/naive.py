@@ -106,6 +106,20 @@ def step(lat, pos, held, rng: Xoshiro, thr: int, thr_orifice: int):
         free_lr = lat[lower_right] == EMPTY
         if not free_ll and not free_lr:
             held[site] = 0
+            # surface roll: L (R) empty and its own lower-left (lower-right) site empty
+            roll_l = lat[left] == EMPTY and lat[r - 1, k - 3] == EMPTY
+            roll_r = lat[right] == EMPTY and lat[r - 1, k + 3] == EMPTY
+            if not roll_l and not roll_r:
+                continue
+            if roll_l and roll_r:
+                dest = left if x & 1 == 0 else right
+            else:
+                dest = left if roll_l else right
+            held[left] = held[right] = 0
+            lat[site] = EMPTY
+            lat[dest] = GRAIN
+            pos[i] = dest
+            moves += 1
             continue
         if free_ll and free_lr:
             wedged = lat[left] != EMPTY and lat[right] != EMPTY

@@ -31,7 +31,7 @@ def hold_probability(mu: float, p_geo: float, p_rough: float, mu_c: float) -> fl
     log-logistic with median ``mu_c``, P(m <= mu) = mu / (mu + mu_c), which gives the law above.
     The remaining ``1 - p_rough`` are wedges whose contacts open as the grain drops: no friction
     holds them. The defaults are calibrated so that D_50(mu), where P_jam = 0.5 for N = 200, runs
-    from about 1.9 d at mu = 0 through 2.6 d at mu = 0.1 to 5 d at mu = 1 (2D hopper
+    from about 1.8 d at mu = 0 through 3.3 d at mu = 0.2 to 5.5 d at mu = 1 (2D hopper
     experiments and DEM: To et al. 2001; Janda et al. EPL 84, 44002, 2008; Arevalo 2014).
     """
     return p_geo + (p_rough - p_geo) * mu / (mu + mu_c)

@@ -1,13 +1,14 @@
-"""The CA update: gravity moves and friction-like holding of wedged grains.
+"""The CA update: gravity moves, friction-like holding of wedged grains, surface rolls.
 
 One step is a random-sequential sweep over the compact list of grains in the silo: grains are
 visited in a uniformly random order (an inside-out Fisher-Yates shuffle of the grain list done
 while visiting), so the update order has no left/right or top/bottom preference. A visited grain
 at site s, with lower-left a, lower-right b, left neighbour L and right neighbour R:
 
-1. Gravity. If neither a nor b is empty, the grain rests (on grains or the wall) and stays.
-   Otherwise it may move to an empty lower site; if both are empty it picks one with a fair coin.
-   A grain that moves into the exit row (below the orifice) leaves the silo.
+1. Gravity. If neither a nor b is empty, the grain rests (on grains or the wall) and stays,
+   unless it rolls (rule 4). Otherwise it may move to an empty lower site; if both are empty it
+   picks one with a fair coin. A grain that moves into the exit row (below the orifice) leaves
+   the silo.
 2. Wedging. A grain that could move is *wedged* when it is pressed between supports on both sides
    so that it can stand without anything under it:
      - both a and b empty, and L and R both occupied (grain or wall): it hangs between its
@@ -26,9 +27,29 @@ at site s, with lower-left a, lower-right b, left neighbour L and right neighbou
    arch is, while a grain that slips out of a row releases its neighbours, so a row becomes an
    arch only if all its grains hold together.
    A grain wedged in the orifice row of a sub-grain orifice (D < 1) always holds.
+4. Surface roll. A resting grain (a and b occupied) whose left neighbour L is empty and whose
+   L has an empty lower-left site (the site left of a) stands on the edge of a step of a
+   60 degree slope: it rolls over a into L (mirror: over b into R when R and the site right of b
+   are empty); if both sides are free, a fair coin picks the side. From L it falls on by gravity.
+   Why: on a free surface of slope theta a grain sits in a pocket of two supporting grains
+   tilted by about theta (the lattice keeps every pocket horizontal, but the surface slope is
+   what the unresolved disorder tilts them to). A disc in a pocket of two touching equal discs
+   tilted by theta has its centre above the downhill contact, and no static equilibrium, once
+   theta > 30 degrees; it then rolls over the downhill grain. Rolling over a contact involves no
+   slip, so Coulomb friction does not resist it: the rule is the same for every mu and never
+   holds. On the lattice the steepest surface step is 60 degrees (L empty over an empty site),
+   the next one 30 degrees (L empty, the site below L occupied): rolling from the former and
+   not from the latter makes 30 degrees the steepest stable surface (every row of a free slope
+   overhangs the one below by 1.5 sites or more), within the 20-35 degrees of real
+   cohesionless grains, instead of the lattice's 60 degrees. The roll is deterministic (like a
+   non-wedged fall): a grain without a stable position moves, so a step that moves nothing
+   still leaves a state that no later step changes. Rolls are not taken by grains that have an
+   empty site below (those fall or are wedged), never enter walls (L and R must be empty), and
+   move within a row, so grains leave only by falling.
 
 Random draws. Each visit consumes exactly one xoshiro256** output x: the high 32 bits pick the
-next grain (Lemire's multiply-shift), bit 0 is the left/right coin, bits 1..31 the holding draw
+next grain (Lemire's multiply-shift), bit 0 is the left/right coin (of a fall or of a roll;
+a visit does at most one), bits 1..31 the holding draw
 (held when (x & 0xFFFFFFFF) >> 1 < p_hold * 2**31). The NumPy reference in tests/naive.py
 consumes the same draws in the same order and must give the same lattice bit for bit.
 """
@@ -74,6 +95,23 @@ def sweep(lat, n_cols, pos, held, n, s, thr, thr_orifice):
         fb = lat[b] == EMPTY
         if not (fa or fb):
             held[p] = 0
+            # surface roll: resting on a and b, on the edge of a step steeper than 30 degrees
+            fl = lat[p - 2] == EMPTY and lat[a - 2] == EMPTY
+            fr = lat[p + 2] == EMPTY and lat[b + 2] == EMPTY
+            if not (fl or fr):
+                continue
+            if fl and fr:
+                dest = p - 2 if (x & np.uint64(1)) == np.uint64(0) else p + 2
+            elif fl:
+                dest = p - 2
+            else:
+                dest = p + 2
+            held[p - 2] = 0
+            held[p + 2] = 0
+            lat[p] = EMPTY
+            lat[dest] = GRAIN
+            pos[i + 1] = dest
+            moves += 1
             continue
         if fa and fb:
             wedged = lat[p - 2] != EMPTY and lat[p + 2] != EMPTY

@@ -14,8 +14,8 @@ With ``record``, a jammed run goes on (after its observables are fixed) until no
 so that its final lattice shows the pile come to rest on the arch.
 
 A step that moves no grain leaves a state that no later step changes (every grain that could
-move is wedged and holds). The run then ends at once with the outcome and step count that the
-window rule would give, so jammed runs cost no idle sweeps.
+fall is wedged and holds, and no resting grain can roll). The run then ends at once with the
+outcome and step count that the window rule would give, so jammed runs cost no idle sweeps.
 
 Per realization it records outcome, grains discharged, discharge steps (for a jam: the step at
 which it is declared, last exit + a multiple of ``jam_window``; otherwise the steps run),
@@ -82,7 +82,7 @@ def realize(
         step += 1
         if ex > 0:
             last_exit = step
-        if rec and step % every == 0:
+        if rec and mv > 0 and step % every == 0:  # a step that moved nothing adds no frame
             if n_frames == cap:
                 for q in range(cap // 2):
                     frames[q, :] = frames[2 * q, :]

@@ -137,7 +137,7 @@ def run_refine(
 
                 cut = []
 
-                def timed(ts=tasks):
+                def timed(ts=tasks, cut=cut):
                     for t in ts:
                         if time.monotonic() >= t_end:
                             cut.append(t)

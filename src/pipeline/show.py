@@ -316,8 +316,11 @@ def ca_frames(res) -> tuple[list[dict], np.ndarray]:
 
     g = res.geometry
     lat = np.asarray(res.lattice)
-    stack = np.concatenate([np.asarray(res.frames), lat[None]])
-    steps = np.concatenate([np.asarray(res.frame_steps), [res.steps]])
+    stack = np.asarray(res.frames)
+    steps = np.asarray(res.frame_steps)
+    if not len(stack) or not np.array_equal(stack[-1], lat):  # the final state, once
+        stack = np.concatenate([stack, lat[None]])
+        steps = np.concatenate([steps, [max(res.steps, int(steps[-1]) + 1 if len(steps) else 0)]])
     site = np.any((stack != WALL) & (stack != VOID), axis=0)
     rows, cols = np.nonzero(site)
     x, y = g.xy(rows, cols)

@@ -163,3 +163,124 @@ def test_update_order_and_coin_have_no_left_right_bias():
         left += pos[0] == c - g.n_cols - 1
     lo, hi = naive.wilson(int(left), trials)
     assert lo < 0.5 < hi
+
+
+def _closed_funnel(n0, n_grains=200):
+    g = geometry_for(CAParams(D=float(n0), mu=0.0, n_grains=n_grains), n0=n0)
+    lat = np.empty(g.n_rows * g.n_cols, np.uint8)
+    build_lattice(lat, g.n_rows, g.n_cols, g.k0, n0, True)
+    return g, lat
+
+
+def _site(g, r, m):
+    return r * g.n_cols + int(g.row_sites(r)[m])
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_grain_on_a_60_degree_step_rolls_down_it_and_on_a_30_degree_step_stays(side):
+    # row-2 site m rests on row-1 sites m - 1 and m (closed shutter below row 1)
+    g, base = _closed_funnel(7)
+    mirror = (lambda m: m) if side == "left" else (lambda m: 6 - m)
+    floor = [mirror(m) for m in (2, 3, 4)]
+    top = _site(g, 2, mirror(3) + (0 if side == "left" else 1))
+    lat = base.copy()
+    for m in floor:
+        lat[_site(g, 1, m)] = GRAIN
+    lat[top] = GRAIN
+    pos = np.array([_site(g, 1, m) for m in floor] + [top], np.int64)
+    held = np.zeros_like(lat)
+    s = np.array([3, 1, 4, 1], np.uint64)
+    # the top grain stands on the edge of a 60 degree step on one side only: it rolls over its
+    # support into the empty lateral site, then falls to the foot of the step
+    n, _, moves = sweep(lat, g.n_cols, pos, held, 4, s, HOLD_SCALE, HOLD_SCALE)
+    lateral = top - 2 if side == "left" else top + 2
+    assert moves == 1 and lat[top] == EMPTY and lat[lateral] == GRAIN
+    n, _, moves = sweep(lat, g.n_cols, pos, held, n, s, HOLD_SCALE, HOLD_SCALE)
+    foot = _site(g, 1, mirror(1))
+    assert moves == 1 and lat[foot] == GRAIN and (lat == GRAIN).sum() == 4
+    # now a flat row of four: its ends are 30 degree steps and nothing moves, whatever mu
+    for _ in range(5):
+        n, _, moves = sweep(lat, g.n_cols, pos, held, n, s, 0, 0)
+        assert moves == 0
+    # a grain on the middle of a 4-grain row sits between two 30 degree steps: it stays
+    lat = base.copy()
+    for m in (2, 3, 4, 5):
+        lat[_site(g, 1, m)] = GRAIN
+    lat[_site(g, 2, 4)] = GRAIN
+    pos = np.array([_site(g, 1, m) for m in (2, 3, 4, 5)] + [_site(g, 2, 4)], np.int64)
+    before = lat.copy()
+    n, _, moves = sweep(lat, g.n_cols, pos, held, 5, s, 0, 0)
+    assert moves == 0 and np.array_equal(lat, before)
+
+
+def test_roll_side_is_a_fair_coin_and_grains_never_roll_into_walls():
+    g, base = _closed_funnel(7)
+    top = _site(g, 2, 4)  # on row-1 sites 3 and 4, both lateral steps free
+    rng = np.random.default_rng(99)
+    left = 0
+    trials = 3000
+    for _ in range(trials):
+        lat = base.copy()
+        lat[_site(g, 1, 3)] = lat[_site(g, 1, 4)] = lat[top] = GRAIN
+        pos = np.array([_site(g, 1, 3), _site(g, 1, 4), top], np.int64)
+        s = rng.integers(1, 2**63, size=4, dtype=np.uint64)
+        _, _, moves = sweep(lat, g.n_cols, pos, np.zeros_like(lat), 3, s, 0, 0)
+        assert moves == 1
+        left += lat[top - 2] == GRAIN
+    lo, hi = naive.wilson(int(left), trials)
+    assert lo < 0.5 < hi
+    # a grain against the wall on a row with an empty second site below: it rolls away from the
+    # wall, never into it
+    lat = base.copy()
+    wall_grain = _site(g, 2, 0)  # rests on the wall and on row-1 site 0
+    lat[_site(g, 1, 0)] = lat[wall_grain] = GRAIN
+    pos = np.array([_site(g, 1, 0), wall_grain], np.int64)
+    walls = lat == WALL
+    sweep(lat, g.n_cols, pos, np.zeros_like(lat), 2, np.array([7, 7, 7, 7], np.uint64), 0, 0)
+    assert lat[wall_grain + 2] == GRAIN and lat[wall_grain] == EMPTY
+    assert not (walls & (lat == GRAIN)).any()
+
+
+def _surface_angle(lat2d, g):
+    """Angle [deg] of the free surface: least-squares slope of the highest grain of each
+    column against |x| from the heap's axis (x of the highest grain)."""
+    rows, cols = np.nonzero(lat2d == GRAIN)
+    x, y = g.xy(rows, cols)
+    xs = np.unique(x)
+    h = np.array([y[x == v].max() for v in xs])
+    axis = xs[np.argmax(h)]
+    slope = np.polyfit(np.abs(xs - axis), h, 1)[0]
+    return float(np.degrees(np.arctan(-slope)))
+
+
+def test_heap_poured_on_the_closed_orifice_has_a_slope_near_30_not_60_degrees():
+    # grains poured one by one from a point high above the middle of a wide closed orifice
+    n0, n_pour = 30, 90
+    g, lat = _closed_funnel(n0, n_grains=400)
+    source_row = g.n_rows - 2
+    source = _site(g, source_row, (n0 + source_row - 1) // 2)
+    pos = np.empty(n_pour, np.int64)
+    held = np.zeros_like(lat)
+    s = np.array([11, 22, 33, 44], np.uint64)
+    thr = hold_threshold(CAParams(D=30.0, mu=1.0).p_hold)
+    n = 0
+    for _ in range(20000):
+        if n < n_pour and lat[source] == EMPTY:
+            lat[source] = GRAIN
+            pos[n] = source
+            n += 1
+        n, _, moves = sweep(lat, g.n_cols, pos, held, n, s, thr, thr)
+        if n == n_pour and moves == 0:
+            break
+    assert n == n_pour and moves == 0 and (lat == GRAIN).sum() == n_pour
+    lat2d = lat.reshape(g.n_rows, g.n_cols)
+    angle = _surface_angle(lat2d, g)
+    # the lattice's own 60 degree pile would be 13 rows high; the heap relaxes to the
+    # stability angle of a disc on a pocket of two discs, 30 degrees, and not steeper
+    top = np.nonzero((lat2d == GRAIN).any(axis=1))[0].max()
+    assert 20.0 < angle < 32.0 and top <= 8
+    # every row overhangs the row below by at least 1.5 sites at both ends (<= 30 degrees)
+    for r in range(2, top + 1):
+        ks, kb = np.nonzero(lat2d[r] == GRAIN)[0], np.nonzero(lat2d[r - 1] == GRAIN)[0]
+        if len(ks):
+            assert kb.min() <= ks.min() - 3 and kb.max() >= ks.max() + 3

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from ca import CAParams, find_arch, run_batch, run_realization
-from ca.lattice import GRAIN
+from ca.lattice import EMPTY, GRAIN
 from clog.outcomes import FLOWED, JAMMED, TIMEOUT
 from clog.rng import point_key, realization_seeds
 
@@ -124,3 +124,41 @@ def test_plot_state_draws_walls_grains_and_arch(batch):
     fig, ax2 = plt.subplots()
     assert plot_state(r.frames[0], ax=ax2, geometry=r.geometry) is ax2
     plt.close("all")
+
+
+def _v_angle(lat, g):
+    """Angle [deg] of the pile's free surface: least-squares slope of the highest grain of each
+    column against |x| (x = 0 on the funnel axis); a V-shaped surface has a positive angle."""
+    rows, cols = np.nonzero(lat == GRAIN)
+    x, y = g.xy(rows, cols)
+    xs = np.unique(x)
+    h = np.array([y[x == v].max() for v in xs])
+    return float(np.degrees(np.arctan(np.polyfit(np.abs(xs), h, 1)[0]))) if len(xs) > 2 else 0.0
+
+
+def test_jammed_pile_fills_the_void_above_the_arch_and_has_no_60_degree_step():
+    # surface rolls relax the pile above a jammed arch: no hollow V with 60 degree sides and
+    # grains lining the walls (a rathole); the grains rest on the arch and the surface is a
+    # shallow V at the 30 degree stability angle at most
+    angles = []
+    for D, mu in [(3.0, 0.3), (4.0, 0.6), (5.0, 1.0)]:
+        p = CAParams(D=D, mu=mu)
+        states = realization_seeds(1, point_key(D=D, mu=mu), 0, 60)
+        res = run_batch(p, states)
+        for i in np.flatnonzero(res["outcome"] == JAMMED)[:20]:
+            r = run_realization(p, states[i], record=True)
+            lat, top = r.lattice, int(r.arch[:, 0].max())
+            angles.append(_v_angle(lat, r.geometry))
+            # at rest, no grain stands on the edge of a step steeper than 30 degrees
+            rows, cols = np.nonzero(lat == GRAIN)
+            for rr, k in zip(rows, cols, strict=True):
+                if lat[rr - 1, k - 1] != EMPTY and lat[rr - 1, k + 1] != EMPTY:
+                    assert not (lat[rr, k - 2] == EMPTY and lat[rr - 1, k - 3] == EMPTY)
+                    assert not (lat[rr, k + 2] == EMPTY and lat[rr - 1, k + 3] == EMPTY)
+            if r.remaining >= 40:  # enough grains to bury the arch: the rows above are full
+                for a_r, a_k in r.arch:
+                    assert GRAIN in (lat[a_r + 1, a_k - 1], lat[a_r + 1, a_k + 1])
+                for row in range(top + 1, top + 4):
+                    assert np.all(lat[row, r.geometry.row_sites(row)] == GRAIN)
+    assert len(angles) >= 50
+    assert max(angles) < 36.0 and np.median(angles) < 31.0  # walls: 60 degrees

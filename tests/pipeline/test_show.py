@@ -79,7 +79,8 @@ def test_ca_show_and_its_frames(tmp_path):
         res.n_out, res.steps, {0: "jammed", 1: "flowed", 2: "timeout"}[res.outcome]
     )  # fmt: skip
     frames, walls = ca_frames(res)
-    assert len(frames) == info["frames"] == len(res.frames) + 1
+    extra = 0 if np.array_equal(res.frames[-1], res.lattice) else 1  # the final state, once
+    assert len(frames) == info["frames"] == len(res.frames) + extra
     assert frames[0]["alive"].sum() == params.n_grains
     assert frames[-1]["alive"].sum() == res.remaining
     assert walls.shape == (2, 4)
