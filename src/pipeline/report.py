@@ -34,7 +34,14 @@ import pandas as pd
 from clog.outcomes import JAMMED, UNSTABLE
 from pipeline import figures
 from pipeline.errors import ClogError
-from pipeline.stats import Z95, fit_transition, logistic, point_table, wilson
+from pipeline.stats import (
+    Z95,
+    fit_transition,
+    interpolated_transition,
+    logistic,
+    point_table,
+    wilson,
+)
 from pipeline.store import Study, write_atomic
 
 MODELS = ("ca", "dem")
@@ -94,14 +101,24 @@ def transition_fits(points: pd.DataFrame) -> pd.DataFrame:
 
     ``usable`` marks fits with a finite, positive D50 standard error: a fit to completely
     separated data (P_jam jumps from 1 to 0 between two grid widths) has width -> 0 and no
-    error estimate, and is left out of the comparisons.
+    error estimate; then D50 comes from :func:`pipeline.stats.interpolated_transition`
+    (``method`` "interpolated", width NaN) when the data fall through 0.5 with an error band,
+    and the row is left out of the comparisons otherwise.
     """
     rows = []
     for (model, variant, mu), g in points.groupby(["model", "variant", "mu"], sort=True):
         g = g.sort_values("D")
         n = (g["runs"] - g["n_unstable"]).to_numpy(float)
-        f = fit_transition(g["D"].to_numpy(float), g["n_jammed"].to_numpy(float), n)
+        Dg, kg = g["D"].to_numpy(float), g["n_jammed"].to_numpy(float)
+        f = fit_transition(Dg, kg, n)
         se = f["D50_se"]
+        usable = bool(f["ok"] and math.isfinite(se) and se > 0)
+        method = "logistic" if usable else ""
+        if not usable:  # too sharp to fit: where the measured curve falls through 0.5
+            it = interpolated_transition(Dg, kg, n)
+            if it["ok"] and it["D50_se"] > 0:
+                f = {**f, "D50": it["D50"], "D50_se": it["D50_se"]}
+                usable, method = True, "interpolated"
         rows.append(
             {
                 "model": model,
@@ -111,11 +128,13 @@ def transition_fits(points: pd.DataFrame) -> pd.DataFrame:
                 "runs": int(g["runs"].sum()),
                 "cpu_s": float(g["cpu_s"].sum()),
                 **f,
-                "usable": bool(f["ok"] and math.isfinite(se) and se > 0),
+                "usable": usable,
+                "method": method,
             }
         )
     cols = ["model", "variant", "mu", "n_D", "runs", "cpu_s", "D50", "D50_se", "width"]
-    return pd.DataFrame(rows) if rows else pd.DataFrame(columns=[*cols, "width_se", "ok", "usable"])
+    empty = pd.DataFrame(columns=[*cols, "width_se", "ok", "usable", "method"])
+    return pd.DataFrame(rows) if rows else empty
 
 
 def _bracket(xs: np.ndarray, x: float):
@@ -443,14 +462,18 @@ def _display_fits(f: pd.DataFrame) -> pd.DataFrame:
             "D values": f["n_D"],
             "runs": f["runs"],
             "D50 ± 1 se": [
-                (pm(v, s) if use else f"{v:.3g} (a jump between grid widths; no error)")
-                if ok
-                else "not bracketed"
-                for v, s, ok, use in zip(f["D50"], f["D50_se"], f["ok"], f["usable"], strict=True)
+                (pm(v, s) + (" (interpolated: too sharp to fit)" if how == "interpolated" else ""))
+                if use
+                else (f"{v:.3g} (a jump between grid widths; no error)" if ok else "not bracketed")
+                for v, s, ok, use, how in zip(
+                    f["D50"], f["D50_se"], f["ok"], f["usable"], f["method"], strict=True
+                )
             ],
             "width ± 1 se": [
-                pm(v, s) if ok else "n/a"
-                for v, s, ok in zip(f["width"], f["width_se"], f["ok"], strict=True)
+                pm(v, s) if ok and how == "logistic" else "n/a"
+                for v, s, ok, how in zip(
+                    f["width"], f["width_se"], f["ok"], f["method"], strict=True
+                )
             ],
             "CPU s": f["cpu_s"].map(_cpu),
         }

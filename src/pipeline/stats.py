@@ -187,3 +187,51 @@ def from_sums(sums: pd.DataFrame) -> pd.DataFrame:
             out[f"{col}_sem"] = np.where(n > 1, np.sqrt(np.clip(var, 0, None) / n), np.nan)
     out["cpu_s"] = t["cpu_s"].astype(float)
     return out
+
+
+def interpolated_transition(D, k, n, z: float = Z95) -> dict:
+    """D50 where the piecewise-linear P_jam(D) first falls through 0.5, with a 95 % band.
+
+    For transitions too sharp for :func:`fit_transition` (P jumps between two measured widths,
+    so the logistic width goes to 0 and has no error). The band is where the curves through
+    the points' Wilson lower and upper ends cross 0.5 (lower P crosses at smaller D); the
+    reported ``D50_se`` is that band's half-width / z. ``ok`` is False when the data do not
+    fall through 0.5.
+    """
+    D = np.asarray(D, float)
+    k = np.asarray(k, float)
+    n = np.asarray(n, float)
+    m = n > 0
+    D, k, n = D[m], k[m], n[m]
+    order = np.argsort(D)
+    D, k, n = D[order], k[order], n[order]
+    out = {
+        "D50": math.nan,
+        "D50_low": math.nan,
+        "D50_high": math.nan,
+        "D50_se": math.nan,
+        "ok": False,
+    }
+    if D.size < 2:
+        return out
+    lo, hi = wilson(k, n, z)
+
+    def crossing(p):
+        idx = np.flatnonzero((p[:-1] >= 0.5) & (p[1:] < 0.5))
+        if idx.size == 0:
+            return D[0] if p[0] < 0.5 else (D[-1] if p[-1] >= 0.5 else math.nan)
+        i = int(idx[0])
+        return float(D[i] + (D[i + 1] - D[i]) * (p[i] - 0.5) / (p[i] - p[i + 1]))
+
+    p = k / n
+    if not (p.max() >= 0.5 > p.min()):
+        return out
+    d50, d_lo, d_hi = crossing(p), crossing(np.asarray(lo)), crossing(np.asarray(hi))
+    out.update(
+        D50=d50,
+        D50_low=min(d_lo, d50),
+        D50_high=max(d_hi, d50),
+        D50_se=(max(d_hi, d50) - min(d_lo, d50)) / (2 * z),
+        ok=bool(np.isfinite(d50)),
+    )
+    return out

@@ -316,3 +316,25 @@ def test_load_mapping_reads_refine_or_falls_back_to_identity(tmp_path):
         assert m.to_ca(*m.to_dem(3.0, 0.4)) == pytest.approx((3.0, 0.4))
         st.set_meta("refine", {"mapping": {"D": {"scale": 0}}})
         assert load_mapping(st) == Mapping()
+
+
+def test_a_transition_too_sharp_to_fit_gets_an_interpolated_d50():
+    from pipeline.report import transition_fits
+    from pipeline.stats import interpolated_transition
+
+    pts = pd.DataFrame(
+        {
+            "model": "dem",
+            "variant": "",
+            "mu": 0.25,
+            "D": [2.46, 3.16, 3.86, 4.55],
+            "runs": [18, 60, 18, 18],
+            "n_unstable": 0,
+            "n_jammed": [18, 32, 0, 0],
+            "cpu_s": 1.0,
+        }
+    )
+    f = transition_fits(pts).iloc[0]
+    it = interpolated_transition(pts["D"], pts["n_jammed"], pts["runs"])
+    assert f["usable"] and f["method"] == "interpolated"
+    assert (f["D50"], f["D50_se"]) == pytest.approx((it["D50"], it["D50_se"]))

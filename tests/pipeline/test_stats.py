@@ -73,3 +73,25 @@ def test_fit_transition_refuses_data_without_a_transition():
     D = np.arange(1.0, 3.0, 0.5)
     assert not fit_transition(D, np.zeros(4), np.full(4, 50))["ok"]
     assert not fit_transition(D, np.full(4, 50), np.full(4, 50))["ok"]
+
+
+def test_interpolated_transition_of_a_sharp_jump():
+    from pipeline.stats import interpolated_transition
+
+    D = np.array([2.46, 3.16, 3.86, 4.55])
+    n = np.array([18, 60, 18, 18])
+    k = np.array([18, 32, 0, 0])
+    assert not fit_transition(D, k, n)["ok"]  # too sharp for the logistic
+    it = interpolated_transition(D, k, n)
+    assert it["ok"]
+    p = k / n
+    assert it["D50"] == pytest.approx(3.16 + 0.70 * (p[1] - 0.5) / p[1])
+    lo, hi = wilson(k, n)
+    # the band: where the curves through the Wilson ends cross 0.5
+    assert it["D50_low"] == pytest.approx(2.46 + 0.70 * (lo[0] - 0.5) / (lo[0] - lo[1]))
+    assert it["D50_high"] == pytest.approx(3.16 + 0.70 * (hi[1] - 0.5) / (hi[1] - hi[2]))
+    assert it["D50_low"] < it["D50"] < it["D50_high"]
+    assert it["D50_se"] == pytest.approx(
+        (it["D50_high"] - it["D50_low"]) / (2 * 1.959964), rel=1e-4
+    )
+    assert not interpolated_transition(D, np.zeros(4), n)["ok"]  # never jams: no crossing
