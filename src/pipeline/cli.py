@@ -104,7 +104,7 @@ def _screen_config(cfg, D, mu, runs, seed, grains):
 
 
 def _refine_config(cfg, mu, points, target_ci, budget, min_runs, max_runs, seed):
-    from pipeline.config import RefineConfig, _float, _int, _range, parse_duration
+    from pipeline.config import _float, _int, _range, parse_duration
 
     r = cfg.refine
     kw = {}
@@ -125,7 +125,6 @@ def _refine_config(cfg, mu, points, target_ci, budget, min_runs, max_runs, seed)
     r = dataclasses.replace(r, **kw)
     if r.max_runs < r.min_runs:
         raise ClogError(f"max-runs ({r.max_runs}) is below min-runs ({r.min_runs})")
-    assert isinstance(r, RefineConfig)
     return dataclasses.replace(cfg, refine=r)
 
 

@@ -128,29 +128,23 @@ class DaskExecutor:
         from distributed import as_completed
 
         tasks = iter(tasks)
-        limit = 2 * self.workers
-        pending = {}
+        pending = {}  # future key -> (future, task)
 
         def submit(task):
             fut = self._client.submit(fn, task, pure=False, retries=self.retries)
-            pending[fut.key] = task
+            pending[fut.key] = (fut, task)
             return fut
 
-        first = []
-        for task in tasks:
-            first.append(submit(task))
-            if len(first) >= limit:
-                break
-        ac = as_completed(first)
+        ac = as_completed([submit(t) for _, t in zip(range(2 * self.workers), tasks, strict=False)])
         try:
             for fut in ac:
-                task = pending.pop(fut.key)
+                _, task = pending.pop(fut.key)
                 result = fut.result()
                 fut.release()
                 yield task, result
                 nxt = next(tasks, None)
                 if nxt is not None:
                     ac.add(submit(nxt))
-        finally:
+        finally:  # an interrupt: drop what has not finished
             if pending:
-                self._client.cancel(list(ac.futures) if hasattr(ac, "futures") else [])
+                self._client.cancel([f for f, _ in pending.values()])

@@ -6,7 +6,6 @@ import dataclasses
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from pipeline import figures
@@ -100,7 +99,7 @@ def write_outputs(out: Path, table: pd.DataFrame) -> dict[str, Path]:
     write_atomic(paths["csv"], lambda tmp: table.to_csv(tmp, index=False, float_format="%.6g"))
     paths["parquet"] = out / "screen.parquet"
     write_atomic(paths["parquet"], lambda tmp: table.to_parquet(tmp, index=False))
-    if len(np.unique(table["D"])) >= 1:
+    if len(table):
         ax = figures.pjam_heatmap(table, title=r"CA screen: $P_\mathrm{jam}(D, \mu)$")
         figures.save(ax, paths["png"])
     return paths

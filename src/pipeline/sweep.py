@@ -66,9 +66,6 @@ class Plan:
                         self.model, pid, p, self.seed, range(i, min(i + self.chunk, rg.stop))
                     )
 
-    def __len__(self) -> int:
-        return sum(-(-len(r) // self.chunk) for _, _, ranges in self.points for r in ranges)
-
 
 def _missing_ranges(done: set[int], runs: int) -> list[range]:
     out, start = [], None
