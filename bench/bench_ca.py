@@ -29,8 +29,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import naive  # noqa: E402
-from ca import CAParams, run_batch  # noqa: E402
-from ca.run import kernel_args, realize_many  # noqa: E402
+from clog.ca import CAParams, run_batch  # noqa: E402
+from clog.ca.run import kernel_args, realize_many  # noqa: E402
 from clog.outcomes import JAMMED  # noqa: E402
 from clog.rng import point_key, realization_seeds  # noqa: E402
 

@@ -1,4 +1,5 @@
-"""The cost of the DEM convergence ladder (pipeline.convergence), rung by rung.
+"""The cost of the DEM convergence ladder (dem.validation, run by pipeline.convergence), rung
+by rung.
 
 For one scene point, each rung of the time-step ladder (dt = t_c/10 .. t_c/200 at k_n = 2e5) and
 of the stiffness ladder (k_n = 2e4, 2e5, 2e6 at fixed restitution, dt = t_c/50) runs the same
@@ -20,16 +21,16 @@ from dataclasses import replace
 import click
 import numpy as np
 
-from clog.rng import realization_seeds
-from dem import Scene
-from pipeline.convergence import (
+from clog.dem import Scene
+from clog.dem.validation import (
     DT_FRACTIONS,
     K_NS,
     convergence_rungs,
     energy_check,
     realization_record,
 )
-from pipeline.sweep import seeding_key
+from clog.pipeline.sweep import seeding_key
+from clog.rng import realization_seeds
 
 
 @click.command()

@@ -13,8 +13,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from pipeline.executors import DaskExecutor, LocalExecutor
-from pipeline.screen import ScreenSpec, run_screen
+from clog.pipeline.executors import DaskExecutor, LocalExecutor
+from clog.pipeline.screen import ScreenSpec, run_screen
 
 
 def timed(executor, out: Path, spec: ScreenSpec) -> float:

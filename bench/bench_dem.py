@@ -1,4 +1,4 @@
-"""DEM speed benchmark on the reference scene (../shared/reference-scene.md) against LAMMPS.
+"""DEM speed benchmark on the reference scene (docs/reference-scene.md) against LAMMPS.
 
 One invocation measures, one after the other on the same machine:
   1. our settling phase (200 grains, 20 tau, shutter closed), single thread -> particle-steps/s;
@@ -117,7 +117,7 @@ def run_lammps(D: float, mu: float, seed: int, settle: float, tmax: float) -> La
 
 
 def _scene(D: float, mu: float, sigma: float, settle: float, tmax: float):
-    from dem import Scene
+    from clog.dem import Scene
 
     return Scene(D=D, mu=mu, sigma=sigma, t_settle=settle, t_max=tmax, dt=DT)
 
@@ -137,8 +137,8 @@ def our_settle_rates(scene, seeds: np.ndarray) -> list[tuple[float, float]]:
     building excluded), on the wall clock and on this thread's CPU clock. A run that stops
     early (status != 0) is timed over the steps it did and counted in EARLY_STOPS.
     """
-    from dem import integrate as ig
-    from dem.run import build_system, settle_only
+    from clog.dem import integrate as ig
+    from clog.dem.run import build_system, settle_only
 
     settle_only(replace(scene, t_settle=0.01), seeds[0])  # compile or load the kernel variant
     expected = int(round(scene.t_settle / scene.dt_eff))
@@ -158,18 +158,18 @@ def our_settle_rates(scene, seeds: np.ndarray) -> list[tuple[float, float]]:
 
 
 def our_discharge_rate(scene, seed: np.ndarray, tmax: float, chunk: int = 1000):
-    """(wall, CPU) particle-steps/s of the discharge: settle, open, time chunks of steps.
+    """(wall, CPU) particle-steps/s of the discharge: settle, open (dem.protocol.open_shutter),
+    time chunks of a fixed tmax (past a jam too, as LAMMPS runs).
 
     The grain count is integrated over the steps (trapezoid per chunk), as for LAMMPS.
     """
-    from dem import integrate as ig
-    from dem.run import build_system
-    from dem.walls import funnel_walls
+    from clog.dem import integrate as ig
+    from clog.dem.protocol import build_system, open_shutter
 
     s = build_system(scene, seed)
     if ig.step(s, int(round(scene.t_settle / scene.dt_eff))):
         raise RuntimeError("our settling phase blew up")
-    ig.set_walls(s, funnel_walls(scene.D, scene.wall_angle_deg, scene.wall_height, shutter=False))
+    open_shutter(s, scene)  # the protocol's opening: the shutter goes, the lid stays
     n_total = int(round(tmax / scene.dt_eff))
     grain_steps = 0.0
     wall = cpu = 0.0
@@ -191,7 +191,7 @@ def our_discharge_rate(scene, seed: np.ndarray, tmax: float, chunk: int = 1000):
 
 def our_batch_rate(scene, seeds: np.ndarray, n_threads: int | None) -> tuple[float, dict]:
     """Realizations per second of run_batch (full protocol) on n_threads (None: all cores)."""
-    from dem import run_batch
+    from clog.dem import run_batch
 
     run_batch(replace(scene, t_settle=0.01, t_max=0.01), seeds[:1], n_threads=1)  # warm-up
     t0 = time.perf_counter()
@@ -201,8 +201,8 @@ def our_batch_rate(scene, seeds: np.ndarray, n_threads: int | None) -> tuple[flo
 
 def profile_settle(scene, seed: np.ndarray, chunks: int = 10) -> list[tuple[float, float, int]]:
     """Settling rate per chunk: (t in tau, particle-steps/s, listed pairs)."""
-    from dem import integrate as ig
-    from dem.run import build_system
+    from clog.dem import integrate as ig
+    from clog.dem.run import build_system
 
     s = build_system(scene, seed)
     ig.kernel_for(s)

@@ -23,10 +23,10 @@ import time
 import click
 import numpy as np
 
+from clog.dem import Scene, run_realization, settle_only
+from clog.dem import integrate as ig
+from clog.dem.run import build_system, lattice_sites
 from clog.rng import point_key, realization_seeds
-from dem import Scene, run_realization, settle_only
-from dem import integrate as ig
-from dem.run import build_system, lattice_sites
 
 
 def wall_height_for(n: int) -> float:

@@ -177,7 +177,7 @@ def arch(lat: np.ndarray):
 def realize(args: tuple, state, record_steps: bool = False):
     """A whole realization (fill, settle closed, open, discharge, jam test) from kernel_args
     ``args`` (see ca.run.kernel_args); returns (outcome, n_out, steps, remaining, arch_size,
-    grain_updates, n0, final lattice)."""
+    grain_updates, n0, final lattice, last_exit)."""
     (n_lo, frac, n_rows, n_cols, k0, n_grains, phi_thr, thr, thr_or, window, max_steps,
      settle_steps) = args  # fmt: skip
     rng = Xoshiro(state)
@@ -214,7 +214,7 @@ def realize(args: tuple, state, record_steps: bool = False):
             if moves == 0:
                 t = max_steps
                 break
-    return outcome, n_grains - len(pos), t, len(pos), arch_size, work, n0, lat
+    return outcome, n_grains - len(pos), t, len(pos), arch_size, work, n0, lat, last_exit
 
 
 def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:

@@ -11,11 +11,11 @@ Public API::
 The rules and their physics are in docs/ca.md and in the docstrings of ca.rules and ca.lattice.
 """
 
-from ca.arch import find_arch
-from ca.lattice import EMPTY, GRAIN, VOID, WALL, Geometry, geometry_for
-from ca.params import CAParams, hold_probability
-from ca.plot import plot_state
-from ca.run import RESULT_KEYS, CAResult, run_batch, run_realization
+from clog.ca.arch import find_arch
+from clog.ca.lattice import EMPTY, GRAIN, VOID, WALL, Geometry, geometry_for
+from clog.ca.params import CAParams, hold_probability
+from clog.ca.plot import plot_state
+from clog.ca.run import RESULT_KEYS, CAResult, run_batch, run_realization
 
 __all__ = [
     "CAParams",

@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ca.lattice import EMPTY, GRAIN, Geometry
 from clog._jit import jit
+from clog.ca.lattice import EMPTY, GRAIN, Geometry
 
 _CAVITY = np.uint8(4)
 _FRONT = np.uint8(5)

@@ -31,8 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ca.params import WALL_HEIGHT, CAParams
 from clog._jit import jit
+from clog.ca.params import WALL_HEIGHT, CAParams
 from clog.rng import next_u64
 
 EMPTY = np.uint8(0)

@@ -112,7 +112,7 @@ class CAParams:
         _integer("jam_window", self.jam_window, 2)
         _integer("max_steps", self.max_steps, 1)
         _integer("settle_steps", self.settle_steps, 1)
-        from ca.lattice import geometry_for  # the fill must fit under the wall tops
+        from clog.ca.lattice import geometry_for  # the fill must fit under the wall tops
 
         geometry_for(self)
 

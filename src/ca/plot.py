@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ca.arch import find_arch
-from ca.lattice import GRAIN, WALL, Geometry
+from clog.ca.arch import find_arch
+from clog.ca.lattice import GRAIN, WALL, Geometry
 
 
 def plot_state(result_or_lattice, ax=None, geometry: Geometry | None = None, arch=None):

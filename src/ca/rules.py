@@ -58,8 +58,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ca.lattice import EMPTY, GRAIN, WALL
 from clog._jit import jit
+from clog.ca.lattice import EMPTY, GRAIN, WALL
 from clog.rng import next_u64
 
 HOLD_SCALE = 2**31

@@ -34,13 +34,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ca.arch import arch_sites
-from ca.lattice import Geometry, build_lattice, fill_lattice, geometry_for, orifice_sites, set_exit
-from ca.params import CAParams
-from ca.rules import HOLD_SCALE, hold_threshold, sweep
 from clog._jit import jit
-from clog.outcomes import FLOWED, JAMMED, TIMEOUT
+from clog.ca.arch import arch_sites
+from clog.ca.lattice import (
+    Geometry,
+    build_lattice,
+    fill_lattice,
+    geometry_for,
+    orifice_sites,
+    set_exit,
+)
+from clog.ca.params import CAParams
+from clog.ca.rules import HOLD_SCALE, hold_threshold, sweep
+from clog.outcomes import Outcome
 from clog.rng import uniform
+
+FLOWED = int(Outcome.FLOWED)  # plain integers inside the compiled kernels
+JAMMED = int(Outcome.JAMMED)
+TIMEOUT = int(Outcome.TIMEOUT)
 
 
 @jit
@@ -50,7 +61,8 @@ def realize(
 ):  # fmt: skip
     """Run one realization from xoshiro state ``s`` (advanced in place) in the given buffers.
 
-    Returns (outcome, n_out, steps, remaining, arch_size, grain_updates, n0, n_frames);
+    Returns (outcome, n_out, steps, remaining, arch_size, grain_updates, n0, n_frames,
+    last_exit), last_exit being the discharge step of the last grain's exit (0 if none left);
     the final state is left in ``lat`` and the arch's flat sites in ``arch_out``.
     With ``rec`` it stores subsampled lattice frames (doubling the interval when full).
     """
@@ -120,13 +132,13 @@ def realize(
                 frames[n_frames, :] = lat
                 frame_steps[n_frames] = frame_steps[n_frames - 1] + every
                 n_frames += 1
-    return outcome, n_grains - n_left, step, n_left, arch, work, n0, n_frames
+    return outcome, n_grains - n_left, step, n_left, arch, work, n0, n_frames, last_exit
 
 
 @jit
 def realize_many(
     states, n_lo, frac, n_rows, n_cols, k0, n_grains, phi_thr, thr, thr_orifice, window,
-    max_steps, settle_steps, outcome, n_out, steps, remaining, arch_size, work,
+    max_steps, settle_steps, outcome, n_out, steps, remaining, arch_size, work, last_exit,
 ):  # fmt: skip
     """Run ``realize`` for every row of ``states``, writing the result arrays; buffers are
     allocated once per call, none inside the step loop."""
@@ -142,7 +154,7 @@ def realize_many(
     s = np.empty(4, dtype=np.uint64)
     for i in range(states.shape[0]):
         s[:] = states[i]
-        o, no, st, rem, ar, w, _, _ = realize(
+        o, no, st, rem, ar, w, _, _, le = realize(
             s, n_lo, frac, n_rows, n_cols, k0, n_grains, phi_thr, thr, thr_orifice, window,
             max_steps, settle_steps, lat, pos, held, buf, stack, arch_out, frames, frame_steps,
             False,
@@ -153,6 +165,7 @@ def realize_many(
         remaining[i] = rem
         arch_size[i] = ar
         work[i] = w
+        last_exit[i] = le
 
 
 def kernel_args(params: CAParams) -> tuple:
@@ -186,7 +199,7 @@ def _check_states(states) -> np.ndarray:
     return np.ascontiguousarray(states)
 
 
-RESULT_KEYS = ("outcome", "n_out", "steps", "remaining", "arch_size", "cpu_s")
+RESULT_KEYS = ("outcome", "n_out", "n_steps", "t_jam_steps", "remaining", "arch_size", "cpu_s")
 
 
 def run_batch(
@@ -197,8 +210,11 @@ def run_batch(
     Realizations run in chunks on a pool of ``n_threads`` threads (default: all cores) over the
     GIL-free kernel; each is a pure function of (params, its state), so every result but
     ``cpu_s`` is bit-identical whatever ``n_threads``. Returns arrays of length n: outcome (int8,
-    :mod:`clog.outcomes`), n_out (int32), steps (int64), remaining (int32), arch_size (int32),
-    cpu_s (float64; chunk CPU time apportioned by grain updates).
+    :class:`clog.outcomes.Outcome`), n_out (int32), n_steps (int64: discharge steps run, for a
+    jam the step it is declared), t_jam_steps (float64: the step of the last exit before a jam,
+    NaN unless jammed), remaining (int32), arch_size (int32), cpu_s (float64; chunk CPU time
+    apportioned by grain updates). The keys are those of :data:`clog.outcomes.RESULT_SCHEMA`
+    that the CA has.
     """
     params = _check_params(params)
     states = _check_states(states)
@@ -214,6 +230,7 @@ def run_batch(
     remaining = np.empty(n, dtype=np.int32)
     arch_size = np.empty(n, dtype=np.int32)
     work = np.empty(n, dtype=np.int64)
+    last_exit = np.empty(n, dtype=np.int64)
     cpu_s = np.zeros(n, dtype=np.float64)
 
     def chunk(bounds):
@@ -221,7 +238,7 @@ def run_batch(
         t0 = time.thread_time()
         realize_many(
             states[a:b], *args, outcome[a:b], n_out[a:b], steps[a:b], remaining[a:b],
-            arch_size[a:b], work[a:b],
+            arch_size[a:b], work[a:b], last_exit[a:b],
         )  # fmt: skip
         dt = time.thread_time() - t0
         w = work[a:b].astype(np.float64)
@@ -241,7 +258,8 @@ def run_batch(
     return {
         "outcome": outcome,
         "n_out": n_out,
-        "steps": steps,
+        "n_steps": steps,
+        "t_jam_steps": np.where(outcome == JAMMED, last_exit, np.nan),
         "remaining": remaining,
         "arch_size": arch_size,
         "cpu_s": cpu_s,
@@ -257,7 +275,8 @@ class CAResult:
 
     outcome: int
     n_out: int
-    steps: int
+    n_steps: int
+    t_jam_steps: float
     remaining: int
     arch_size: int
     cpu_s: float
@@ -294,7 +313,7 @@ def run_realization(
     frame_steps = np.empty(n_fr, dtype=np.int64)
     s = states[0].copy()
     t0 = time.thread_time()
-    o, no, st, rem, ar, _, n0, nf = realize(
+    o, no, st, rem, ar, _, n0, nf, le = realize(
         s, *args, lat, pos, held, buf, stack, arch_out, frames, frame_steps, bool(record)
     )
     dt = time.thread_time() - t0
@@ -314,6 +333,7 @@ def run_realization(
             "arch": arch,
         }
     return CAResult(
-        outcome=int(o), n_out=int(no), steps=int(st), remaining=int(rem), arch_size=int(ar),
-        cpu_s=float(dt), geometry=geom, **extra,
+        outcome=int(o), n_out=int(no), n_steps=int(st),
+        t_jam_steps=float(le) if o == JAMMED else float("nan"), remaining=int(rem),
+        arch_size=int(ar), cpu_s=float(dt), geometry=geom, **extra,
     )  # fmt: skip

@@ -70,6 +70,33 @@ def _canon(v) -> str:
     return str(v)
 
 
+def seeding_key(model: str, params) -> tuple[int, ...]:
+    """The key of a model's point: :func:`point_key` of ``model`` and every parameter field.
+
+    ``params`` is the model's frozen parameters (:class:`clog.ca.CAParams`,
+    :class:`clog.dem.Scene`) or the dict of their fields (as stored in a study).
+    """
+    import dataclasses
+
+    d = dataclasses.asdict(params) if dataclasses.is_dataclass(params) else dict(params)
+    return point_key(model=model, **d)
+
+
+def seeds(model: str, params, seed: int, start: int, stop: int | None = None) -> np.ndarray:
+    """The xoshiro states of realizations ``start .. stop-1`` (or just ``start``) of a point.
+
+    This is how every command seeds: realization ``r`` of a point that ``clog screen`` or
+    ``clog refine`` stored with root seed ``seed`` is reproduced by
+    ``ca.run_realization(params, seeds("ca", params, seed, r)[0])`` (or the DEM's).
+
+    >>> from clog.ca import CAParams
+    >>> seeds("ca", CAParams(D=3.0, mu=0.5), seed=1, start=0, stop=2).shape
+    (2, 4)
+    """
+    stop = start + 1 if stop is None else stop
+    return realization_seeds(seed, seeding_key(model, params), start, stop)
+
+
 def realization_seeds(seed: int, key: tuple[int, ...], start: int, stop: int) -> np.ndarray:
     """xoshiro states for realizations ``start .. stop-1`` of the point ``key``.
 

@@ -15,9 +15,9 @@ from __future__ import annotations
 import math
 
 from clog._jit import jit
+from clog.dem.contact import normal_force, tangential_force
+from clog.dem.walls import closest_point
 from clog.rng import uniform
-from dem.contact import normal_force, tangential_force
-from dem.walls import closest_point
 
 OVERLAP = 5
 """Status code: an overlap above 10 % of a diameter."""

@@ -24,8 +24,16 @@ import numpy as np
 from numba import types
 
 from clog._jit import jit
-from dem.forces import OVERLAP, accumulate_forces
-from dem.neighbors import CELL_OVERFLOW, NOT_FINITE, OK, OUTSIDE, OVER_TOP, PAIR_OVERFLOW, rebuild
+from clog.dem.forces import OVERLAP, accumulate_forces
+from clog.dem.neighbors import (
+    CELL_OVERFLOW,
+    NOT_FINITE,
+    OK,
+    OUTSIDE,
+    OVER_TOP,
+    PAIR_OVERFLOW,
+    rebuild,
+)
 
 N_WALLS_MAX = 4
 """Wall slots per grain in the wall-history arrays."""

@@ -1,6 +1,7 @@
 """Jam criterion: contact graph, the spanning arch at the outlet, and its stability over a window.
 
-The seed study (section III.E) calls a discharge jammed when (a) no grain crosses the orifice for
+The seed study ("Clogging in Granular Flow through a Bottleneck", Huisman and Mejía, 2025;
+section III.E) calls a discharge jammed when (a) no grain crosses the orifice for
 a window Delta t_jam and (b) a mechanically stable arch spans the opening: a chain of grains in
 contact from one funnel wall to the other, found in the contact graph and still present over the
 window (To, Lai & Pak, PRL 86, 71 (2001) for arches in 2D hoppers; Zuriguel et al., PRE 71,
@@ -39,9 +40,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from clog._jit import jit
-from dem.walls import closest_point
+from clog.dem.walls import closest_point
 
 DEFAULT_TOL = 1e-3
 """Contact tolerance on the gap, in units of d."""
@@ -222,26 +225,6 @@ def _contact_pairs(pos, radius, alive, tol):
 
 
 @jit
-def _find(parent, a):
-    root = a
-    while parent[root] != root:
-        root = parent[root]
-    while parent[a] != root:
-        nxt = parent[a]
-        parent[a] = root
-        a = nxt
-    return root
-
-
-@jit
-def _union(parent, a, b):
-    ra = _find(parent, a)
-    rb = _find(parent, b)
-    if ra != rb:
-        parent[ra] = rb
-
-
-@jit
 def _polyline_y(xs, ys, k, x):
     """Height of the polyline (xs[:k], ys[:k]), x increasing or not, at x clamped into range."""
     lo = min(xs[0], xs[k - 1])
@@ -273,7 +256,9 @@ def _ccw_angle(bx, by, vx, vy):
 
 
 @jit
-def _spanning_arch(pos, radius, alive, walls, tol, max_height):
+def _arch_graph(pos, radius, alive, walls, tol, max_height):
+    """The live grains at or below max_height, which of them touch the left and the right
+    wall, and their contact pairs."""
     n = pos.shape[0]
     use = alive.copy()
     for i in range(n):
@@ -281,6 +266,29 @@ def _spanning_arch(pos, radius, alive, walls, tol, max_height):
             use[i] = False
     left, right = _wall_touch(pos, radius, use, walls, tol)
     pi, pj = _contact_pairs(pos, radius, use, tol)
+    return left, right, pi, pj
+
+
+def _spanning_arch(pos, radius, alive, walls, tol, max_height) -> np.ndarray:
+    """The lowest blocking arch (module doc): a cluster of the contact graph spans when it
+    touches both walls (scipy.sparse.csgraph.connected_components), the walk starts on its
+    lowest left-wall grain."""
+    n = pos.shape[0]
+    left, right, pi, pj = _arch_graph(pos, radius, alive, walls, tol, max_height)
+    if not (left.any() and right.any()):
+        return np.empty(0, dtype=np.int64)
+    graph = coo_matrix((np.ones(pi.size, dtype=np.int8), (pi, pj)), shape=(n, n))
+    n_comp, label = connected_components(graph, directed=False)
+    spans = np.zeros(n_comp, dtype=np.bool_)
+    spans[label[right]] = True
+    return _arch_walk(pos, alive, walls, left, right, left & spans[label], pi, pj)
+
+
+@jit
+def _arch_walk(pos, alive, walls, left, right, candidate, pi, pj):
+    """Walk from the candidate (left-wall grain of a spanning cluster) whose left-wall contact
+    point is lowest; returns the chain or an empty array."""
+    n = pos.shape[0]
     npair = pi.size
     # CSR adjacency
     deg = np.zeros(n + 1, dtype=np.int64)
@@ -296,18 +304,10 @@ def _spanning_arch(pos, radius, alive, walls, tol, max_height):
         fill[pi[p]] += 1
         nbr[fill[pj[p]]] = pi[p]
         fill[pj[p]] += 1
-    # components of the contact graph; a component spans when it touches both walls
-    parent = np.arange(n)
-    for p in range(npair):
-        _union(parent, pi[p], pj[p])
-    spans_right = np.zeros(n, dtype=np.bool_)
-    for i in range(n):
-        if right[i]:
-            spans_right[_find(parent, i)] = True
     start = -1
     ybest = np.inf
     for i in range(n):
-        if left[i] and spans_right[_find(parent, i)]:
+        if candidate[i]:
             _, qy = closest_point(
                 pos[i, 0], pos[i, 1], walls[0, 0], walls[0, 1], walls[0, 2], walls[0, 3]
             )

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from clog._jit import jit
-from dem.walls import closest_point
+from clog.dem.walls import closest_point
 
 OK, PAIR_OVERFLOW, CELL_OVERFLOW, NOT_FINITE, OUTSIDE, OVER_TOP = 0, 1, 2, 3, 4, 6
 """Return codes of :func:`rebuild`."""

@@ -1,6 +1,6 @@
 """The DEM scene: grains, funnel, contact parameters, and the quantities derived from them.
 
-Units are the reference scene's (../shared/reference-scene.md): grain diameter d, grain mass m,
+Units are the reference scene's (docs/reference-scene.md): grain diameter d, grain mass m,
 gravity g, time tau = sqrt(d/g). A grain of diameter 1 has mass 1 (areal density 4/pi).
 
 Normal law (Silbert et al., PRE 64, 051302, 2001; LAMMPS gran/hooke/history):

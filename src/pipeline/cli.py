@@ -16,8 +16,7 @@ from pathlib import Path
 import click
 
 from clog import __version__
-from pipeline.config import MAX_RUNS, MAX_SEED
-from pipeline.errors import ClogError
+from clog.pipeline.errors import ClogError
 
 
 class _Group(click.Group):
@@ -62,13 +61,13 @@ def main() -> None:
 
 
 def _progress(label: str):
-    from pipeline.progress import Progress
+    from clog.pipeline.progress import Progress
 
     return lambda total, done: Progress(label, total, done)
 
 
 def _executor(ex: dict):
-    from pipeline.executors import DaskExecutor, LocalExecutor
+    from clog.pipeline.executors import DaskExecutor, LocalExecutor
 
     workers = ex.get("workers")
     if workers is not None and workers < 1:
@@ -80,53 +79,46 @@ def _executor(ex: dict):
     return LocalExecutor(workers)
 
 
+def _api():
+    from clog.pipeline import api
+
+    return api
+
+
 def _config(path: Path | None):
-    from pipeline import config
-
-    return config.load(path) if path is not None else config.StudyConfig()
+    return _api().load_config(path)
 
 
-def _screen_config(cfg, D, mu, runs, seed, grains):
-    from pipeline.config import _int, _range
+def _confirm(yes: bool, label: str):
+    """The size guard: print a sweep's size and CPU estimate; past the threshold ask on a
+    terminal, and refuse elsewhere unless ``--yes``."""
 
-    s = cfg.screen
-    ca = dict(s.ca)
-    if grains is not None:
-        ca["n_grains"] = _int("grains", grains, 1, 100_000)
-    return dataclasses.replace(
-        s,
-        D=_range("D", D) if D is not None else s.D,
-        mu=_range("mu", mu) if mu is not None else s.mu,
-        runs=_int("runs", runs, 1, MAX_RUNS) if runs is not None else s.runs,
-        seed=_int("seed", seed, 0, MAX_SEED) if seed is not None else s.seed,
-        ca=ca,
-    )
+    def check(size):
+        if not size.needs_confirmation or yes:
+            click.echo(f"{label}: {size.describe()}", err=True)
+            return
+        if sys.stdin.isatty() and sys.stderr.isatty():
+            click.echo(f"{label}: {size.describe()}", err=True)
+            if click.confirm(f"{label}: run it?", default=False, err=True):
+                return
+            raise ClogError(f"{label} not run")
+        raise ClogError(
+            f"refusing a {label} of {size.describe()} without --yes (over one CPU hour or"
+            " 1,000,000 points)"
+        )
+
+    return check
 
 
-def _refine_config(cfg, mu, points, target_ci, budget, min_runs, max_runs, seed):
-    from pipeline.config import _float, _int, _range, parse_duration
-
-    r = cfg.refine
-    kw = {}
-    if mu is not None:
-        kw["mu"] = _range("mu", mu)
-    if points is not None:
-        kw["points"] = _int("points", points, 1, 100)
-    if target_ci is not None:
-        kw["target_ci"] = _float("target-ci", target_ci, 0, 0.5, lo_open=True)
-    if budget is not None:
-        kw["budget"] = parse_duration("budget", budget)
-    if min_runs is not None:
-        kw["min_runs"] = _int("min-runs", min_runs, 1, MAX_RUNS)
-    if max_runs is not None:
-        kw["max_runs"] = _int("max-runs", max_runs, 1, MAX_RUNS)
-    if seed is not None:
-        kw["seed"] = _int("seed", seed, 0, MAX_SEED)
-    r = dataclasses.replace(r, **kw)
-    if r.max_runs < r.min_runs:
-        raise ClogError(f"max-runs ({r.max_runs}) is below min-runs ({r.min_runs})")
-    return dataclasses.replace(cfg, refine=r)
-
+_grains_opt = click.option(
+    "--grains",
+    default=None,
+    type=int,
+    help="grains in the silo, for both models (the config's [silo] n_grains)  [default: 200]",
+)
+_yes_opt = click.option(
+    "--yes", is_flag=True, help="run a sweep over one CPU hour or 10^6 points without asking"
+)
 
 _config_opt = click.option(
     "--config",
@@ -172,12 +164,20 @@ def _workers_opt(f):
     return wrapper
 
 
-def _do_screen(out, scfg, ex):
-    from pipeline.screen import ScreenSpec, run_screen
+def _do_screen(out, scfg, ex, yes=False):
+    from clog.pipeline.screen import ScreenSpec, run_screen
 
     spec = ScreenSpec(D=scfg.D, mu=scfg.mu, runs=scfg.runs, seed=scfg.seed, ca=scfg.ca)
     with _executor(ex) as executor:
-        table = run_screen(out, spec, executor, progress=_progress("screen"))
+        table = run_screen(
+            out, spec, executor, progress=_progress("screen"), confirm=_confirm(yes, "screen")
+        )
+    for fp, n in table.attrs.get("other_fingerprints", {}).items():
+        click.echo(
+            f"screen: {n} stored realizations of these points were made by other CA code ({fp});"
+            " they are kept apart, not pooled",
+            err=True,
+        )
     click.echo(
         f"screen: {len(table)} points x {scfg.runs} runs, {table['cpu_s'].sum():.1f} CPU s;"
         f" wrote {out}/screen.csv and {out}/screen_pjam.png"
@@ -186,7 +186,7 @@ def _do_screen(out, scfg, ex):
 
 
 def _do_refine(study, cfg, ex):
-    from pipeline.refine import format_table, run_refine
+    from clog.pipeline.refine import format_table, run_refine
 
     with _executor(ex) as executor:
         table = run_refine(study, cfg, executor, progress=_progress("refine"))
@@ -200,7 +200,7 @@ def _do_refine(study, cfg, ex):
 
 
 def _do_report(study, out):
-    from pipeline.report import build_report
+    from clog.pipeline.report import build_report
 
     html = build_report(study, out)
     click.echo(f"report: wrote {html}")
@@ -225,13 +225,14 @@ def _do_report(study, out):
     type=click.Path(path_type=Path),
     help="study folder (created, or resumed if it is a study)",
 )
-@click.option("--grains", default=None, type=int, help="grains in the silo  [default: 200]")
+@_grains_opt
+@_yes_opt
 @_workers_opt
 @_config_opt
-def screen(D, mu, runs, seed, out, grains, ex, config_path):
+def screen(D, mu, runs, seed, out, grains, yes, ex, config_path):
     """Sweep the lattice CA over a (D, mu) grid and draw the P_jam map."""
-    scfg = _screen_config(_config(config_path), D, mu, runs, seed, grains)
-    _do_screen(out, scfg, ex)
+    scfg = _api().screen_config(_api().with_grains(_config(config_path), grains), D, mu, runs, seed)
+    _do_screen(out, scfg, ex, yes)
 
 
 _refine_opts = [
@@ -272,13 +273,15 @@ def _apply(opts):
     help="study folder holding a CA screen",
 )
 @_apply(_refine_opts)
+@_grains_opt
 @_workers_opt
 @_config_opt
-def refine(study, mu, points, target_ci, budget, min_runs, max_runs, seed, ex, config_path):
+def refine(study, mu, points, target_ci, budget, min_runs, max_runs, seed, grains, ex, config_path):
     """Run the DEM in the CA map's transition band until the intervals are tight."""
-    cfg = _refine_config(
-        _config(config_path), mu, points, target_ci, budget, min_runs, max_runs, seed
-    )
+    cfg = _api().refine_config(
+        _api().with_grains(_config(config_path), grains),
+        mu, points, target_ci, budget, min_runs, max_runs, seed,
+    )  # fmt: skip
     _do_refine(study, cfg, ex)
 
 
@@ -292,7 +295,7 @@ def refine(study, mu, points, target_ci, budget, min_runs, max_runs, seed, ex, c
 )
 def report(study, out):
     """Write the side-by-side CA vs DEM report (one HTML file, PNGs and CSV tables)."""
-    from pipeline.store import Study
+    from clog.pipeline.store import Study
 
     Study.open(study).close()
     _do_report(study, out)
@@ -309,7 +312,7 @@ def report(study, out):
 @click.option("--out", default="show", show_default=True, type=click.Path(path_type=Path))
 def show(model, D, mu, seed, r, out):
     """Run one realization and save snapshots, an animation and (DEM) a trajectory file."""
-    from pipeline.show import show as run_show
+    from clog.pipeline.show import show as run_show
 
     paths = run_show(model, D, mu, seed, out, r=r)
     for name, p in paths.items():
@@ -330,11 +333,13 @@ def show(model, D, mu, seed, r, out):
         click.option("--max-runs", default=None, type=int, help="most DEM runs per point  [60]"),
     ]
 )
+@_grains_opt
+@_yes_opt
 @_workers_opt
 @_config_opt
-def run(out, runs, mu, points, target_ci, budget, max_runs, ex, config_path):
+def run(out, runs, mu, points, target_ci, budget, max_runs, grains, yes, ex, config_path):
     """The main job on a small default study: screen, refine, report (about 10 min on 2 cores)."""
-    cfg = _config(config_path)
+    cfg = _api().with_grains(_config(config_path), grains)
     if config_path is None:
         cfg = dataclasses.replace(
             cfg,
@@ -342,9 +347,9 @@ def run(out, runs, mu, points, target_ci, budget, max_runs, ex, config_path):
                 cfg.refine, points=4, target_ci=0.1, budget=360.0, min_runs=12, max_runs=60
             ),
         )
-    scfg = _screen_config(cfg, None, None, runs, None, None)
-    cfg = _refine_config(cfg, mu, points, target_ci, budget, None, max_runs, None)
-    _do_screen(out, scfg, ex)
+    scfg = _api().screen_config(cfg, None, None, runs, None)
+    cfg = _api().refine_config(cfg, mu, points, target_ci, budget, None, max_runs, None)
+    _do_screen(out, scfg, ex, yes)
     _do_refine(out, cfg, ex)
     _do_report(out, None)
 
@@ -374,9 +379,9 @@ def run(out, runs, mu, points, target_ci, budget, max_runs, ex, config_path):
 @_workers_opt
 def convergence(D, mu, runs, seed, dt_fractions, k_ns, out, ex):
     """DEM work-precision ladder over dt and k_n at one point, and the scheme's order."""
-    from pipeline.config import _int
-    from pipeline.convergence import run_convergence
-    from pipeline.grid import parse_range
+    from clog.pipeline.config import _int
+    from clog.pipeline.convergence import run_convergence
+    from clog.pipeline.grid import parse_range
 
     _int("runs", runs, 1, 100_000)
     fr = tuple(parse_range("dt", dt_fractions))
@@ -396,7 +401,7 @@ def convergence(D, mu, runs, seed, dt_fractions, k_ns, out, ex):
             progress=_progress("convergence"),
         )
     click.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-    from pipeline.convergence import order_check
+    from clog.dem.validation import order_check
 
     oc = order_check(mu=mu)
     click.echo(
@@ -414,7 +419,7 @@ def convergence(D, mu, runs, seed, dt_fractions, k_ns, out, ex):
 )
 def export(study, out):
     """Export every realization, point and per-point summary as CSV and Parquet."""
-    from pipeline.export import export as run_export
+    from clog.pipeline.export import export as run_export
 
     for p in run_export(study, out):
         click.echo(str(p))

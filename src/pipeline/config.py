@@ -3,12 +3,17 @@
 Every unknown key and every out-of-range value is reported by its dotted name, e.g.
 ``study.toml: refine.target_ci must be in (0, 0.5], got 2``.
 
+    [silo]                # physics both models share, carried to both
+    n_grains = 200        # grains in the silo
+    wall_angle_deg = 60   # funnel walls to the horizontal (the lattice CA has 60 only)
+    wall_height = 40      # DEM wall top (d); the CA's walls are as tall as its fill needs
+
     [screen]              # the CA map
     D = "1:6:0.25"        # start:stop:step (stop included), or a list of numbers
     mu = "0:1:0.05"
     runs = 200
     seed = 1
-    [screen.ca]           # further ca.CAParams fields, e.g. n_grains = 200
+    [screen.ca]           # further clog.ca.CAParams fields, e.g. p_geo = 0.06
 
     [refine]              # the DEM in the CA's transition band
     mu = [0.25, 0.5, 0.75]   # CA friction values to refine (nearest grid values are used)
@@ -24,8 +29,8 @@ Every unknown key and every out-of-range value is reported by its dotted name, e
     mu_scale = 1.0
     mu_offset = 0.0
 
-    [dem]                 # dem.Scene fields that differ from the reference scene
-    n_grains = 200
+    [dem]                 # clog.dem.Scene fields that differ from the reference scene
+    k_n = 2e5
 
     [[variants]]          # scene variants run at the same DEM points
     name = "radius noise 10 %"
@@ -40,8 +45,8 @@ import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from pipeline.errors import ClogError
-from pipeline.grid import parse_range
+from clog.pipeline.errors import ClogError
+from clog.pipeline.grid import parse_range
 
 MAX_RUNS = 10**7
 """The most realizations per point a command accepts."""
@@ -114,6 +119,38 @@ class Mapping:
         }
 
 
+SHARED_FIELDS = ("n_grains", "wall_angle_deg", "wall_height")
+"""Silo fields, set once in ``[silo]`` and carried to both models (not in [screen.ca]/[dem])."""
+
+
+@dataclass(frozen=True)
+class Silo:
+    """The silo both models share. ``wall_height`` reaches the DEM only: the CA's lattice walls
+    are as tall as its fill needs; the CA's walls are lattice lines at 60 degrees, so another
+    ``wall_angle_deg`` is refused for CA screens."""
+
+    n_grains: int = 200
+    wall_angle_deg: float = 60.0
+    wall_height: float = 40.0
+
+    def ca(self) -> dict:
+        from clog.pipeline.identity import CA_WALL_ANGLE_DEG
+
+        if self.wall_angle_deg != CA_WALL_ANGLE_DEG:
+            raise ClogError(
+                f"silo.wall_angle_deg = {self.wall_angle_deg:g}: the lattice CA's funnel walls"
+                f" are at {CA_WALL_ANGLE_DEG:g} degrees only"
+            )
+        return {"n_grains": self.n_grains}
+
+    def dem(self) -> dict:
+        return {
+            "n_grains": self.n_grains,
+            "wall_angle_deg": self.wall_angle_deg,
+            "wall_height": self.wall_height,
+        }
+
+
 @dataclass(frozen=True)
 class ScreenConfig:
     D: tuple[float, ...] = tuple(parse_range("D", "1:6:0.25"))
@@ -143,10 +180,19 @@ class Variant:
 
 @dataclass(frozen=True)
 class StudyConfig:
+    silo: Silo = Silo()
     screen: ScreenConfig = ScreenConfig()
     refine: RefineConfig = RefineConfig()
     dem: dict = field(default_factory=dict)
     variants: tuple[Variant, ...] = ()
+
+    def ca_params(self) -> dict:
+        """CAParams fields of the screen: [screen.ca] plus the shared silo."""
+        return {**self.screen.ca, **self.silo.ca()}
+
+    def dem_params(self, variant: Variant | None = None) -> dict:
+        """Scene fields of the refine: [dem], the variant's overrides, the shared silo."""
+        return {**self.dem, **(variant.overrides if variant else {}), **self.silo.dem()}
 
 
 def _check_keys(where: str, table: dict, allowed) -> None:
@@ -162,9 +208,9 @@ def _check_keys(where: str, table: dict, allowed) -> None:
 
 def _model_fields(model: str) -> set[str]:
     if model == "ca":
-        from ca import CAParams as cls
+        from clog.ca import CAParams as cls
     else:
-        from dem import Scene as cls
+        from clog.dem import Scene as cls
     return {f.name for f in fields(cls)} - {"D", "mu"}
 
 
@@ -172,11 +218,17 @@ def _model_overrides(where: str, table, model: str) -> dict:
     """Check a table of model parameters by building the model's frozen parameters from it."""
     if isinstance(table, dict) and not table:
         return {}
+    if isinstance(table, dict):
+        for k in table:
+            if k in SHARED_FIELDS:
+                raise ClogError(
+                    f"{where}.{k}: {k} is physics both models share; set it once in [silo]"
+                )
     _check_keys(where, table, _model_fields(model))
     for k, v in table.items():
         if isinstance(v, dict | list):
             raise ClogError(f"{where}.{k} must be a single value, got {v!r}")
-    from pipeline.models import get_model
+    from clog.pipeline.models import get_model
 
     try:
         get_model(model).params(**{"D": 4.0, "mu": 0.5, **table})
@@ -194,8 +246,28 @@ def _range(name, v) -> tuple[float, ...]:
         raise ClogError(str(exc)) from None
 
 
+def silo_from(where: str, table) -> Silo:
+    """A validated :class:`Silo` from a table of its fields (missing ones default)."""
+    _check_keys(where, table, set(SHARED_FIELDS))
+    d = Silo()
+    silo = Silo(
+        n_grains=_int(f"{where}.n_grains", table.get("n_grains", d.n_grains), 1, 100_000),
+        wall_angle_deg=_float(
+            f"{where}.wall_angle_deg", table.get("wall_angle_deg", d.wall_angle_deg), 0, 90,
+            lo_open=True,
+        ),
+        wall_height=_float(
+            f"{where}.wall_height", table.get("wall_height", d.wall_height), 0, lo_open=True
+        ),
+    )  # fmt: skip
+    if silo.wall_angle_deg == 90:
+        raise ClogError(f"{where}.wall_angle_deg must be below 90, got 90")
+    return silo
+
+
 def from_dict(data: dict) -> StudyConfig:
-    _check_keys("", data, {"screen", "refine", "dem", "variants"})
+    _check_keys("", data, {"silo", "screen", "refine", "dem", "variants"})
+    silo = silo_from("silo", data.get("silo", {}))
     s = dict(data.get("screen", {}))
     _check_keys("screen", s, {"D", "mu", "runs", "seed", "ca"})
     screen = ScreenConfig(
@@ -247,7 +319,17 @@ def from_dict(data: dict) -> StudyConfig:
     names = [v.name for v in variants]
     if len(set(names)) != len(names):
         raise ClogError("variants: names must be unique")
-    return StudyConfig(screen=screen, refine=refine, dem=dem, variants=tuple(variants))
+    cfg = StudyConfig(silo=silo, screen=screen, refine=refine, dem=dem, variants=tuple(variants))
+    from clog.pipeline.models import get_model
+
+    for where, kw in [("silo", cfg.dem_params())] + [
+        (f"variants[{i}]", cfg.dem_params(v)) for i, v in enumerate(cfg.variants)
+    ]:
+        try:
+            get_model("dem").params(D=4.0, mu=0.5, **kw)
+        except (TypeError, ValueError) as exc:
+            raise ClogError(f"{where}: {str(exc).splitlines()[0]}") from None
+    return cfg
 
 
 def load(path) -> StudyConfig:

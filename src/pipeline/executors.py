@@ -82,7 +82,7 @@ class DaskExecutor:
         retries: int = 3,
     ):
         if client is None and not scheduler and not scheduler_file:
-            from pipeline.errors import ClogError
+            from clog.pipeline.errors import ClogError
 
             raise ClogError(
                 "--executor dask needs --scheduler tcp://host:port or --scheduler-file PATH"
@@ -103,7 +103,7 @@ class DaskExecutor:
 
     def __enter__(self) -> DaskExecutor:
         if self._client is None:
-            from pipeline.errors import ClogError
+            from clog.pipeline.errors import ClogError
 
             try:
                 from distributed import Client

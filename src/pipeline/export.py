@@ -6,17 +6,37 @@ from pathlib import Path
 
 import pandas as pd
 
-from pipeline.stats import from_sums
-from pipeline.store import Study, write_atomic
+from clog.outcomes import Outcome, names
+from clog.pipeline.identity import varying_columns
+from clog.pipeline.stats import from_sums
+from clog.pipeline.store import Study, write_atomic
 
 
 def tables(study: Study) -> dict[str, pd.DataFrame]:
-    """The study as tables: every realization, every point, and per-point summaries."""
-    out = {"realizations": study.realizations(), "points": study.points()}
+    """The study as tables: every realization, every point, and per-point summaries.
+
+    Outcomes are exported by name (``outcome``: "jammed", "flowed", "timeout", "unstable"),
+    beside their code (``outcome_code``) and a boolean ``jammed``. Summaries are per point
+    (``point_id``), with the point's fingerprint and every parameter that varies among the
+    model's points as columns, so no two parameter sets are ever read as one.
+    """
+    real = study.realizations()
+    codes = real["outcome"].to_numpy()
+    real.insert(real.columns.get_loc("outcome"), "outcome_code", codes)
+    real["outcome"] = names(codes)
+    real.insert(real.columns.get_loc("outcome") + 1, "jammed", codes == Outcome.JAMMED)
+    points = study.points()
+    out = {"realizations": real, "points": points}
     for model in ("ca", "dem"):
         sums = study.summaries(model)
         if len(sums):
-            out[f"{model}_points_summary"] = from_sums(sums)
+            table = from_sums(sums)
+            pts = points[points["model"] == model].set_index("point_id").loc[table["point_id"]]
+            table.insert(1, "fingerprint", pts["fingerprint"].to_numpy())
+            extra = varying_columns(pts.reset_index())
+            for i, c in enumerate(extra.columns):
+                table.insert(table.columns.get_loc("mu") + 1 + i, c, extra[c].to_numpy())
+            out[f"{model}_points_summary"] = table
     return out
 
 

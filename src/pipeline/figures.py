@@ -1,7 +1,11 @@
 """Figures of a study. Each plot function takes ``ax=None`` (a new figure when absent) and returns
 the axes; :func:`save` writes a figure atomically.
 
-Intervals are 95 %: Wilson score intervals for P_jam, mean +- 1.96 s.e.m. for means.
+Intervals are 95 %: Wilson score intervals for P_jam, mean +- 1.96 s.e.m. for means. "Seed study
+Fig. N" is figure N of the study this toolkit reproduces: Huisman and Mejía, "Clogging in Granular
+Flow through a Bottleneck" (2025). A figure draws no more than the data hold: a fitted curve only
+where the fit is usable (:func:`usable_logistic`), a line's parameter errors only where there are
+degrees of freedom left to estimate them.
 """
 
 from __future__ import annotations
@@ -14,7 +18,37 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from pipeline.stats import Z95, logistic  # noqa: E402
+from clog.pipeline.stats import Z95, logistic  # noqa: E402
+
+
+def usable_logistic(fit) -> bool:
+    """Whether a :func:`pipeline.stats.fit_transition` result may be drawn as a curve.
+
+    Usable: the fit's ``ok`` flag, a finite positive D50 standard error, and a finite width whose
+    standard error is smaller than the width itself. A transition too sharp for the logistic
+    (P_jam jumps between two grid widths) drives the width to 0 with an error many times larger
+    (e.g. w = 0.027 +- 14): that curve is a step the data do not resolve, and is not drawn.
+    """
+    if not fit:
+        return False
+
+    def num(key):
+        try:
+            return float(fit.get(key, np.nan))
+        except (TypeError, ValueError):
+            return np.nan
+
+    d50, d50_se, w, w_se = num("D50"), num("D50_se"), num("width"), num("width_se")
+    return bool(
+        fit.get("ok", False)
+        and np.isfinite(d50)
+        and np.isfinite(d50_se)
+        and d50_se > 0
+        and np.isfinite(w)
+        and w > 0
+        and np.isfinite(w_se)
+        and w_se < w
+    )
 
 
 def _axes(ax, figsize=(6.4, 4.8)):
@@ -62,7 +96,7 @@ def pjam_heatmap(table: pd.DataFrame, ax=None, title: str | None = None, d50=Non
 
 def save(ax, path) -> None:
     """Save the figure of ``ax`` atomically and close it."""
-    from pipeline.store import write_atomic
+    from clog.pipeline.store import write_atomic
 
     fig = ax.figure
     write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=130))
@@ -143,7 +177,7 @@ def curves(
             label=label_fmt.format(by=_SYMBOL.get(by, by), v=v),
         )
     ax.set_xlabel(_LABEL[x])
-    ax.set_ylabel(_LABEL[y])
+    ax.set_ylabel(_LABEL.get(y, y))
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
     return ax
@@ -155,15 +189,36 @@ _LABEL = {
     "mu": r"friction coefficient $\mu$",
     "p_jam": r"$P_\mathrm{jam}$ (95 % Wilson interval)",
     "n_out_mean": r"mean grains out $\langle N_\mathrm{out} \rangle$ (95 % CI)",
-    "remaining_mean": "mean grains remaining at the end (95 % CI)",
 }
+
+REMAINING_DEFINITION = {
+    "ca": "grains left when the run ends",
+    "dem": "grains inside at t = {t:g} tau of discharge",
+}
+"""What "remaining" means in each model: the CA counts the grains left when its run ends (jam,
+empty silo or step cap); the DEM counts the grains inside at the scene's t_remaining after the
+shutter opens. Different observables: never drawn on one axis as the same quantity."""
+
+
+def remaining_definition(model: str, t_remaining: float | None = None) -> str:
+    """The model's own definition of its remaining-grains observable (see REMAINING_DEFINITION)."""
+    if model == "dem":
+        if t_remaining is None or not np.isfinite(float(t_remaining)):
+            return "grains inside at the scene's t_remaining of discharge"
+        return REMAINING_DEFINITION["dem"].format(t=float(t_remaining))
+    if model == "ca":
+        return REMAINING_DEFINITION["ca"]
+    raise ValueError(f"unknown model {model!r}")
 
 
 def pjam_vs_D(table, mus=None, ax=None, fits=None, title=None):
     """P_jam against D at fixed mu with Wilson intervals (seed study Fig. 3).
 
-    ``fits`` optionally maps mu -> a :func:`pipeline.stats.fit_transition` result; its logistic
-    ``1 / (1 + exp((D - D50)/w))`` is drawn as a thin line of the same colour.
+    ``fits`` optionally maps mu -> a fit (:func:`pipeline.stats.fit_transition` result, or a row
+    of ``pipeline.report.transition_fits``). Its logistic ``1 / (1 + exp((D - D50)/w))`` is drawn
+    as a thin line of the same colour only where :func:`usable_logistic` holds. A fit whose
+    ``method`` is "interpolated" instead marks its D50 (where the measured P_jam falls through
+    0.5) with an "x" at P = 0.5 and its band ``D50_low .. D50_high`` as a horizontal bar.
     """
     ax = curves(table, "D", "p_jam", "mu", mus, ax=ax, linestyle="none")
     mus = pick(table["mu"]) if mus is None else [float(m) for m in mus]
@@ -172,8 +227,22 @@ def pjam_vs_D(table, mus=None, ax=None, fits=None, title=None):
         grid = np.linspace(Ds.min(), Ds.max(), 200)
         for i, m in enumerate(mus):
             f = _fit_at(fits, m)
-            if f is not None and np.isfinite(f["D50"]):
+            if f is None:
+                continue
+            if usable_logistic(f):
                 ax.plot(grid, logistic(grid, f["D50"], f["width"]), color=f"C{i % 10}", lw=1)
+            elif f.get("method") == "interpolated" and np.isfinite(float(f["D50"])):
+                d50 = float(f["D50"])
+                lo, hi = float(f.get("D50_low", d50)), float(f.get("D50_high", d50))
+                ax.errorbar(
+                    [d50],
+                    [0.5],
+                    xerr=_nonneg(np.array([[d50 - lo], [hi - d50]])),
+                    fmt="x",
+                    ms=7,
+                    capsize=3,
+                    color=f"C{i % 10}",
+                )
     ax.set_ylim(-0.03, 1.03)
     ax.set_title(title or r"$P_\mathrm{jam}$ against D")
     return ax
@@ -208,10 +277,17 @@ def nout_vs_mu(table, Ds=None, ax=None, title=None):
     return ax
 
 
-def remaining_vs_mu(table, Ds=None, ax=None, title=None):
-    """Mean grains remaining after the run against mu for several D (seed study Fig. 7)."""
+def remaining_vs_mu(table, Ds=None, ax=None, title=None, *, model: str, t_remaining=None):
+    """Mean remaining grains against mu for several D (seed study Fig. 7), 95 % intervals.
+
+    The y label is the model's own observable (:func:`remaining_definition`): for the CA the
+    grains left when its run ends, for the DEM the grains inside at ``t_remaining`` tau of
+    discharge. The two are different quantities: draw them on separate axes.
+    """
     ax = curves(table, "mu", "remaining_mean", "D", Ds, ax=ax)
-    ax.set_title(title or r"grains remaining against $\mu$")
+    name = {"ca": "CA", "dem": "DEM"}[model]
+    ax.set_ylabel(f"{name}: mean {remaining_definition(model, t_remaining)} (95 % CI)")
+    ax.set_title(title or rf"{name}: remaining grains against $\mu$")
     return ax
 
 
@@ -238,7 +314,7 @@ def variants_vs_D(table, mu: float, y: str = "n_out_mean", ax=None, title=None):
             label=(name or "base").replace("$", r"\$"),
         )
     ax.set_xlabel(_LABEL["D"])
-    ax.set_ylabel(_LABEL[y])
+    ax.set_ylabel(_LABEL.get(y, y))
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
     ax.set_title(title or rf"scene variants at $\mu$ = {mu:g}")
@@ -301,11 +377,17 @@ def d50_difference(d50: pd.DataFrame, ax=None, title=None):
     return ax
 
 
+CAL_TWO_POINTS = "2 points: no error estimate, nothing to validate the line"
+
+
 def d50_calibration(cal: pd.DataFrame, fit: dict | None = None, ax=None, title=None):
     """D50 of the DEM against D50 of the CA at matching friction, with the fitted line.
 
     ``cal`` has columns D50_ca, D50_ca_se, D50_dem, D50_dem_se (one row per DEM mu); ``fit`` the
-    slope/intercept of ``pipeline.report.fit_calibration`` (drawn when finite).
+    slope/intercept of ``pipeline.report.fit_calibration``. The line and its parameter errors
+    claim only what the points allow: with three or more points (one degree of freedom or more)
+    the line is labelled with slope and intercept +- 1 s.e.; with exactly two it is drawn through
+    them, labelled without errors (:data:`CAL_TWO_POINTS`); with fewer, no line is drawn.
     """
     ax = _axes(ax)
     ax.errorbar(
@@ -320,19 +402,26 @@ def d50_calibration(cal: pd.DataFrame, fit: dict | None = None, ax=None, title=N
         label=r"$D_{50}$ per $\mu$ ($\pm$ 1 s.e.)",
     )
     x = cal["D50_ca"].to_numpy(float)
-    if fit is not None and np.isfinite(fit.get("slope", np.nan)) and x.size:
-        span = np.array([x.min(), x.max()])
+    y = cal["D50_dem"].to_numpy(float)
+    fin = np.isfinite(x) & np.isfinite(y)
+    n = int(fit.get("n", fin.sum())) if fit else 0
+    n = min(n, int(fin.sum()))
+    if fit is not None and n >= 2 and np.isfinite(fit.get("slope", np.nan)):
+        span = np.array([x[fin].min(), x[fin].max()])
         pad = max(0.25, 0.1 * np.ptp(span))
         g = np.linspace(span[0] - pad, span[1] + pad, 50)
-        ax.plot(
-            g,
-            fit["slope"] * g + fit["intercept"],
-            "C1-",
-            label=(
-                rf"fit: {fit['slope']:.3g}$\pm${fit['slope_se']:.2g} $D_{{50}}^\mathrm{{CA}}$"
-                rf" + {fit['intercept']:.3g}$\pm${fit['intercept_se']:.2g}"
-            ),
-        )
+        ses = (fit.get("slope_se", np.nan), fit.get("intercept_se", np.nan))
+        if n >= 3 and all(np.isfinite(ses)):
+            label = (
+                rf"fit: {fit['slope']:.3g}$\pm${ses[0]:.2g} $D_{{50}}^\mathrm{{CA}}$"
+                rf" + {fit['intercept']:.3g}$\pm${ses[1]:.2g}"
+            )
+        else:
+            label = (
+                rf"line: {fit['slope']:.3g} $D_{{50}}^\mathrm{{CA}}$ + {fit['intercept']:.3g}"
+                f"\n({CAL_TWO_POINTS})"
+            )
+        ax.plot(g, fit["slope"] * g + fit["intercept"], "C1-", label=label)
     ax.set_xlabel(r"CA $D_{50}$ at the matching $\mu$ [CA grain diameters]")
     ax.set_ylabel(r"DEM $D_{50}$ [grain diameters]")
     if ax.get_legend_handles_labels()[0]:

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from pipeline.errors import ClogError
+from clog.pipeline.errors import ClogError
 
 
 def _number(name: str, text: str) -> float:

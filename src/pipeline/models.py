@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from clog.outcomes import JAMMED
+from clog.outcomes import RESULT_COLUMNS
 
 
 @dataclass(frozen=True)
@@ -31,11 +31,11 @@ class ModelSpec:
         """
         state = np.array([[1, 2, 3, 4]], dtype=np.uint64)
         if self.name == "ca":
-            import ca
+            from clog import ca
 
             ca.run_batch(params, state, n_threads=1)
             return
-        import dem
+        from clog import dem
 
         tiny = dataclasses.replace(
             params, n_grains=2, t_settle=0.01, t_max=0.01, jam_window=0.01, t_remaining=0.0
@@ -43,38 +43,20 @@ class ModelSpec:
         dem.run_batch(tiny, state, n_threads=1)
 
     def run(self, params, states: np.ndarray) -> dict[str, np.ndarray]:
-        """Run realizations on one thread and return the store's columns."""
+        """Run realizations on one thread; returns the columns of
+        :data:`clog.outcomes.RESULT_SCHEMA` (NaN where the model has no value), plus ``extra``
+        (per-realization JSON-able dicts) when the model gives one."""
         if self.name == "ca":
-            import ca
+            from clog import ca
 
             res = ca.run_batch(params, states, n_threads=1)
-            steps = np.asarray(res["steps"], dtype=np.int64)
-            jam = np.asarray(res["outcome"]) == JAMMED
-            return {
-                "outcome": np.asarray(res["outcome"], dtype=np.int64),
-                "n_out": res["n_out"],
-                "remaining": res["remaining"],
-                "arch_size": res["arch_size"],
-                "t_jam": np.where(jam, steps.astype(float), math.nan),
-                "flow_rate": np.full(steps.size, math.nan),
-                "n_steps": steps,
-                "cpu_s": res["cpu_s"],
-            }
-        import dem
+        else:
+            from clog import dem
 
-        res = dem.run_batch(params, states, n_threads=1)
+            res = dem.run_batch(params, states, n_threads=1)
+        n = states.shape[0]
         out = {
-            k: res[k]
-            for k in (
-                "outcome",
-                "n_out",
-                "remaining",
-                "arch_size",
-                "t_jam",
-                "flow_rate",
-                "n_steps",
-                "cpu_s",
-            )
+            k: np.asarray(res[k]) if k in res else np.full(n, math.nan) for k in RESULT_COLUMNS
         }
         if "extra" in res:
             out["extra"] = res["extra"]
@@ -83,11 +65,11 @@ class ModelSpec:
 
 def _params_cls(name: str):
     if name == "ca":
-        from ca import CAParams
+        from clog.ca import CAParams
 
         return CAParams
     if name == "dem":
-        from dem import Scene
+        from clog.dem import Scene
 
         return Scene
     raise KeyError(name)
@@ -101,7 +83,7 @@ MODELS = {"ca": ModelSpec("ca", chunk=200), "dem": ModelSpec("dem", chunk=1)}
 
 
 def get_model(name: str) -> ModelSpec:
-    from pipeline.errors import ClogError
+    from clog.pipeline.errors import ClogError
 
     try:
         return MODELS[name]

@@ -19,14 +19,17 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from clog.fingerprint import fingerprint
 from clog.outcomes import JAMMED, UNSTABLE
-from pipeline.config import StudyConfig
-from pipeline.errors import ClogError
-from pipeline.models import get_model, params_dict
-from pipeline.stats import point_table, wilson
-from pipeline.store import Study, write_atomic
-from pipeline.sweep import Task, execute
-from pipeline.transition import choose_points, fit_map
+from clog.pipeline.config import Silo, StudyConfig
+from clog.pipeline.errors import ClogError
+from clog.pipeline.identity import check_comparable
+from clog.pipeline.models import get_model, params_dict
+from clog.pipeline.screen import ScreenSpec
+from clog.pipeline.stats import from_sums, point_table, wilson
+from clog.pipeline.store import Study, write_atomic
+from clog.pipeline.sweep import Task, execute
+from clog.pipeline.transition import choose_points, fit_map
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,23 +51,41 @@ def next_target(n: int, k: int, n_ok: int, target: float, max_runs: int) -> int:
     return min(max_runs, max(n + 4, min(2 * n, need)))
 
 
-def ca_table(study: Study) -> pd.DataFrame:
-    df = study.realizations("ca")
-    if df.empty:
+def ca_table(study: Study, silo: Silo | None = None) -> pd.DataFrame:
+    """The CA map the refine starts from: the study's latest screen, its own points only.
+
+    Its realizations are those of this code (this physics fingerprint) at exactly the screen's
+    parameters, never pooled with other screens of the study. With ``silo``, a screen whose
+    shared physics differs from it is refused (:func:`identity.check_comparable`).
+    """
+    meta = study.get_meta("screen")
+    if meta is None:
         raise ClogError(f"study {str(study.path)!r} has no CA screen; run clog screen first")
-    return point_table(df, ["D", "mu"])
+    spec = ScreenSpec.from_meta(meta)
+    params = spec.params()
+    if silo is not None:
+        check_comparable(params[0], {"D": 4.0, "mu": 0.5, **silo.dem()}, "refine")
+    ids = study.point_ids("ca", [params_dict(p) for p in params])
+    table = from_sums(study.summaries("ca", seed=spec.seed, r_max=spec.runs, point_ids=ids))
+    if table.empty:
+        raise ClogError(
+            f"the CA screen of {str(study.path)!r} was run by another version of the CA code"
+            f" ({meta.get('fingerprint', 'unknown')}, now {fingerprint('ca')}); rerun clog screen"
+            " into the study first (its old realizations are kept apart)"
+        )
+    return table.drop(columns=["variant"])
 
 
 def plan_points(study: Study, cfg: StudyConfig) -> tuple[list[RefinePoint], pd.DataFrame]:
-    table = ca_table(study)
+    table = ca_table(study, cfg.silo)
     chosen = choose_points(table, cfg.refine.mu, cfg.refine.points)
     model = get_model("dem")
     mapping = cfg.refine.mapping
     out = []
-    for variant in [("", {})] + [(v.name, v.overrides) for v in cfg.variants]:
-        name, overrides = variant
+    for variant in [None, *cfg.variants]:
+        name = variant.name if variant else ""
         for row in chosen.itertuples():
-            kw = {**cfg.dem, **overrides, "D": mapping.D(row.D_ca), "mu": mapping.mu(row.mu_ca)}
+            kw = {**cfg.dem_params(variant), "D": mapping.D(row.D_ca), "mu": mapping.mu(row.mu_ca)}
             try:
                 scene = model.params(**kw)
             except (TypeError, ValueError) as exc:
@@ -111,6 +132,8 @@ def run_refine(
                 ],
                 "config": {k: v for k, v in dataclasses.asdict(rc).items() if k != "mapping"},
                 "dem": cfg.dem,
+                "silo": dataclasses.asdict(cfg.silo),
+                "fingerprint": fingerprint("dem"),
             },
         )
         for variant in {p.variant for p in points}:

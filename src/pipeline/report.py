@@ -3,38 +3,52 @@
 The report folder (default ``<study>/report``) holds ``report.html`` (self-contained: figures
 embedded as base64 PNG), the PNG files and the CSV tables it was built from. Every number carries
 its 95 % interval (Wilson for P_jam, 1.96 s.e.m. for means, 1 s.e. for fitted D50) and the CPU
-seconds spent on the realizations behind it.
+seconds spent on the realizations behind it. This module computes what the page shows (sections,
+tables as records of text cells, figures, numbers); the page's structure is the jinja2 template
+``templates/report.html`` (autoescaped: every text from the study is HTML-escaped).
 
-Comparing the models uses the study's CA -> DEM mapping (meta key ``refine``):
-``D_dem = a D_ca + b``, ``mu_dem = c mu_ca + e``; without one the identity is used and said so.
+Aggregation goes by the point's identity (``point_id``: model, full parameters, physics
+fingerprint; :mod:`clog.pipeline.identity`), never by (D, mu): two points with the same (D, mu)
+but other parameters (e.g. two CA screens with n_grains 500 and 200) are two rows. Points that
+differ only in D and mu form a *parameter set*; curves, maps and fits are drawn per set, and the
+tables show the parameters that vary (:func:`identity.varying_columns`).
+
+Comparing the models pairs one CA set with one DEM set of equal shared silo physics
+(:func:`identity.shared_physics`; a study whose DEM has no CA set to pair with is refused) and uses
+the study's CA -> DEM mapping (meta key ``refine``): ``D_dem = a D_ca + b``,
+``mu_dem = c mu_ca + e``; without one the identity is used and said so.
 
 * P_jam per DEM point: the CA's P_jam at the mapped point ``((D - b)/a, (mu - e)/c)``, bilinear in
   the CA grid (its Wilson ends likewise), and the difference DEM - CA with Newcombe's hybrid score
   interval (Newcombe, Stat. Med. 17, 873, 1998, method 10).
-* D50 per DEM friction: the CA's logistic D50 at the mapped friction (linear in mu between the
-  CA's fitted rows) and the DEM's; the calibration is the weighted least-squares line
-  ``D50_dem = slope D50_ca + intercept`` with effective variance
-  ``s_dem^2 + slope^2 s_ca^2`` (iterated), standard errors from the covariance with absolute
-  sigma, and chi^2 / dof; a faithful mapping gives slope = a, intercept = b.
+* D50 per DEM friction: the CA's D50 at the mapped friction (linear in mu between the CA's fitted
+  rows) and the DEM's; the calibration is the weighted least-squares line
+  ``D50_dem = slope D50_ca + intercept`` with effective variance ``s_dem^2 + slope^2 s_ca^2``
+  (iterated), standard errors from the covariance with absolute sigma, and chi^2 / dof, given only
+  with at least three frictions (dof >= 1); a faithful mapping gives slope = a, intercept = b.
+
+Figure numbers ("seed study Fig. N") are those of Huisman and Mejía, "Clogging in Granular Flow
+through a Bottleneck" (2025); the scene is docs/reference-scene.md.
 """
 
 from __future__ import annotations
 
 import base64
 import dataclasses
-import html
+import functools
 import json
 import math
 import time
 from pathlib import Path
 
+import jinja2
 import numpy as np
 import pandas as pd
 
 from clog.outcomes import JAMMED, UNSTABLE
-from pipeline import figures
-from pipeline.errors import ClogError
-from pipeline.stats import (
+from clog.pipeline import figures, identity
+from clog.pipeline.errors import ClogError
+from clog.pipeline.stats import (
     Z95,
     fit_transition,
     interpolated_transition,
@@ -42,12 +56,20 @@ from pipeline.stats import (
     point_table,
     wilson,
 )
-from pipeline.store import Study, write_atomic
+from clog.pipeline.store import Study, write_atomic
 
 MODELS = ("ca", "dem")
 MODEL_NAMES = {"ca": "CA", "dem": "DEM"}
 TARGET_HALFWIDTH = 0.05
 NO_DEM = "no DEM data yet"
+SEED_STUDY = 'Huisman and Mejía, "Clogging in Granular Flow through a Bottleneck" (2025)'
+REFERENCE_SCENE = "docs/reference-scene.md"
+MAX_EXTRA_MAPS = 3
+"""CA parameter sets beyond the compared one that get a map of their own."""
+
+
+def _fig_ref(n: int) -> str:
+    return f"seed study Fig. {n}: Huisman and Mejía 2025"
 
 
 # -- the CA -> DEM mapping ---------------------------------------------------------------------
@@ -82,59 +104,195 @@ def load_mapping(study: Study) -> Mapping:
     return Mapping(a, b, c, e, source="the study's refine mapping")
 
 
-# -- tables ---------------------------------------------------------------------------------------
-def points_table(df: pd.DataFrame) -> pd.DataFrame:
-    """Per point (model, variant, D, mu): outcome counts, P_jam with its Wilson interval, means
-    with s.e.m., total CPU seconds and the CPU seconds per realization (mean, s.e.m.)."""
+# -- points and parameter sets -------------------------------------------------------------------
+POINT_COLUMNS = ["point_id", "model", "variant", "D", "mu"]
+
+
+def points_table(df: pd.DataFrame, points: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Per point (``point_id``): outcome counts, P_jam with its Wilson interval, means with
+    s.e.m., total CPU seconds and the CPU seconds per realization (mean, s.e.m.).
+
+    Realizations are pooled only within a point. ``points`` (:meth:`Study.points`) adds each
+    point's ``params`` JSON (and ``fingerprint``); ``set`` numbers the parameter sets of each model
+    (:func:`parameter_sets`). Rows are sorted by model, variant, D, mu, set.
+    """
     if df.empty:
         return pd.DataFrame(
-            columns=["model", "variant", "D", "mu", "runs", "p_jam", "p_jam_low", "p_jam_high"]
+            columns=[*POINT_COLUMNS, "set", "runs", "p_jam", "p_jam_low", "p_jam_high"]
         )
-    t = point_table(df, ["model", "variant", "D", "mu"])
-    g = df.groupby(["model", "variant", "D", "mu"], sort=True)["cpu_s"]
-    per = g.agg(cpu_per_run="mean", cpu_per_run_sem="sem").reset_index()
-    return t.merge(per, on=["model", "variant", "D", "mu"], how="left")
+    info = df.groupby("point_id", sort=True)[["model", "variant", "D", "mu"]].first()
+    if points is not None:
+        extra = [c for c in ("params", "fingerprint") if c in points.columns]
+        info = info.join(points.set_index("point_id")[extra])
+    t = point_table(df, ["point_id"]).set_index("point_id")
+    per = df.groupby("point_id", sort=True)["cpu_s"].agg(cpu_per_run="mean", cpu_per_run_sem="sem")
+    t = info.join(t).join(per).reset_index()
+    t["set"] = parameter_sets(t)
+    return t.sort_values(["model", "variant", "D", "mu", "set"], kind="stable").reset_index(
+        drop=True
+    )
 
 
-def transition_fits(points: pd.DataFrame) -> pd.DataFrame:
-    """Logistic fits of P_jam(D) per (model, variant, mu) (:func:`pipeline.stats.fit_transition`).
+def _set_key(row) -> str:
+    params = json.loads(row["params"]) if isinstance(row.get("params"), str) else {}
+    rest = {k: v for k, v in params.items() if k not in identity.COORDINATES}
+    fp = row.get("fingerprint")
+    fp = fp if isinstance(fp, str) else ""
+    return json.dumps([row["model"], row["variant"], rest, fp], sort_keys=True, default=str)
 
-    ``usable`` marks fits with a finite, positive D50 standard error: a fit to completely
-    separated data (P_jam jumps from 1 to 0 between two grid widths) has width -> 0 and no
-    error estimate; then D50 comes from :func:`pipeline.stats.interpolated_transition`
-    (``method`` "interpolated", width NaN) when the data fall through 0.5 with an error band,
-    and the row is left out of the comparisons otherwise.
+
+def parameter_sets(pts: pd.DataFrame) -> pd.Series:
+    """The parameter set of each point: 1, 2, ... per model, in order of first ``point_id``.
+
+    Points of one set differ only in D and mu (same model, variant, every other parameter and
+    physics fingerprint): a curve or map draws one set. Without a ``params`` column every
+    (model, variant) is one set.
     """
+    if pts.empty:
+        return pd.Series(dtype=int, index=pts.index)
+    keys = pts.apply(_set_key, axis=1)
+    order = pts["point_id"] if "point_id" in pts else pd.Series(range(len(pts)), index=pts.index)
+    out = pd.Series(0, index=pts.index, dtype=int)
+    for model in pts["model"].unique():
+        m = pts["model"] == model
+        first = order[m].groupby(keys[m]).min().sort_values()
+        number = {k: i + 1 for i, k in enumerate(first.index)}
+        out[m] = keys[m].map(number).astype(int)
+    return out
+
+
+def _fmt_param(v) -> str:
+    if isinstance(v, float):
+        return "" if math.isnan(v) else f"{v:g}"
+    return "" if v is None else str(v)
+
+
+def varying_parameters(pts: pd.DataFrame, model: str) -> pd.DataFrame:
+    """Parameter columns (and ``fingerprint``) that vary across the points of ``model``."""
+    sub = pts[pts["model"] == model]
+    if sub.empty or "params" not in sub:
+        return pd.DataFrame(index=sub.index)
+    cols = identity.varying_columns(sub)
+    if "fingerprint" in sub and sub["fingerprint"].astype(str).nunique() > 1:
+        cols = cols.assign(fingerprint=sub["fingerprint"].astype(str).str[:12])
+    return cols
+
+
+def set_labels(pts: pd.DataFrame) -> dict[tuple[str, int], str]:
+    """``(model, set) -> "n_grains=500, ..."``: the varying parameters of each set ("" if none)."""
+    out = {}
+    for model in pts["model"].unique():
+        sub = pts[pts["model"] == model]
+        vary = varying_parameters(pts, model)
+        for s, g in sub.groupby("set", sort=True):
+            row = vary.loc[g.index[0]] if not vary.empty else {}
+            out[(model, int(s))] = ", ".join(
+                f"{c}={_fmt_param(row[c])}" for c in vary.columns if c != "fingerprint"
+            ) + (f", fingerprint {row['fingerprint']}" if "fingerprint" in vary else "")
+    return out
+
+
+def _set_params(pts: pd.DataFrame, model: str, s: int) -> dict | None:
+    g = pts[(pts["model"] == model) & (pts["set"] == s)]
+    if g.empty or "params" not in g or not isinstance(g["params"].iloc[0], str):
+        return None
+    return json.loads(g["params"].iloc[0])
+
+
+@dataclasses.dataclass(frozen=True)
+class Pairing:
+    """The parameter sets the report draws and compares (base scene, variant '')."""
+
+    ca: int
+    dem: int | None
+    ca_sets: tuple[int, ...]  # every base CA set, most realizations first
+    dem_sets: tuple[int, ...]
+    shared: dict | None  # the shared silo physics of the compared pair
+
+
+def choose_sets(pts: pd.DataFrame) -> Pairing:
+    """The CA and DEM base sets to draw and compare.
+
+    Without DEM points: the CA set with the most realizations. With them: the DEM set with the
+    most realizations that has a CA set of equal shared physics, paired with the matching CA set
+    with the most realizations. No such pair is a :class:`ClogError` (one line, from
+    :func:`identity.check_comparable`).
+    """
+    base = pts[pts["variant"] == ""]
+
+    def ordered(model):
+        g = base[base["model"] == model].groupby("set")["runs"].sum()
+        return tuple(int(s) for s in sorted(g.index, key=lambda s: (-g[s], s)))
+
+    ca_sets, dem_sets = ordered("ca"), ordered("dem")
+    if not ca_sets:
+        raise ClogError("the study has no CA screen; run clog screen first")
+    if not dem_sets:
+        return Pairing(ca_sets[0], None, ca_sets, dem_sets, None)
+    for d in dem_sets:
+        dp = _set_params(pts, "dem", d)
+        if dp is None:  # no parameters to compare (tables built without the store's points)
+            return Pairing(ca_sets[0], d, ca_sets, dem_sets, None)
+        shared = identity.shared_physics("dem", dp)
+        for c in ca_sets:
+            if identity.shared_physics("ca", _set_params(pts, "ca", c)) == shared:
+                return Pairing(c, d, ca_sets, dem_sets, shared)
+    identity.check_comparable(
+        _set_params(pts, "ca", ca_sets[0]), _set_params(pts, "dem", dem_sets[0]), "compare"
+    )
+    raise ClogError("no CA parameter set shares the DEM's silo physics")  # pragma: no cover
+
+
+# -- fits and comparisons ------------------------------------------------------------------------
+def transition_fits(points: pd.DataFrame) -> pd.DataFrame:
+    """Logistic fits of P_jam(D) per (model, variant, set, mu) (:func:`stats.fit_transition`).
+
+    ``method`` "logistic" marks a usable fit (:func:`figures.usable_logistic`: ``ok``, a finite
+    D50 error and a width error smaller than the width). A fit to (nearly) separated data
+    (P_jam jumps from 1 to 0 between two grid widths) has width -> 0 with a huge or no error;
+    then D50 comes from :func:`stats.interpolated_transition` (``method`` "interpolated",
+    ``D50_low .. D50_high`` its band) when the data fall through 0.5, and the row is left out of
+    the comparisons (``usable`` False) otherwise. ``width``/``width_se`` are always the logistic
+    attempt's: they describe a curve only where ``method`` is "logistic".
+    """
+    if "set" not in points:
+        points = points.assign(set=1)
     rows = []
-    for (model, variant, mu), g in points.groupby(["model", "variant", "mu"], sort=True):
+    for (model, variant, s, mu), g in points.groupby(["model", "variant", "set", "mu"], sort=True):
         g = g.sort_values("D")
         n = (g["runs"] - g["n_unstable"]).to_numpy(float)
         Dg, kg = g["D"].to_numpy(float), g["n_jammed"].to_numpy(float)
         f = fit_transition(Dg, kg, n)
-        se = f["D50_se"]
-        usable = bool(f["ok"] and math.isfinite(se) and se > 0)
-        method = "logistic" if usable else ""
-        if not usable:  # too sharp to fit: where the measured curve falls through 0.5
+        f.update(D50_low=math.nan, D50_high=math.nan)
+        method = ""
+        if figures.usable_logistic(f):
+            method = "logistic"
+            f.update(D50_low=f["D50"] - f["D50_se"], D50_high=f["D50"] + f["D50_se"])
+        else:  # too sharp to fit: where the measured curve falls through 0.5
             it = interpolated_transition(Dg, kg, n)
             if it["ok"] and it["D50_se"] > 0:
-                f = {**f, "D50": it["D50"], "D50_se": it["D50_se"]}
-                usable, method = True, "interpolated"
+                f.update(
+                    D50=it["D50"], D50_se=it["D50_se"], D50_low=it["D50_low"],
+                    D50_high=it["D50_high"],
+                )  # fmt: skip
+                method = "interpolated"
         rows.append(
             {
                 "model": model,
                 "variant": variant,
+                "set": int(s),
                 "mu": mu,
                 "n_D": len(g),
                 "runs": int(g["runs"].sum()),
                 "cpu_s": float(g["cpu_s"].sum()),
                 **f,
-                "usable": usable,
+                "usable": bool(method),
                 "method": method,
             }
         )
-    cols = ["model", "variant", "mu", "n_D", "runs", "cpu_s", "D50", "D50_se", "width"]
-    empty = pd.DataFrame(columns=[*cols, "width_se", "ok", "usable", "method"])
-    return pd.DataFrame(rows) if rows else empty
+    cols = ["model", "variant", "set", "mu", "n_D", "runs", "cpu_s", "D50", "D50_se", "width"]
+    extra = ["width_se", "ok", "D50_low", "D50_high", "usable", "method"]
+    return pd.DataFrame(rows) if rows else pd.DataFrame(columns=[*cols, *extra])
 
 
 def _bracket(xs: np.ndarray, x: float):
@@ -150,7 +308,10 @@ def _bracket(xs: np.ndarray, x: float):
 
 
 def interpolate_grid(table: pd.DataFrame, col: str, D: float, mu: float) -> float:
-    """Bilinear value of ``col`` of a (D, mu) point table at (D, mu); NaN outside the grid."""
+    """Bilinear value of ``col`` of a (D, mu) point table at (D, mu); NaN outside the grid.
+
+    The table holds one parameter set: one row per (D, mu) (a second row would be averaged).
+    """
     piv = table.pivot_table(index="mu", columns="D", values=col)
     Ds, mus, z = piv.columns.to_numpy(float), piv.index.to_numpy(float), piv.to_numpy(float)
     bd, bm = _bracket(Ds, D), _bracket(mus, mu)
@@ -165,14 +326,18 @@ def interpolate_grid(table: pd.DataFrame, col: str, D: float, mu: float) -> floa
 
 def pjam_comparison(ca: pd.DataFrame, dem: pd.DataFrame, mapping: Mapping) -> pd.DataFrame:
     """Per DEM point: its P_jam, the CA's at the mapped point, and DEM - CA with Newcombe's
-    interval ``d - sqrt((p1 - l1)^2 + (u2 - p2)^2) .. d + sqrt((u1 - p1)^2 + (p2 - l2)^2)``."""
+    interval ``d - sqrt((p1 - l1)^2 + (u2 - p2)^2) .. d + sqrt((u1 - p1)^2 + (p2 - l2)^2)``.
+
+    ``ca`` and ``dem`` each hold one parameter set of equal shared physics (:func:`choose_sets`).
+    """
     rows = []
     for _, r in dem.sort_values(["mu", "D"]).iterrows():
         Dc, mc = mapping.to_ca(r["D"], r["mu"])
-        pc = {k: interpolate_grid(ca, k, float(Dc), float(mc)) for k in ("p_jam", "p_jam_low")}
-        pc["p_jam_high"] = interpolate_grid(ca, "p_jam_high", float(Dc), float(mc))
+        p2, l2, u2 = (
+            interpolate_grid(ca, k, float(Dc), float(mc))
+            for k in ("p_jam", "p_jam_low", "p_jam_high")
+        )
         p1, l1, u1 = r["p_jam"], r["p_jam_low"], r["p_jam_high"]
-        p2, l2, u2 = pc["p_jam"], pc["p_jam_low"], pc["p_jam_high"]
         d = p1 - p2
         rows.append(
             {
@@ -193,7 +358,9 @@ def pjam_comparison(ca: pd.DataFrame, dem: pd.DataFrame, mapping: Mapping) -> pd
                 "dp_high": d + math.hypot(u1 - p1, p2 - l2),
             }
         )
-    return pd.DataFrame(rows)
+    cols = ["D", "mu", "D_ca", "mu_ca", "p_dem", "p_dem_low", "p_dem_high", "runs_dem"]
+    cols += ["cpu_s_dem", "p_ca", "p_ca_low", "p_ca_high", "dp", "dp_low", "dp_high"]
+    return pd.DataFrame(rows) if rows else pd.DataFrame(columns=cols)
 
 
 def _interp_line(x: np.ndarray, y: np.ndarray, at: float) -> float:
@@ -203,7 +370,8 @@ def _interp_line(x: np.ndarray, y: np.ndarray, at: float) -> float:
 
 
 def d50_comparison(fits: pd.DataFrame, mapping: Mapping) -> pd.DataFrame:
-    """Per DEM friction (base scene, fitted): D50 of the DEM and of the CA at the mapped friction.
+    """Per DEM friction (base scene, usable D50): D50 of the DEM and of the CA at the mapped
+    friction. ``fits`` holds one CA and one DEM parameter set (:func:`choose_sets`).
 
     ``D50_ca`` is in CA units, ``D50_ca_mapped = a D50_ca + b`` in DEM units, ``dD50`` is
     DEM - mapped CA with ``se = sqrt(s_dem^2 + a^2 s_ca^2)``.
@@ -234,7 +402,8 @@ def d50_comparison(fits: pd.DataFrame, mapping: Mapping) -> pd.DataFrame:
                 "dD50_se": math.hypot(r["D50_se"], mapping.a * sec),
             }
         )
-    cols = ["mu", "mu_ca", "D50_dem", "D50_dem_se", "D50_ca", "D50_ca_se", "dD50", "dD50_se"]
+    cols = ["mu", "mu_ca", "D50_dem", "D50_dem_se", "cpu_s_dem", "D50_ca", "D50_ca_se"]
+    cols += ["cpu_s_ca", "D50_ca_mapped", "dD50", "dD50_se"]
     return pd.DataFrame(rows) if rows else pd.DataFrame(columns=cols)
 
 
@@ -242,8 +411,9 @@ def fit_calibration(cal: pd.DataFrame, iterations: int = 50) -> dict:
     """Weighted line ``D50_dem = slope D50_ca + intercept`` through the rows of ``cal``.
 
     Effective-variance weights ``1 / (s_dem^2 + slope^2 s_ca^2)`` (Orear, Am. J. Phys. 50, 912,
-    1982), iterated to a fixed slope; standard errors from ``(X^T W X)^-1`` (absolute sigma);
-    ``chi2`` and ``dof = n - 2``. Fewer than two usable rows give NaNs.
+    1982), iterated to a fixed slope; ``dof = n - 2``. Standard errors from ``(X^T W X)^-1``
+    (absolute sigma) and ``chi2`` only with at least one degree of freedom: two rows give the line
+    through them with NaN errors (nothing validates it), fewer than two give NaNs throughout.
     """
     out = {k: math.nan for k in ("slope", "slope_se", "intercept", "intercept_se", "chi2")}
     out.update(n=0, dof=0)
@@ -266,25 +436,25 @@ def fit_calibration(cal: pd.DataFrame, iterations: int = 50) -> dict:
         slope = float(beta[0])
         if done:
             break
-    cov = np.linalg.inv(A)
-    resid = y - X @ beta
-    out.update(
-        slope=float(beta[0]),
-        intercept=float(beta[1]),
-        slope_se=float(math.sqrt(cov[0, 0])),
-        intercept_se=float(math.sqrt(cov[1, 1])),
-        chi2=float(np.sum(w * resid**2)),
-        dof=int(x.size - 2),
-    )
+    out.update(slope=float(beta[0]), intercept=float(beta[1]), dof=int(x.size - 2))
+    if x.size >= 3:
+        cov = np.linalg.inv(A)
+        resid = y - X @ beta
+        out.update(
+            slope_se=float(math.sqrt(cov[0, 0])),
+            intercept_se=float(math.sqrt(cov[1, 1])),
+            chi2=float(np.sum(w * resid**2)),
+        )
     return out
 
 
 def convergence(df: pd.DataFrame, max_points: int = 3) -> dict[str, pd.DataFrame]:
     """Wilson half-width of P_jam against cumulative CPU seconds, realization by realization.
 
-    For each model, the base-scene points with the most realizations (ties: P_jam nearest 0.5),
-    realizations taken in (seed, r) order, unstable ones counted in the CPU time but not in n.
-    Returns ``label -> DataFrame(n, cpu_s, halfwidth, p_jam)``.
+    For each model, the base-scene points (by ``point_id``) with the most realizations (ties:
+    P_jam nearest 0.5), realizations taken in (seed, r) order, unstable ones counted in the CPU
+    time but not in n. Returns ``label -> DataFrame(n, cpu_s, halfwidth, p_jam)``; a label that
+    two points would share gets the point id.
     """
     out = {}
     for model in MODELS:
@@ -292,12 +462,17 @@ def convergence(df: pd.DataFrame, max_points: int = 3) -> dict[str, pd.DataFrame
         if d.empty:
             continue
         stats = []
-        for key, g in d.groupby(["D", "mu"]):
+        for pid, g in d.groupby("point_id"):
             ok = g["outcome"] != UNSTABLE
             p = float((g["outcome"][ok] == JAMMED).mean()) if ok.any() else math.nan
-            stats.append((-len(g), abs(p - 0.5) if math.isfinite(p) else 1.0, key))
-        for _, _, (D, mu) in sorted(stats)[:max_points]:
-            g = d[(d["D"] == D) & (d["mu"] == mu)].sort_values(["seed", "r"])
+            stats.append((-len(g), abs(p - 0.5) if math.isfinite(p) else 1.0, pid))
+        chosen = [pid for _, _, pid in sorted(stats)[:max_points]]
+        labels = {}
+        for pid in chosen:
+            g = d[d["point_id"] == pid]
+            labels[pid] = f"{MODEL_NAMES[model]} D={g['D'].iloc[0]:g} mu={g['mu'].iloc[0]:g}"
+        for pid in chosen:
+            g = d[d["point_id"] == pid].sort_values(["seed", "r"])
             ok = (g["outcome"] != UNSTABLE).to_numpy()
             jam = (g["outcome"] == JAMMED).to_numpy()
             n = np.cumsum(ok)
@@ -311,7 +486,10 @@ def convergence(df: pd.DataFrame, max_points: int = 3) -> dict[str, pd.DataFrame
                     "p_jam": np.where(n > 0, k / np.maximum(n, 1), np.nan),
                 }
             )
-            out[f"{MODEL_NAMES[model]} D={D:g} mu={mu:g}"] = c[n > 0].reset_index(drop=True)
+            label = labels[pid]
+            if list(labels.values()).count(label) > 1:
+                label += f" (point {pid})"
+            out[label] = c[n > 0].reset_index(drop=True)
     return out
 
 
@@ -359,16 +537,15 @@ def cost_table(df: pd.DataFrame) -> pd.DataFrame:
     return t
 
 
-# -- the jammed DEM snapshot ----------------------------------------------------------------------
+# -- the jammed snapshots -------------------------------------------------------------------------
 def rerun_realization(study: Study, point_id: int, seed: int, r: int, **run_kw):
     """Re-run the stored realization (point, seed, r) exactly, returning the model's result.
 
     Parameters are rebuilt from the point's stored JSON; the seed state is
     ``realization_seeds(seed, seeding_key(model, params), r, r + 1)[0]``.
     """
-    from clog.rng import realization_seeds
-    from pipeline.models import get_model
-    from pipeline.sweep import seeding_key
+    from clog.pipeline.models import get_model
+    from clog.rng import realization_seeds, seeding_key
 
     pts = study.points()
     row = pts[pts["point_id"] == point_id].iloc[0]
@@ -376,17 +553,17 @@ def rerun_realization(study: Study, point_id: int, seed: int, r: int, **run_kw):
     params = get_model(model).params(**json.loads(row["params"]))
     state = realization_seeds(seed, seeding_key(model, params), r, r + 1)[0]
     if model == "dem":
-        import dem
+        from clog import dem
 
         return params, dem.run_realization(params, state, **run_kw)
-    import ca
+    from clog import ca
 
     return params, ca.run_realization(params, state, **run_kw)
 
 
-def _pick_jammed(df: pd.DataFrame, model: str):
-    """The jammed base-scene realization at the widest D (largest arch, first seed and r)."""
-    d = df[(df["model"] == model) & (df["variant"] == "") & (df["outcome"] == JAMMED)]
+def _pick_jammed(df: pd.DataFrame, point_ids):
+    """The jammed realization of ``point_ids`` at the widest D (largest arch, first seed, r)."""
+    d = df[df["point_id"].isin(list(point_ids)) & (df["outcome"] == JAMMED)]
     if d.empty:
         return None
     d = d.sort_values(["D", "arch_size", "seed", "r"], ascending=[False, False, True, True])
@@ -424,13 +601,17 @@ def _cpu(v) -> str:
     return "n/a" if not math.isfinite(v) else (f"{v:.3g}" if v < 1000 else f"{v:.0f}")
 
 
-def _display_points(t: pd.DataFrame) -> pd.DataFrame:
-    return pd.DataFrame(
+def _display_points(t: pd.DataFrame, params: pd.DataFrame) -> pd.DataFrame:
+    """A point table for the page: the coordinates, the parameters that vary, the statistics."""
+    cols = {
+        "variant": t["variant"].replace("", "base"),
+        "D": t["D"].map("{:g}".format),
+        "mu": t["mu"].map("{:g}".format),
+    }
+    for c in params.columns:
+        cols[c] = params.loc[t.index, c].map(_fmt_param)
+    cols.update(
         {
-            "model": t["model"].map(MODEL_NAMES),
-            "variant": t["variant"].replace("", "base"),
-            "D": t["D"].map("{:g}".format),
-            "mu": t["mu"].map("{:g}".format),
             "runs": t["runs"],
             "jammed / flowed / timeout / unstable": [
                 f"{a} / {b} / {c} / {d}"
@@ -451,42 +632,80 @@ def _display_points(t: pd.DataFrame) -> pd.DataFrame:
             "CPU s": t["cpu_s"].map(_cpu),
         }
     )
+    return pd.DataFrame(cols, index=t.index)
 
 
-def _display_fits(f: pd.DataFrame) -> pd.DataFrame:
-    return pd.DataFrame(
+def _display_fits(f: pd.DataFrame, labels: dict) -> pd.DataFrame:
+    cols = {
+        "model": f["model"].map(MODEL_NAMES),
+        "variant": f["variant"].replace("", "base"),
+    }
+    set_text = [labels.get((m, int(s)), "") for m, s in zip(f["model"], f["set"], strict=True)]
+    if any(set_text):
+        cols["parameters"] = set_text
+    cols.update(
         {
-            "model": f["model"].map(MODEL_NAMES),
-            "variant": f["variant"].replace("", "base"),
             "mu": f["mu"].map("{:g}".format),
             "D values": f["n_D"],
             "runs": f["runs"],
             "D50 ± 1 se": [
                 (pm(v, s) + (" (interpolated: too sharp to fit)" if how == "interpolated" else ""))
                 if use
-                else (f"{v:.3g} (a jump between grid widths; no error)" if ok else "not bracketed")
-                for v, s, ok, use, how in zip(
-                    f["D50"], f["D50_se"], f["ok"], f["usable"], f["method"], strict=True
+                else (
+                    f"{v:.3g} (fit not usable; no error)" if math.isfinite(v) else "not bracketed"
+                )
+                for v, s, use, how in zip(
+                    f["D50"], f["D50_se"], f["usable"], f["method"], strict=True
                 )
             ],
             "width ± 1 se": [
-                pm(v, s) if ok and how == "logistic" else "n/a"
-                for v, s, ok, how in zip(
-                    f["width"], f["width_se"], f["ok"], f["method"], strict=True
-                )
+                pm(v, s) if how == "logistic" else "n/a"
+                for v, s, how in zip(f["width"], f["width_se"], f["method"], strict=True)
             ],
             "CPU s": f["cpu_s"].map(_cpu),
         }
     )
+    return pd.DataFrame(cols)
 
 
-# -- the report -----------------------------------------------------------------------------------
+# -- the page's records -------------------------------------------------------------------------
+def _cell(v) -> str:
+    if isinstance(v, float | np.floating):
+        return "" if math.isnan(v) else f"{v:g}"
+    return str(v)
+
+
+def _table(caption: str, frame: pd.DataFrame, csv: Path | None, id: str | None = None) -> dict:
+    """A table record for the template: caption, column names, rows of text cells, CSV name."""
+    return {
+        "caption": caption,
+        "id": id,
+        "columns": [str(c) for c in frame.columns],
+        "rows": [[_cell(v) for v in row] for row in frame.itertuples(index=False, name=None)],
+        "csv": Path(csv).name if csv is not None else None,
+    }
+
+
 @dataclasses.dataclass
 class _Section:
     title: str
-    text: str = ""  # already-escaped HTML
+    id: str
+    paragraphs: list[str] = dataclasses.field(default_factory=list)  # plain text
     figure: Path | None = None
-    tables: list = dataclasses.field(default_factory=list)  # (caption, display df, csv path)
+    tables: list[dict] = dataclasses.field(default_factory=list)
+
+    def record(self) -> dict:
+        fig = None
+        if self.figure is not None:
+            data = base64.b64encode(Path(self.figure).read_bytes()).decode("ascii")
+            fig = {"file": Path(self.figure).name, "data": data}
+        return {
+            "title": self.title,
+            "id": self.id,
+            "paragraphs": [p for p in self.paragraphs if p],
+            "figure": fig,
+            "tables": self.tables,
+        }
 
 
 def _panels(n: int = 2, figsize=(11, 4.3)):
@@ -501,36 +720,8 @@ def _no_data(ax, text: str = NO_DEM):
     return ax
 
 
-def _ca_prediction_on_dem_axes(ax, ca_fits: pd.DataFrame, dem_mus, mapping: Mapping, Ds):
-    """Dashed: the CA's logistic at the mapped friction in DEM units (D50 -> a D50 + b)."""
-    base = ca_fits[(ca_fits["variant"] == "") & ca_fits["usable"].astype(bool)].sort_values("mu")
-    x = base["mu"].to_numpy(float)
-    grid = np.linspace(min(Ds), max(Ds), 200)
-    for i, m in enumerate(dem_mus):
-        mc = float(mapping.to_ca(0.0, m)[1])
-        d50 = _interp_line(x, base["D50"].to_numpy(float), mc)
-        w = _interp_line(x, base["width"].to_numpy(float), mc)
-        if math.isfinite(d50) and math.isfinite(w):
-            ax.plot(
-                grid,
-                logistic(grid, mapping.a * d50 + mapping.b, abs(mapping.a) * w),
-                "--",
-                color=f"C{i % 10}",
-                lw=1,
-                label=rf"CA mapped, $\mu$ = {m:g}",
-            )
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7)
-
-
-def _fits_by_mu(fits: pd.DataFrame, model: str) -> dict:
-    f = fits[(fits["model"] == model) & (fits["variant"] == "") & fits["usable"].astype(bool)]
-    return {float(r["mu"]): r.to_dict() for _, r in f.iterrows()}
-
-
 def _save_fig(fig, path: Path) -> Path:
-    ax = fig.axes[0]
-    figures.save(ax, path)
+    figures.save(fig.axes[0], path)
     return path
 
 
@@ -538,10 +729,29 @@ def _write_csv(path: Path, table: pd.DataFrame) -> Path:
     return write_atomic(path, lambda tmp: table.to_csv(tmp, index=False, float_format="%.6g"))
 
 
+@functools.cache
+def _environment() -> jinja2.Environment:
+    return jinja2.Environment(
+        loader=jinja2.PackageLoader("clog.pipeline", "templates"),
+        autoescape=jinja2.select_autoescape(["html"]),
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+    )
+
+
+def render(context: dict) -> str:
+    """The page: ``templates/report.html`` filled with ``context`` (autoescaped)."""
+    return _environment().get_template("report.html").render(**context)
+
+
+# -- the report -----------------------------------------------------------------------------------
 def build_report(study_path, out_dir=None) -> Path:
     """Build the report of the study at ``study_path``; returns the path of ``report.html``.
 
-    Raises :class:`ClogError` when the study has no CA screen.
+    Raises :class:`ClogError` when the study has no CA screen, or DEM points but no CA points of
+    the same shared silo physics to compare them with.
     """
     study_path = Path(study_path)
     out = Path(out_dir) if out_dir is not None else study_path / "report"
@@ -552,407 +762,594 @@ def build_report(study_path, out_dir=None) -> Path:
         meta = {k: study.get_meta(k) for k in ("created_by", "screen", "refine")}
         if df[(df["model"] == "ca") & (df["variant"] == "")].empty:
             raise ClogError(f"study {str(study_path)!r} has no CA screen; run clog screen first")
+        pts = points_table(df, study.points())
+        pairing = choose_sets(pts)
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise ClogError(f"cannot create report folder {str(out)!r}: {exc.strerror}") from None
-        pts = points_table(df)
         fits = transition_fits(pts)
-        sections = _sections(study, df, pts, fits, mapping, out)
+        sections = _Report(study, df, pts, fits, mapping, pairing, out).sections()
+        records = [s.record() for s in sections]
+    context = _page(study_path, meta, mapping, records, time.perf_counter() - t0)
     html_path = out / "report.html"
-    body = _html(study_path, meta, mapping, sections, time.perf_counter() - t0)
+    body = render(context)
     write_atomic(html_path, lambda tmp: tmp.write_text(body, encoding="utf-8"))
     return html_path
 
 
-def _sections(study, df, pts, fits, mapping: Mapping, out: Path) -> list[_Section]:
-    base = pts[pts["variant"] == ""]
-    tab = {m: base[base["model"] == m] for m in MODELS}
-    has_dem = not tab["dem"].empty
-    S: list[_Section] = []
+def _page(study_path: Path, meta: dict, mapping: Mapping, sections, build_s: float) -> dict:
+    settings = []
+    for key in ("screen", "refine"):
+        if isinstance(meta.get(key), dict):
+            value = {k: v for k, v in meta[key].items() if k != "fits"}  # fits: in fits.csv
+            settings.append({"key": key, "value": json.dumps(value, sort_keys=True, default=str)})
+    intro = [
+        f"Written by {meta.get('created_by') or 'clog'}; CA -> DEM mapping: {mapping.source}"
+        f" (D_dem = {mapping.a:g} D_ca + {mapping.b:g}, mu_dem = {mapping.c:g} mu_ca +"
+        f" {mapping.e:g}). Intervals are 95 % unless marked (Wilson for P_jam, 1.96 s.e.m. for"
+        " means, 1 s.e. for fitted D50 and widths). Realizations are pooled only within a point"
+        " (same model, parameters and physics fingerprint). Report built in"
+        f" {build_s:.1f} s.",
+        f"Figure numbers (seed study Fig. N) are those of the seed study, {SEED_STUDY}. The scene"
+        f" is the reference scene of {REFERENCE_SCENE} in the clog repository.",
+    ]
+    return {
+        "study_name": study_path.name,
+        "study_path": str(study_path),
+        "intro": intro,
+        "settings": settings,
+        "sections": sections,
+    }
 
-    def cpu_of(model, t=None):
-        t = tab[model] if t is None else t
+
+class _Report:
+    """The sections of one report: figures written to ``out``, text and table records."""
+
+    def __init__(self, study, df, pts, fits, mapping: Mapping, pairing: Pairing, out: Path):
+        self.study, self.df, self.pts, self.fits = study, df, pts, fits
+        self.mapping, self.pairing, self.out = mapping, pairing, out
+        self.labels = set_labels(pts)
+        base = pts[pts["variant"] == ""]
+        self.tab = {
+            "ca": base[(base["model"] == "ca") & (base["set"] == pairing.ca)],
+            "dem": base[(base["model"] == "dem") & (base["set"] == pairing.dem)]
+            if pairing.dem is not None
+            else base.iloc[0:0],
+        }
+        self.set_of = {"ca": pairing.ca, "dem": pairing.dem}
+        self.has_dem = pairing.dem is not None
+
+    # -- helpers
+    def set_fits(self, model: str) -> pd.DataFrame:
+        f = self.fits
+        s = self.set_of[model]
+        return f[(f["model"] == model) & (f["variant"] == "") & (f["set"] == s)]
+
+    def cpu_of(self, model: str, t=None) -> str:
+        t = self.tab[model] if t is None else t
         runs, cpu = int(t["runs"].sum()), _cpu(t["cpu_s"].sum())
         return f"{MODEL_NAMES[model]}: {runs} realizations, {cpu} CPU s"
 
-    def side_by_side(name, title, plot, text, **kw):
+    def set_note(self, model: str) -> str:
+        """Which parameter set a model's panel draws, when the model has several."""
+        sets = self.pts.loc[
+            (self.pts["model"] == model) & (self.pts["variant"] == ""), "set"
+        ].unique()
+        if len(sets) < 2 or self.set_of[model] is None:
+            return ""
+        label = self.labels.get((model, self.set_of[model]), "")
+        return (
+            f" The {MODEL_NAMES[model]} panel draws one of its {len(sets)} parameter sets"
+            f" ({label}); every set is in the {MODEL_NAMES[model]} points table."
+        )
+
+    def side_by_side(self, name, title, plot, text) -> _Section:
         fig, axes = _panels()
         for ax, model in zip(axes, MODELS, strict=True):
-            if tab[model].empty:
+            if self.tab[model].empty:
                 _no_data(ax)
                 ax.set_title(f"{MODEL_NAMES[model]}")
                 continue
-            plot(tab[model], ax, model, **kw)
-        path = _save_fig(fig, out / f"{name}.png")
-        runs = "; ".join(cpu_of(m) for m in MODELS if not tab[m].empty)
-        S.append(_Section(title, html.escape(f"{text} Data: {runs}."), path))
+            plot(self.tab[model], ax, model)
+        path = _save_fig(fig, self.out / f"{name}.png")
+        runs = "; ".join(self.cpu_of(m) for m in MODELS if not self.tab[m].empty)
+        notes = "".join(self.set_note(m) for m in MODELS)
+        return _Section(title, name, [f"{text} Data: {runs}.{notes}"], path)
 
-    def p_vs_d(t, ax, model):
-        figures.pjam_vs_D(
-            t, ax=ax, fits=_fits_by_mu(fits, model), title=f"{MODEL_NAMES[model]}: P_jam vs D"
+    # -- sections
+    def sections(self) -> list[_Section]:
+        S = [
+            self.pjam_vs_D(),
+            self.side_by_side(
+                "nout_vs_D",
+                f"Mean grains out against D ({_fig_ref(2)})",
+                lambda t, ax, m: figures.nout_vs_D(t, ax=ax, title=f"{MODEL_NAMES[m]}: N_out vs D"),
+                "Mean number of grains that left the silo, 95 % intervals (1.96 s.e.m.).",
+            ),
+            self.side_by_side(
+                "nout_vs_mu",
+                f"Mean grains out against friction for several D ({_fig_ref(5)})",
+                lambda t, ax, m: figures.nout_vs_mu(
+                    t, ax=ax, title=f"{MODEL_NAMES[m]}: N_out vs mu"
+                ),
+                "Mean number of grains that left the silo, 95 % intervals (1.96 s.e.m.).",
+            ),
+            self.side_by_side(
+                "pjam_vs_mu",
+                f"P_jam against friction for several D ({_fig_ref(6)})",
+                lambda t, ax, m: figures.pjam_vs_mu(
+                    t, ax=ax, title=f"{MODEL_NAMES[m]}: P_jam vs mu"
+                ),
+                "P_jam with its 95 % Wilson interval.",
+            ),
+            self.remaining(),
+            self.variants(),
+            self.transition(),
+            self.snapshots(),
+            self.comparison(),
+            self.cost(),
+            self.tables(),
+        ]
+        return S
+
+    def fit_note(self, model: str, mus) -> str:
+        """What the P_jam(D) panel of ``model`` draws per friction: a curve only where usable."""
+        f = self.set_fits(model)
+        parts = []
+        for m in mus:
+            row = f[np.isclose(f["mu"].to_numpy(float), m, rtol=0, atol=1e-9)]
+            if row.empty:
+                continue
+            r = row.iloc[0]
+            if r["method"] == "logistic":
+                parts.append(f"mu = {m:g}: logistic, D50 = {pm(r['D50'], r['D50_se'])}")
+                continue
+            why = (
+                f"the logistic fit is not usable (width {r['width']:.2g} ± {r['width_se']:.2g})"
+                if math.isfinite(r["width"])
+                else "no logistic fit (the points do not bracket the transition)"
+            )
+            if r["method"] == "interpolated":
+                parts.append(
+                    f"mu = {m:g}: {why}; points only, with the interpolated D50 crossing"
+                    f" {r['D50']:.3g} [{r['D50_low']:.3g}, {r['D50_high']:.3g}] (x)"
+                )
+            else:
+                parts.append(f"mu = {m:g}: {why}; points only")
+        return f"{MODEL_NAMES[model]}: " + "; ".join(parts) + "." if parts else ""
+
+    def pjam_vs_D(self) -> _Section:
+        mapping = self.mapping
+
+        def plot(t, ax, model):
+            fits = {float(r["mu"]): r.to_dict() for _, r in self.set_fits(model).iterrows()}
+            figures.pjam_vs_D(t, ax=ax, fits=fits, title=f"{MODEL_NAMES[model]}: P_jam vs D")
+            if model == "dem":
+                self.ca_prediction_on_dem_axes(ax, figures.pick(t["mu"]), t["D"])
+
+        notes = " ".join(
+            self.fit_note(m, figures.pick(self.tab[m]["mu"]))
+            for m in MODELS
+            if not self.tab[m].empty
         )
+        text = (
+            "Markers: P_jam with its 95 % Wilson interval. Solid lines: the maximum-likelihood"
+            " logistic 1/(1 + exp((D - D50)/w)) of a friction, drawn only where the fit is usable"
+            " (it converged, D50 has a finite error and the width's error is smaller than the"
+            " width); elsewhere only the measured points are drawn, with an x at P = 0.5 where"
+            " the D50 is interpolated (the measured P_jam falling through 0.5, band from the"
+            f" Wilson ends). {notes} Dashed (DEM panel): the CA's usable logistic at the mapped"
+            f" friction, mapped to DEM units ({mapping.source}), over the D range the CA"
+            " measured."
+        )
+        return self.side_by_side(
+            "pjam_vs_D", f"P_jam against D at fixed friction ({_fig_ref(3)})", plot, text
+        )
+
+    def ca_prediction_on_dem_axes(self, ax, dem_mus, Ds):
+        """Dashed: the CA's logistic at the mapped friction in DEM units (D50 -> a D50 + b), only
+        between CA frictions whose logistic fits are usable (NaN width elsewhere), and only over
+        the D range the CA measured (mapped to DEM units): never extrapolated."""
+        mapping = self.mapping
+        base = self.set_fits("ca")
+        base = base[base["usable"].astype(bool)].sort_values("mu")
+        x = base["mu"].to_numpy(float)
+        width = np.where(base["method"] == "logistic", base["width"].to_numpy(float), np.nan)
+        ca_D = mapping.a * self.tab["ca"]["D"].to_numpy(float) + mapping.b
+        lo, hi = max(min(Ds), ca_D.min()), min(max(Ds), ca_D.max())
+        grid = np.linspace(lo, hi, 200) if lo < hi else np.array([])
+        for i, m in enumerate(dem_mus):
+            mc = float(mapping.to_ca(0.0, m)[1])
+            d50 = _interp_line(x, base["D50"].to_numpy(float), mc)
+            w = _interp_line(x, width, mc)
+            if math.isfinite(d50) and math.isfinite(w) and grid.size:
+                ax.plot(
+                    grid,
+                    logistic(grid, mapping.a * d50 + mapping.b, abs(mapping.a) * w),
+                    "--",
+                    color=f"C{i % 10}",
+                    lw=1,
+                    label=rf"CA mapped, $\mu$ = {m:g}",
+                )
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+
+    def remaining(self) -> _Section:
+        dem_params = _set_params(self.pts, "dem", self.pairing.dem) if self.has_dem else None
+        t_rem = (
+            float(dem_params["t_remaining"]) if dem_params and "t_remaining" in dem_params else None
+        )
+        ca_def = figures.remaining_definition("ca")
+        dem_def = figures.remaining_definition("dem", t_rem)
+
+        def plot(t, ax, model):
+            figures.remaining_vs_mu(
+                t, ax=ax, model=model, t_remaining=t_rem,
+                title=f"{MODEL_NAMES[model]}: {figures.remaining_definition(model, t_rem)}",
+            )  # fmt: skip
+
+        text = (
+            "Mean remaining grains against friction, 95 % intervals. The two panels show"
+            f" different observables, each on its own axis: CA: {ca_def}; DEM: {dem_def}."
+            " They are not the same quantity and are not to be compared point by point."
+        )
+        return self.side_by_side(
+            "remaining_vs_mu",
+            f"Grains remaining against friction ({_fig_ref(7)})",
+            plot,
+            text,
+        )
+
+    def variants(self) -> _Section:
+        title = f"Scene variants side by side ({_fig_ref(4)})"
+        pts = self.pts
+        models = [m for m in MODELS if (pts.loc[pts["model"] == m, "variant"] != "").any()]
+        if not models:
+            return _Section(
+                title,
+                "variants",
+                ["The study has no scene variants (radius noise, agitation, ...)."],
+            )
+        fig, axes = figures.plt.subplots(
+            2, len(models), figsize=(5.5 * len(models), 8), constrained_layout=True, squeeze=False
+        )
+        texts = []
+        for j, m in enumerate(models):
+            t = pts[(pts["model"] == m) & ((pts["variant"] != "") | (pts["set"] == self.set_of[m]))]
+            # one curve per (variant, set): a variant name that two parameter sets share gets
+            # the set's parameters in its label
+            keys = list(t.groupby(["variant", "set"]).groups)
+            shared_name = {v for v, _ in keys if sum(vv == v for vv, _ in keys) > 1}
+            t = t.assign(
+                variant=[
+                    f"{v or 'base'} [{self.labels.get((m, int(s)), s)}]" if v in shared_name else v
+                    for v, s in zip(t["variant"], t["set"], strict=True)
+                ]
+            )
+            var_mus = t.loc[t["variant"] != "", "mu"]
+            mu = float(var_mus.value_counts().idxmax())
+            figures.variants_vs_D(t, mu, "n_out_mean", ax=axes[0, j], title=f"{MODEL_NAMES[m]}")
+            figures.variants_vs_D(t, mu, "p_jam", ax=axes[1, j], title=f"{MODEL_NAMES[m]}")
+            sub = t[np.isclose(t["mu"], mu)]
+            texts.append(
+                f"{MODEL_NAMES[m]} at mu = {mu:g}: variants"
+                f" {', '.join(sorted(set(t['variant']) - {''}))}"
+                f" ({int(sub['runs'].sum())} realizations, {_cpu(sub['cpu_s'].sum())} CPU s)"
+            )
+        path = _save_fig(fig, self.out / "variants.png")
+        text = "Mean N_out (top) and P_jam (bottom) against D, 95 % intervals. " + "; ".join(texts)
+        return _Section(title, "variants", [text + "."], path)
+
+    def transition(self) -> _Section:
+        mapping, pts = self.mapping, self.pts
+        ca = self.tab["ca"]
+        lines = {}
+        c = self.set_fits("ca")
+        c = c[c["usable"].astype(bool)].sort_values("mu")
+        lines["CA D50"] = pd.DataFrame(
+            {"mu": c["mu"].to_numpy(float), "D50": c["D50"].to_numpy(float),
+             "D50_se": c["D50_se"].to_numpy(float)}
+        )  # fmt: skip
+        d = self.set_fits("dem") if self.has_dem else self.fits.iloc[0:0]
+        d = d[d["usable"].astype(bool)].sort_values("mu")
+        if not d.empty:
+            Dc, mc = mapping.to_ca(d["D50"], d["mu"])
+            lines["DEM D50 (mapped to CA units)"] = pd.DataFrame(
+                {"mu": mc, "D50": Dc, "D50_se": d["D50_se"].to_numpy(float) / abs(mapping.a)}
+            )
+        others = [s for s in self.pairing.ca_sets if s != self.pairing.ca][:MAX_EXTRA_MAPS]
+        fig, axes = _panels(1 + len(others), figsize=(6.4 * (1 + len(others)), 4.8))
+        label = self.labels.get(("ca", self.pairing.ca), "")
+        figures.pjam_heatmap(
+            ca,
+            ax=axes[0],
+            d50=lines,
+            title="CA P_jam map and the transition lines D50(mu)" + (f"\n{label}" if label else ""),
+        )
+        base = pts[(pts["model"] == "ca") & (pts["variant"] == "")]
+        for ax, s in zip(axes[1:], others, strict=True):
+            figures.pjam_heatmap(
+                base[base["set"] == s],
+                ax=ax,
+                title=f"CA P_jam map, {self.labels.get(('ca', s), f'set {s}')}",
+            )
+        path = _save_fig(fig, self.out / "transition.png")
+        text = (
+            f"Colour: the CA's P_jam ({int(ca['runs'].sum())} realizations,"
+            f" {_cpu(ca['cpu_s'].sum())} CPU s). Points: D50 with 1 s.e. per friction (the"
+            " logistic fit where usable, else the interpolated 0.5 crossing);"
+            f" {len(c)} CA rows and {len(d)} DEM rows bracket the transition. DEM values are"
+            f" mapped to CA units by {mapping.source} (D_ca = (D_dem - {mapping.b:g}) /"
+            f" {mapping.a:g}, mu_ca = (mu_dem - {mapping.e:g}) / {mapping.c:g})."
+        )
+        if others:
+            text += (
+                f" The study has {len(self.pairing.ca_sets)} CA parameter sets; each map draws one"
+                f" (left: {label}{', compared with the DEM' if self.has_dem else ''})."
+            )
+            if len(self.pairing.ca_sets) > 1 + len(others):
+                text += f" Only {1 + len(others)} are drawn; all are in the CA points table."
+        if (pts["model"] == "dem").sum() == 0:
+            text += f" DEM: {NO_DEM}."
+        elif d.empty:
+            text += " No DEM friction has a D50 with an error estimate yet."
+        return _Section("Transition line D50(mu) on the CA map", "transition", [text], path)
+
+    def snapshots(self) -> _Section:
+        """Fig. 8: a jammed realization of each model re-run from its stored seed, side by side."""
+        title = f"Jammed outlets: the arch and the contact forces ({_fig_ref(8)})"
+        fig, axes = _panels(figsize=(11, 6.4))
+        texts = [self.snapshot_panel(model, ax) for ax, model in zip(axes, MODELS, strict=True)]
+        path = _save_fig(fig, self.out / "arch.png")
+        return _Section(title, "arch", [" ".join(texts)], path)
+
+    def snapshot_panel(self, model: str, ax) -> str:
+        name = MODEL_NAMES[model]
+        if self.tab[model].empty:
+            _no_data(ax)
+            return f"{name}: {NO_DEM}."
+        row = _pick_jammed(self.df, self.tab[model]["point_id"])
+        if row is None:
+            _no_data(ax, f"no {name} realization jammed")
+            return f"{name}: no realization of the base scene jammed in this study."
+        kw = {"snapshot": True} if model == "dem" else {"record": True}
+        t0 = time.thread_time()
+        try:
+            _, res = rerun_realization(
+                self.study, int(row["point_id"]), int(row["seed"]), int(row["r"]), **kw
+            )
+        except (TypeError, ValueError) as exc:  # parameters stored by another code version
+            _no_data(ax, f"{name}: cannot re-run")
+            return f"{name}: the realization could not be re-run ({exc})."
+        cpu = time.thread_time() - t0
+        where = f"D = {row['D']:g}, mu = {row['mu']:g}, seed {row['seed']}, r {row['r']}"
+        same = "same" if int(res.n_out) == int(row["n_out"]) else "DIFFERENT"
         if model == "dem":
-            _ca_prediction_on_dem_axes(
-                ax, fits[fits["model"] == "ca"], figures.pick(t["mu"]), mapping, t["D"]
+            from clog.pipeline.show import dem_snap
+
+            snap = dem_snap(res.snapshot)
+            arch = np.asarray(res.arch, int)
+            figures.grains(snap, arch, ax=ax, title=f"DEM {where}")
+            detail = (
+                f"{int(snap['alive'].sum())} grains remain, the arch (red) has {arch.size} grains;"
+                " black segments join touching grains (and a grain to the wall it touches), width"
+                " proportional to the normal force."
             )
+        else:
+            from clog import ca
 
-    side_by_side(
-        "pjam_vs_D",
-        "P_jam against D at fixed friction (seed study Fig. 3)",
-        p_vs_d,
-        "Markers: P_jam with its 95 % Wilson interval; solid lines: the maximum-likelihood logistic"
-        " 1/(1 + exp((D - D50)/w)) of each friction (where its D50 has an error estimate);"
-        " dashed (DEM panel): the CA's logistic at the"
-        f" mapped friction, mapped to DEM units ({mapping.source}).",
-    )
-    side_by_side(
-        "nout_vs_D",
-        "Mean grains out against D (seed study Fig. 2)",
-        lambda t, ax, m: figures.nout_vs_D(t, ax=ax, title=f"{MODEL_NAMES[m]}: N_out vs D"),
-        "Mean number of grains that left the silo, 95 % intervals (1.96 s.e.m.).",
-    )
-    side_by_side(
-        "nout_vs_mu",
-        "Mean grains out against friction for several D (seed study Fig. 5)",
-        lambda t, ax, m: figures.nout_vs_mu(t, ax=ax, title=f"{MODEL_NAMES[m]}: N_out vs mu"),
-        "Mean number of grains that left the silo, 95 % intervals (1.96 s.e.m.).",
-    )
-    side_by_side(
-        "pjam_vs_mu",
-        "P_jam against friction for several D (seed study Fig. 6)",
-        lambda t, ax, m: figures.pjam_vs_mu(t, ax=ax, title=f"{MODEL_NAMES[m]}: P_jam vs mu"),
-        "P_jam with its 95 % Wilson interval.",
-    )
-    side_by_side(
-        "remaining_vs_mu",
-        "Grains remaining after a fixed time against friction (seed study Fig. 7)",
-        lambda t, ax, m: figures.remaining_vs_mu(
-            t, ax=ax, title=f"{MODEL_NAMES[m]}: remaining vs mu"
-        ),
-        "Mean grains still in the silo at the model's fixed observation time (CA: the end of the"
-        " run; DEM: the scene's t_remaining after opening), 95 % intervals.",
-    )
-    S.append(_variants_section(pts, out))
-    S.append(_transition_section(pts, fits, mapping, out))
-    S.append(_snapshot_section(study, df, out))
-    S.extend(_comparison_sections(pts, fits, mapping, out, has_dem))
-    S.append(_cost_section(df, out))
-    tables = [
-        ("Every point", _display_points(pts), _write_csv(out / "points.csv", pts)),
-        ("Transition fits", _display_fits(fits), _write_csv(out / "fits.csv", fits)),
-    ]
-    S.append(_Section("Tables", "", None, tables))
-    return S
-
-
-def _variants_section(pts, out: Path) -> _Section:
-    title = "Scene variants side by side (seed study Fig. 4)"
-    models = [m for m in MODELS if (pts.loc[pts["model"] == m, "variant"] != "").any()]
-    if not models:
-        return _Section(title, "The study has no scene variants (radius noise, agitation, ...).")
-    fig, axes = figures.plt.subplots(
-        2, len(models), figsize=(5.5 * len(models), 8), constrained_layout=True, squeeze=False
-    )
-    texts = []
-    for j, m in enumerate(models):
-        t = pts[pts["model"] == m]
-        var_mus = t.loc[t["variant"] != "", "mu"]
-        mu = float(var_mus.value_counts().idxmax())
-        figures.variants_vs_D(t, mu, "n_out_mean", ax=axes[0, j], title=f"{MODEL_NAMES[m]}")
-        figures.variants_vs_D(t, mu, "p_jam", ax=axes[1, j], title=f"{MODEL_NAMES[m]}")
-        names = sorted(set(t["variant"]) - {""})
-        sub = t[np.isclose(t["mu"], mu)]
-        texts.append(
-            f"{MODEL_NAMES[m]} at mu = {mu:g}: variants {', '.join(names)}"
-            f" ({int(sub['runs'].sum())} realizations, {_cpu(sub['cpu_s'].sum())} CPU s)"
+            ca.plot_state(res, ax=ax)
+            ax.set_title(f"CA {where}")
+            detail = f"{res.remaining} grains remain, the arch has {res.arch_size} sites."
+        return (
+            f"{name}: realization r = {row['r']} of seed {row['seed']} at D = {row['D']:g},"
+            f" mu = {row['mu']:g}, re-run from its stored seed in {cpu:.3g} CPU s ({same} N_out as"
+            f" stored: {row['n_out']}); {detail}"
         )
-    path = _save_fig(fig, out / "variants.png")
-    text = "Mean N_out (top) and P_jam (bottom) against D, 95 % intervals. " + "; ".join(texts)
-    return _Section(title, html.escape(text + "."), path)
 
-
-def _transition_section(pts, fits, mapping: Mapping, out: Path) -> _Section:
-    ca = pts[(pts["model"] == "ca") & (pts["variant"] == "")]
-    base = fits[(fits["variant"] == "") & fits["usable"].astype(bool)]
-    lines = {}
-    c = base[base["model"] == "ca"].sort_values("mu")
-    lines["CA D50"] = pd.DataFrame(
-        {"mu": c["mu"].to_numpy(float), "D50": c["D50"].to_numpy(float), "D50_se": c["D50_se"]}
-    )
-    d = base[base["model"] == "dem"].sort_values("mu")
-    if not d.empty:
-        Dc, mc = mapping.to_ca(d["D50"], d["mu"])
-        lines["DEM D50 (mapped to CA units)"] = pd.DataFrame(
-            {"mu": mc, "D50": Dc, "D50_se": d["D50_se"].to_numpy(float) / abs(mapping.a)}
-        )
-    ax = figures.pjam_heatmap(ca, d50=lines, title="CA P_jam map and the transition lines D50(mu)")
-    path = out / "transition.png"
-    figures.save(ax, path)
-    text = (
-        f"Colour: the CA's P_jam ({int(ca['runs'].sum())} realizations, {_cpu(ca['cpu_s'].sum())}"
-        f" CPU s). Points: D50 with 1 s.e. from the logistic fit per friction; {len(c)} CA rows"
-        f" and {len(d)} DEM rows bracket the transition. DEM values are mapped to CA units by"
-        f" {mapping.source} (D_ca = (D_dem - {mapping.b:g}) / {mapping.a:g},"
-        f" mu_ca = (mu_dem - {mapping.e:g}) / {mapping.c:g})."
-    )
-    if (pts["model"] == "dem").sum() == 0:
-        text += f" DEM: {NO_DEM}."
-    elif d.empty:
-        text += " No DEM friction has a fitted D50 with an error estimate yet."
-    return _Section("Transition line D50(mu) on the CA map", html.escape(text), path)
-
-
-def _snapshot_section(study, df, out: Path) -> _Section:
-    """Fig. 8: a jammed realization of each model re-run from its stored seed, side by side."""
-    title = "Jammed outlets: the arch and the contact forces (seed study Fig. 8)"
-    fig, axes = _panels(figsize=(11, 6.4))
-    texts = []
-    for ax, model in zip(axes, MODELS, strict=True):
-        texts.append(_snapshot_panel(study, df, model, ax))
-    path = _save_fig(fig, out / "arch.png")
-    return _Section(title, html.escape(" ".join(texts)), path)
-
-
-def _snapshot_panel(study, df, model: str, ax) -> str:
-    name = MODEL_NAMES[model]
-    if df[df["model"] == model].empty:
-        _no_data(ax)
-        return f"{name}: {NO_DEM}."
-    row = _pick_jammed(df, model)
-    if row is None:
-        _no_data(ax, f"no {name} realization jammed")
-        return f"{name}: no realization of the base scene jammed in this study."
-    kw = {"snapshot": True} if model == "dem" else {"record": True}
-    t0 = time.thread_time()
-    try:
-        _, res = rerun_realization(
-            study, int(row["point_id"]), int(row["seed"]), int(row["r"]), **kw
-        )
-    except (TypeError, ValueError) as exc:  # parameters stored by another code version
-        _no_data(ax, f"{name}: cannot re-run")
-        return f"{name}: the realization could not be re-run ({exc})."
-    cpu = time.thread_time() - t0
-    where = f"D = {row['D']:g}, mu = {row['mu']:g}, seed {row['seed']}, r {row['r']}"
-    same = "same" if int(res.n_out) == int(row["n_out"]) else "DIFFERENT"
-    if model == "dem":
-        from pipeline.show import dem_snap
-
-        snap = dem_snap(res.snapshot)
-        arch = np.asarray(res.arch, int)
-        figures.grains(snap, arch, ax=ax, title=f"DEM {where}")
-        detail = (
-            f"{int(snap['alive'].sum())} grains remain, the arch (red) has {arch.size} grains;"
-            " black segments join touching grains (and a grain to the wall it touches), width"
-            " proportional to the normal force."
-        )
-    else:
-        import ca
-
-        ca.plot_state(res, ax=ax)
-        ax.set_title(f"CA {where}")
-        detail = f"{res.remaining} grains remain, the arch has {res.arch_size} sites."
-    return (
-        f"{name}: realization r = {row['r']} of seed {row['seed']} at D = {row['D']:g},"
-        f" mu = {row['mu']:g}, re-run from its stored seed in {cpu:.3g} CPU s ({same} N_out as"
-        f" stored: {row['n_out']}); {detail}"
-    )
-
-
-def _comparison_sections(pts, fits, mapping: Mapping, out: Path, has_dem: bool):
-    title = "How well the CA predicts the DEM"
-    if not has_dem:
-        return [_Section(title, f"{NO_DEM}.")]
-    base = pts[pts["variant"] == ""]
-    comp = pjam_comparison(base[base["model"] == "ca"], base[base["model"] == "dem"], mapping)
-    d50 = d50_comparison(fits, mapping)
-    fit = fit_calibration(d50)
-    fig, axes = _panels(3, figsize=(15, 4.5))
-    figures.pjam_difference(comp, ax=axes[0])
-    if d50.empty:
-        for ax in axes[1:]:
-            _no_data(ax, "no friction where both models\nhave a fitted D50 with an error")
-    else:
-        figures.d50_difference(d50, ax=axes[1])
-        figures.d50_calibration(d50, fit, ax=axes[2])
-    path = _save_fig(fig, out / "ca_vs_dem.png")
-    fit_t = pd.DataFrame([{**fit, "a_study": mapping.a, "b_study": mapping.b}])
-    tables = [
-        (
-            "P_jam per DEM point against the CA at the mapped point",
-            pd.DataFrame(
-                {
-                    "D": comp["D"].map("{:g}".format),
-                    "mu": comp["mu"].map("{:g}".format),
-                    "mapped CA point (D, mu)": [
-                        f"({a:.3g}, {b:.3g})"
-                        for a, b in zip(comp["D_ca"], comp["mu_ca"], strict=True)
-                    ],
-                    "DEM P_jam [95%]": [
-                        ci(*v)
-                        for v in zip(
-                            comp["p_dem"], comp["p_dem_low"], comp["p_dem_high"], strict=True
-                        )
-                    ],
-                    "CA P_jam [95%]": [
-                        ci(*v)
-                        for v in zip(comp["p_ca"], comp["p_ca_low"], comp["p_ca_high"], strict=True)
-                    ],
-                    "DEM - CA [95% Newcombe]": [
-                        ci(*v)
-                        for v in zip(comp["dp"], comp["dp_low"], comp["dp_high"], strict=True)
-                    ],
-                    "DEM runs": comp["runs_dem"],
-                    "DEM CPU s": comp["cpu_s_dem"].map(_cpu),
-                }
+    def comparison(self) -> _Section:
+        title = "How well the CA predicts the DEM"
+        if not self.has_dem:
+            return _Section(title, "ca_vs_dem", [f"{NO_DEM}."])
+        mapping, out = self.mapping, self.out
+        comp = pjam_comparison(self.tab["ca"], self.tab["dem"], mapping)
+        pair_fits = pd.concat([self.set_fits("ca"), self.set_fits("dem")], ignore_index=True)
+        d50 = d50_comparison(pair_fits, mapping)
+        fit = fit_calibration(d50)
+        fig, axes = _panels(3, figsize=(15, 4.5))
+        figures.pjam_difference(comp, ax=axes[0])
+        if d50.empty:
+            for ax in axes[1:]:
+                _no_data(ax, "no friction where both models\nhave a D50 with an error")
+        else:
+            figures.d50_difference(d50, ax=axes[1])
+            figures.d50_calibration(d50, fit, ax=axes[2])
+        path = _save_fig(fig, out / "ca_vs_dem.png")
+        fit_t = pd.DataFrame([{**fit, "a_study": mapping.a, "b_study": mapping.b}])
+        tables = [
+            _table(
+                "P_jam per DEM point against the CA at the mapped point",
+                pd.DataFrame(
+                    {
+                        "D": comp["D"].map("{:g}".format),
+                        "mu": comp["mu"].map("{:g}".format),
+                        "mapped CA point (D, mu)": [
+                            f"({a:.3g}, {b:.3g})"
+                            for a, b in zip(comp["D_ca"], comp["mu_ca"], strict=True)
+                        ],
+                        "DEM P_jam [95%]": [
+                            ci(*v)
+                            for v in zip(
+                                comp["p_dem"], comp["p_dem_low"], comp["p_dem_high"], strict=True
+                            )
+                        ],
+                        "CA P_jam [95%]": [
+                            ci(*v)
+                            for v in zip(
+                                comp["p_ca"], comp["p_ca_low"], comp["p_ca_high"], strict=True
+                            )
+                        ],
+                        "DEM - CA [95% Newcombe]": [
+                            ci(*v)
+                            for v in zip(comp["dp"], comp["dp_low"], comp["dp_high"], strict=True)
+                        ],
+                        "DEM runs": comp["runs_dem"],
+                        "DEM CPU s": comp["cpu_s_dem"].map(_cpu),
+                    }
+                ),
+                _write_csv(out / "pjam_comparison.csv", comp),
+                "pjam-comparison",
             ),
-            _write_csv(out / "pjam_comparison.csv", comp),
-        ),
-        (
-            "D50 per DEM friction",
-            pd.DataFrame(
-                {
-                    "mu (DEM)": d50["mu"].map("{:g}".format),
-                    "mu (CA)": d50["mu_ca"].map("{:.3g}".format),
-                    "DEM D50 ± 1 se": [
-                        pm(*v) for v in zip(d50["D50_dem"], d50["D50_dem_se"], strict=True)
-                    ],
-                    "CA D50 ± 1 se [CA units]": [
-                        pm(*v) for v in zip(d50["D50_ca"], d50["D50_ca_se"], strict=True)
-                    ],
-                    "DEM - mapped CA ± 1 se": [
-                        pm(*v) for v in zip(d50["dD50"], d50["dD50_se"], strict=True)
-                    ],
-                    "DEM CPU s": d50.get("cpu_s_dem", pd.Series(dtype=float)).map(_cpu),
-                    "CA CPU s": d50.get("cpu_s_ca", pd.Series(dtype=float)).map(_cpu),
-                }
+            _table(
+                "D50 per DEM friction",
+                pd.DataFrame(
+                    {
+                        "mu (DEM)": d50["mu"].map("{:g}".format),
+                        "mu (CA)": d50["mu_ca"].map("{:.3g}".format),
+                        "DEM D50 ± 1 se": [
+                            pm(*v) for v in zip(d50["D50_dem"], d50["D50_dem_se"], strict=True)
+                        ],
+                        "CA D50 ± 1 se [CA units]": [
+                            pm(*v) for v in zip(d50["D50_ca"], d50["D50_ca_se"], strict=True)
+                        ],
+                        "DEM - mapped CA ± 1 se": [
+                            pm(*v) for v in zip(d50["dD50"], d50["dD50_se"], strict=True)
+                        ],
+                        "DEM CPU s": d50["cpu_s_dem"].map(_cpu),
+                        "CA CPU s": d50["cpu_s_ca"].map(_cpu),
+                    }
+                ),
+                _write_csv(out / "d50_comparison.csv", d50),
+                "d50-comparison",
             ),
-            _write_csv(out / "d50_comparison.csv", d50),
-        ),
-        ("Calibration fit", pd.DataFrame(), _write_csv(out / "calibration.csv", fit_t)),
-    ]
-    n_close = int(((comp["dp_low"] <= 0) & (comp["dp_high"] >= 0)).sum()) if len(comp) else 0
-    if fit["n"] >= 2 and math.isfinite(fit["slope"]):
-        chi = f"chi^2 = {fit['chi2']:.3g} for {fit['dof']} degrees of freedom"
-        fit_text = (
-            f"Weighted least squares D50_dem = slope x D50_ca + intercept over {fit['n']} frictions"
-            f" (effective variance s_dem^2 + slope^2 s_ca^2, 1 s.e.): slope = "
-            f"{pm(fit['slope'], fit['slope_se'])}, intercept ="
-            f" {pm(fit['intercept'], fit['intercept_se'])} grain diameters, {chi}; the study's"
-            f" mapping has a = {mapping.a:g}, b = {mapping.b:g}."
-        )
-    else:
-        fit_text = (
-            f"The calibration line needs at least two frictions where both models bracket the"
-            f" transition; this study has {fit['n']}."
-        )
-    text = (
-        f"Left: DEM minus CA P_jam at each DEM point with Newcombe's 95 % interval; {n_close} of"
-        f" {len(comp)} intervals contain 0. Middle: DEM D50 minus the CA's D50 mapped to DEM"
-        " units (a D50_ca + b), 1 s.e. Right: D50 of the DEM against the CA's D50 at the"
-        f" friction mapped by {mapping.source}. {fit_text} The friction scale itself is taken"
-        " from the mapping, not fitted: for a D50_ca(mu) line that is linear (or a power law)"
-        " in mu, a D50_ca(c mu) + b cannot separate a from c."
-    )
-    return [_Section(title, html.escape(text), path, tables)]
-
-
-def _cost_section(df, out: Path) -> _Section:
-    conv = convergence(df)
-    cost = cost_table(df)
-    ax = figures.error_vs_cpu(conv)
-    path = out / "error_vs_cpu.png"
-    figures.save(ax, path)
-    conv_all = (
-        pd.concat([c.assign(curve=label) for label, c in conv.items()], ignore_index=True)
-        if conv
-        else pd.DataFrame(columns=["curve", "n", "cpu_s", "halfwidth", "p_jam"])
-    )
-    n_star = runs_for_halfwidth()
-    disp = pd.DataFrame(
-        {
-            "model": cost["model"].map(MODEL_NAMES),
-            "points": cost["points"],
-            "realizations": cost["realizations"],
-            "CPU s": cost["cpu_s"].map(_cpu),
-            "CPU s per realization ± 1 sem": [
-                pm(*v) for v in zip(cost["cpu_per_run"], cost["cpu_per_run_sem"], strict=True)
-            ],
-            f"CPU s for one point at ±{TARGET_HALFWIDTH} ({n_star} runs)": [
-                pm(*v) for v in zip(cost["cpu_for_target"], cost["cpu_for_target_sem"], strict=True)
-            ],
-        }
-    )
-    text = (
-        "The 95 % Wilson half-width of P_jam at the points with the most realizations, against the"
-        " CPU seconds spent on them (cumulative, in realization order); dotted lines fall as"
-        f" 1/sqrt(n). One point at P_jam = 0.5 needs {n_star} realizations for a half-width of"
-        f" {TARGET_HALFWIDTH}."
-    )
-    if "dem_over_ca" in cost:
-        r = cost["dem_over_ca"].iloc[0]
-        text += (
-            f" A DEM realization costs {pm(r, cost['dem_over_ca_se'].iloc[0])} times a CA"
-            " realization (CPU s per realization, 1 s.e.)."
-        )
-    else:
-        text += f" DEM: {NO_DEM}."
-    tables = [
-        ("Run time", disp, _write_csv(out / "cost.csv", cost)),
-        ("", pd.DataFrame(), _write_csv(out / "convergence.csv", conv_all)),
-    ]
-    return _Section("Error against run time", html.escape(text), path, tables)
-
-
-_CSS = """
-body { font-family: sans-serif; max-width: 1200px; margin: 2em auto; color: #222; }
-h1 { font-size: 1.6em; } h2 { font-size: 1.25em; margin-top: 2em; border-bottom: 1px solid #ccc; }
-img { max-width: 100%; } table { border-collapse: collapse; font-size: 0.85em; margin: 0.5em 0; }
-td, th { border: 1px solid #ccc; padding: 2px 6px; text-align: right; }
-p.caption { max-width: 60em; } .files { font-size: 0.85em; color: #555; }
-"""
-
-
-def _html(study_path: Path, meta: dict, mapping: Mapping, sections, build_s: float) -> str:
-    esc = html.escape
-    parts = [
-        "<!DOCTYPE html>",
-        '<html lang="en"><head><meta charset="utf-8">',
-        f"<title>clog report: {esc(study_path.name)}</title>",
-        f"<style>{_CSS}</style></head><body>",
-        f"<h1>clog report: {esc(str(study_path))}</h1>",
-        "<p>",
-        f"Written by {esc(str(meta.get('created_by') or 'clog'))};"
-        f" CA -> DEM mapping: {esc(mapping.source)} (D_dem = {mapping.a:g} D_ca + {mapping.b:g},"
-        f" mu_dem = {mapping.c:g} mu_ca + {mapping.e:g}). Intervals are 95 % unless marked"
-        " (Wilson for P_jam, 1.96 s.e.m. for means, 1 s.e. for fitted D50 and widths)."
-        f" Report built in {build_s:.1f} s.",
-        "</p>",
-    ]
-    settings = []
-    for key in ("screen", "refine"):
-        if meta.get(key) is not None:
-            value = {k: v for k, v in meta[key].items() if k != "fits"}  # fits: in fits.csv
-            text = json.dumps(value, sort_keys=True, default=str)
-            settings.append(f"<p class='files'>{esc(key)}: <code>{esc(text)}</code></p>")
-    if settings:
-        parts += ["<details><summary>study settings</summary>", *settings, "</details>"]
-    for s in sections:
-        parts.append(f"<h2>{esc(s.title)}</h2>")
-        if s.text:
-            parts.append(f"<p class='caption'>{s.text}</p>")
-        if s.figure is not None:
-            data = base64.b64encode(Path(s.figure).read_bytes()).decode("ascii")
-            parts.append(
-                f'<img alt="{esc(s.figure.name)}" data-file="{esc(s.figure.name)}"'
-                f' src="data:image/png;base64,{data}">'
+            _table("", pd.DataFrame(), _write_csv(out / "calibration.csv", fit_t)),
+        ]
+        n_close = int(((comp["dp_low"] <= 0) & (comp["dp_high"] >= 0)).sum()) if len(comp) else 0
+        n = fit["n"]
+        if n >= 3 and math.isfinite(fit["slope_se"]):
+            fit_text = (
+                f"Weighted least squares D50_dem = slope x D50_ca + intercept over {n} frictions"
+                f" (effective variance s_dem^2 + slope^2 s_ca^2, 1 s.e.): slope ="
+                f" {pm(fit['slope'], fit['slope_se'])}, intercept ="
+                f" {pm(fit['intercept'], fit['intercept_se'])} grain diameters, chi^2 ="
+                f" {fit['chi2']:.3g} for {fit['dof']} degrees of freedom; the study's mapping has"
+                f" a = {mapping.a:g}, b = {mapping.b:g}."
             )
-            parts.append(f"<p class='files'>figure: {esc(s.figure.name)}</p>")
-        for caption, table, csv in s.tables:
-            if not table.empty:
-                if caption:
-                    parts.append(f"<h3>{esc(caption)}</h3>")
-                parts.append(table.to_html(index=False, escape=True, border=0))
-            parts.append(f"<p class='files'>table: {esc(Path(csv).name)}</p>")
-    parts.append("</body></html>")
-    return "\n".join(parts) + "\n"
+        elif n == 2 and math.isfinite(fit["slope"]):
+            fit_text = (
+                f"The line D50_dem = slope x D50_ca + intercept through the 2 frictions: slope ="
+                f" {fit['slope']:.3g}, intercept = {fit['intercept']:.3g} grain diameters"
+                f" ({figures.CAL_TWO_POINTS}); the study's mapping has a = {mapping.a:g},"
+                f" b = {mapping.b:g}."
+            )
+        else:
+            fit_text = (
+                "The calibration line needs at least two frictions where both models have a D50"
+                f" with an error (and three for an error on its parameters); this study has {n}."
+            )
+        pair = ""
+        if self.pairing.shared:
+            ca_l = self.labels.get(("ca", self.pairing.ca), "")
+            dem_l = self.labels.get(("dem", self.pairing.dem), "")
+            pair = (
+                f"Compared: the CA points{f' with {ca_l}' if ca_l else ''} and the DEM"
+                f" points{f' with {dem_l}' if dem_l else ''}, which share their silo physics"
+                f" ({identity.describe(self.pairing.shared)})."
+            )
+        skipped = [s for s in self.pairing.dem_sets if s != self.pairing.dem]
+        if skipped:
+            pair += (
+                f" {len(skipped)} other DEM parameter set(s)"
+                f" ({'; '.join(self.labels.get(('dem', s), str(s)) for s in skipped)}) are not"
+                " compared; their points are in the DEM points table."
+            )
+        text = (
+            f"Left: DEM minus CA P_jam at each DEM point with Newcombe's 95 % interval; {n_close}"
+            f" of {len(comp)} intervals contain 0. Middle: DEM D50 minus the CA's D50 mapped to"
+            " DEM units (a D50_ca + b), 1 s.e. Right: D50 of the DEM against the CA's D50 at the"
+            f" friction mapped by {mapping.source}. {fit_text} The friction scale itself is taken"
+            " from the mapping, not fitted: for a D50_ca(mu) line that is linear (or a power law)"
+            " in mu, a D50_ca(c mu) + b cannot separate a from c."
+        )
+        return _Section(title, "ca_vs_dem", [pair, text], path, tables)
+
+    def cost(self) -> _Section:
+        df, out = self.df, self.out
+        conv = convergence(df)
+        cost = cost_table(df)
+        ax = figures.error_vs_cpu(conv)
+        path = out / "error_vs_cpu.png"
+        figures.save(ax, path)
+        conv_all = (
+            pd.concat([c.assign(curve=label) for label, c in conv.items()], ignore_index=True)
+            if conv
+            else pd.DataFrame(columns=["curve", "n", "cpu_s", "halfwidth", "p_jam"])
+        )
+        n_star = runs_for_halfwidth()
+        disp = pd.DataFrame(
+            {
+                "model": cost["model"].map(MODEL_NAMES),
+                "points": cost["points"],
+                "realizations": cost["realizations"],
+                "CPU s": cost["cpu_s"].map(_cpu),
+                "CPU s per realization ± 1 sem": [
+                    pm(*v) for v in zip(cost["cpu_per_run"], cost["cpu_per_run_sem"], strict=True)
+                ],
+                f"CPU s for one point at ±{TARGET_HALFWIDTH} ({n_star} runs)": [
+                    pm(*v)
+                    for v in zip(cost["cpu_for_target"], cost["cpu_for_target_sem"], strict=True)
+                ],
+            }
+        )
+        text = (
+            "The 95 % Wilson half-width of P_jam at the points with the most realizations, against"
+            " the CPU seconds spent on them (cumulative, in realization order); dotted lines fall"
+            f" as 1/sqrt(n). One point at P_jam = 0.5 needs {n_star} realizations for a half-width"
+            f" of {TARGET_HALFWIDTH}."
+        )
+        if "dem_over_ca" in cost:
+            r = cost["dem_over_ca"].iloc[0]
+            text += (
+                f" A DEM realization costs {pm(r, cost['dem_over_ca_se'].iloc[0])} times a CA"
+                " realization (CPU s per realization, 1 s.e.)."
+            )
+        else:
+            text += f" DEM: {NO_DEM}."
+        tables = [
+            _table("Run time", disp, _write_csv(out / "cost.csv", cost), "cost"),
+            _table("", pd.DataFrame(), _write_csv(out / "convergence.csv", conv_all)),
+        ]
+        return _Section("Error against run time", "cost", [text], path, tables)
+
+    def tables(self) -> _Section:
+        pts, out = self.pts, self.out
+        vary = {m: varying_parameters(pts, m) for m in MODELS}
+        csv_frame = pts.copy()
+        for m in MODELS:
+            for c in vary[m].columns:
+                if c == "fingerprint":  # the full one is already a column
+                    continue
+                if c not in csv_frame:
+                    csv_frame[c] = pd.Series(dtype=object)
+                csv_frame.loc[vary[m].index, c] = vary[m][c]
+        points_csv = _write_csv(out / "points.csv", csv_frame)
+        tables = []
+        for m in MODELS:
+            t = pts[pts["model"] == m]
+            if t.empty:
+                continue
+            shown = list(vary[m].columns)
+            caption = f"{MODEL_NAMES[m]} points" + (
+                f" (the parameters that vary: {', '.join(shown)})" if shown else ""
+            )
+            tables.append(_table(caption, _display_points(t, vary[m]), points_csv, f"points-{m}"))
+        fits_csv = _write_csv(out / "fits.csv", self.fits)
+        tables.append(
+            _table("Transition fits", _display_fits(self.fits, self.labels), fits_csv, "fits")
+        )
+        text = (
+            "One row per point (model, parameters, physics fingerprint): realizations of different"
+            " parameters are never pooled, so two points at the same (D, mu) are two rows."
+        )
+        return _Section("Tables", "tables", [text], None, tables)

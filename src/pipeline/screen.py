@@ -3,17 +3,20 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import pandas as pd
 
-from pipeline import figures
-from pipeline.errors import ClogError
-from pipeline.models import get_model
-from pipeline.stats import from_sums
-from pipeline.store import Study, write_atomic
-from pipeline.sweep import execute, plan
+from clog.fingerprint import fingerprint
+from clog.pipeline import figures
+from clog.pipeline.errors import ClogError
+from clog.pipeline.identity import varying_columns
+from clog.pipeline.models import get_model, params_dict
+from clog.pipeline.stats import from_sums
+from clog.pipeline.store import Study, is_study, write_atomic
+from clog.pipeline.sweep import SweepSize, execute, plan, sweep_size
 
 DEFAULT_D = "1:6:0.25"
 DEFAULT_MU = "0:1:0.05"
@@ -27,7 +30,7 @@ class ScreenSpec:
     mu: tuple[float, ...]
     runs: int = DEFAULT_RUNS
     seed: int = DEFAULT_SEED
-    ca: dict = dataclasses.field(default_factory=dict)  # further CAParams fields
+    ca: dict = dataclasses.field(default_factory=dict)  # further CAParams fields (n_grains too)
 
     def __post_init__(self):
         if self.runs < 1:
@@ -37,16 +40,54 @@ class ScreenSpec:
         if not self.D or not self.mu:
             raise ClogError("the (D, mu) grid is empty")
 
-    def params(self) -> list:
+    def params(self, pairs=None) -> list:
+        """The CAParams of every grid point (or of the (D, mu) ``pairs`` given)."""
         model = get_model("ca")
+        pairs = ((D, mu) for D in self.D for mu in self.mu) if pairs is None else pairs
         out = []
-        for D in self.D:
-            for mu in self.mu:
-                try:
-                    out.append(model.params(D=float(D), mu=float(mu), **self.ca))
-                except (ValueError, TypeError) as exc:
-                    raise ClogError(str(exc).splitlines()[0]) from None
+        for D, mu in pairs:
+            try:
+                out.append(model.params(D=float(D), mu=float(mu), **self.ca))
+            except (ValueError, TypeError) as exc:
+                raise ClogError(str(exc).splitlines()[0]) from None
         return out
+
+    def validate(self) -> None:
+        """Check every D and every mu (along the grid's two edges) without building the grid:
+        each CAParams field is checked on its own, so the edges find any bad value."""
+        self.params([(D, self.mu[0]) for D in self.D] + [(self.D[0], mu) for mu in self.mu])
+
+
+    def as_meta(self) -> dict:
+        return {
+            "D": list(self.D),
+            "mu": list(self.mu),
+            "runs": self.runs,
+            "seed": self.seed,
+            "ca": dict(self.ca),
+            "fingerprint": fingerprint("ca"),
+        }
+
+    @classmethod
+    def from_meta(cls, meta: dict) -> ScreenSpec:
+        return cls(
+            D=tuple(meta["D"]),
+            mu=tuple(meta["mu"]),
+            runs=int(meta["runs"]),
+            seed=int(meta["seed"]),
+            ca=dict(meta.get("ca", {})),
+        )
+
+
+def screen_size(out: Path, spec: ScreenSpec) -> SweepSize:
+    """The screen's size and CPU estimate, before anything is written (the rate is the study's
+    own, if ``out`` is already a study with CA realizations)."""
+    n_points = len(spec.D) * len(spec.mu)
+    n_grains = int(spec.ca.get("n_grains", 200))
+    if not is_study(out):
+        return sweep_size("ca", n_points, spec.runs, n_grains)
+    with Study.open(out) as study:
+        return sweep_size("ca", n_points, spec.runs, n_grains, study)
 
 
 def run_screen(
@@ -54,43 +95,53 @@ def run_screen(
     spec: ScreenSpec,
     executor,
     progress: Callable[[int, int], Callable[[int], None]] | None = None,
+    confirm: Callable[[SweepSize], None] | None = None,
 ) -> pd.DataFrame:
     """Run (or resume) the screen into the study ``out``; write its table and map; return the table.
 
     ``progress(total, already_done)`` may return a callback that is told how many realizations
-    each finished chunk held.
+    each finished chunk held. Points this code has not run yet, but that the study holds from
+    another code version (another physics fingerprint), are run anew and never pooled with the
+    old ones; ``table.attrs["other_fingerprints"]`` counts the old realizations kept apart.
+    ``confirm(size)``, called before anything is built or written, may refuse the sweep by
+    raising (the CLI's size guard: :data:`clog.pipeline.sweep.CONFIRM_CPU_S`).
     """
+    if confirm is not None:
+        spec.validate()
+        Study.check_target(out)
+        confirm(screen_size(Path(out), spec))
     params = spec.params()
     model = get_model("ca")
     with Study.create(out) as study:
         tasks = plan(study, model, params, spec.runs, spec.seed, chunk=executor.chunk(model.chunk))
         todo = tasks.todo
         total = len(params) * spec.runs
+        others = study.other_fingerprints("ca", [params_dict(p) for p in params]) if todo else {}
         if todo:
             model.warm(params[0])
         cb = progress(total, total - todo) if progress else None
         execute(study, tasks, executor, cb)
-        table = screen_table(study, params, spec)
-        study.set_meta(
-            "screen",
-            {
-                "D": list(spec.D),
-                "mu": list(spec.mu),
-                "runs": spec.runs,
-                "seed": spec.seed,
-                "ca": spec.ca,
-            },
-        )
+        table = screen_table(study, tasks.point_ids, spec)
+        meta = spec.as_meta()
+        screens = [m for m in study.get_meta("screens", []) if m != meta]
+        study.set_meta("screens", [*screens, meta])
+        study.set_meta("screen", meta)
+    table.attrs["other_fingerprints"] = others
     write_outputs(Path(out), table)
     return table
 
 
-def screen_table(study: Study, params: Sequence, spec: ScreenSpec) -> pd.DataFrame:
-    """Per-point summary of this screen's realizations (its seed, r < runs), from SQL sums."""
-    sums = study.summaries("ca", seed=spec.seed, r_max=spec.runs)
-    want = {(float(p.D), float(p.mu)) for p in params}
-    keep = [(d, m) in want for d, m in zip(sums["D"], sums["mu"], strict=True)]
-    table = from_sums(sums[keep])
+def screen_table(study: Study, point_ids: Sequence[int], spec: ScreenSpec) -> pd.DataFrame:
+    """Per-point summary of this screen's realizations (its points, seed and r < runs), from SQL
+    sums; the silo's grain count and every CA parameter that varies are columns."""
+    sums = study.summaries("ca", seed=spec.seed, r_max=spec.runs, point_ids=point_ids)
+    table = from_sums(sums)
+    pts = study.points("ca").set_index("point_id").loc[table["point_id"]]
+    extra = varying_columns(pts.reset_index(), exclude=("n_grains",))
+    shared = [json.loads(p)["n_grains"] for p in pts["params"]]
+    table.insert(table.columns.get_loc("mu") + 1, "n_grains", shared)
+    for c in extra.columns:
+        table.insert(table.columns.get_loc("n_grains") + 1, c, extra[c].to_numpy())
     return table.drop(columns=["point_id", "variant"]).reset_index(drop=True)
 
 

@@ -16,11 +16,11 @@ Written into ``out_dir`` under the stem ``<model>_D<D>_mu<mu>_seed<seed>_r<r>``:
 * ``<stem>.json``: the outcome record and, for the DEM, whether the frame replay reproduced the
   realization bit for bit.
 
-The DEM frames come from replaying the protocol's phases with the engine's public pieces
-(:func:`dem.run.build_system`, :func:`dem.integrate.step`, :func:`dem.integrate.set_walls`): settle
-behind the shutter for ``t_settle``, open, discharge up to the step count of the realization that
-:func:`dem.run_realization` ran from the same seed; the end positions are compared with its
-snapshot.
+The DEM frames come from the protocol itself: :func:`dem.run_realization` with a
+:class:`dem.protocol.FrameRecorder` observer (observers never change the run), replayed after the
+stored run (no observer) so that its frame interval spreads ``frames`` over the run's steps;
+the replay's end state (positions, velocities, outcome, n_out, n_steps) is compared with the
+stored run's bit for bit.
 """
 
 from __future__ import annotations
@@ -31,9 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline import figures
-from pipeline.errors import ClogError
-from pipeline.store import write_atomic
+from clog.pipeline import figures
+from clog.pipeline.errors import ClogError
+from clog.pipeline.store import write_atomic
 
 DEFAULT_FRAMES = 120
 ARCH_RGBA = (0.85, 0.1, 0.1, 1.0)
@@ -54,9 +54,9 @@ def show(
     ``ca.CAParams``); ``frames`` bounds the number of animation frames. Returns the written
     paths keyed ``start``, ``end``, ``gif``, ``json`` and, for the DEM, ``open`` and ``xyz``.
     """
+    from clog.pipeline.models import get_model
+    from clog.pipeline.sweep import seeding_key
     from clog.rng import realization_seeds
-    from pipeline.models import get_model
-    from pipeline.sweep import seeding_key
 
     spec = get_model(model)
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
@@ -83,62 +83,43 @@ def show(
 
 # -- DEM ------------------------------------------------------------------------------------------
 def dem_frames(scene, state, n_steps: int, frames: int) -> tuple[list[dict], object]:
-    """Replay the protocol from ``state`` for ``n_steps`` time steps, keeping about ``frames``
-    frames (each: step, time, phase, pos, radius, alive). Returns (frames, final system)."""
-    from dem import integrate as ig
-    from dem.run import build_system
-    from dem.walls import funnel_walls
+    """Replay the protocol from ``state`` with a frame recorder, one frame every
+    ceil(n_steps / (frames - 1)) steps (plus placement, end of settling and the end): about
+    ``frames`` frames for a realization of ``n_steps`` steps. Each frame: step, time (tau),
+    phase, pos, vel, radius, alive. Returns (frames, the replay's DEMResult with its snapshot).
+    """
+    from clog.dem.protocol import FrameRecorder, run_realization
 
-    s = build_system(scene, state)
-    dt = scene.dt_eff
-    n_settle = min(int(round(scene.t_settle / dt)), n_steps)
-    every = max(1, math.ceil(n_steps / (frames - 1)))
-    out = []
+    rec = FrameRecorder(max(1, math.ceil(n_steps / (frames - 1))))
+    res = run_realization(scene, state, snapshot=True, observers=[rec])
+    return rec.frames, res
 
-    def keep(phase):
-        out.append(
-            {
-                "step": s.steps,
-                "time": s.steps * dt,
-                "phase": phase,
-                "pos": np.stack([s.x, s.y], axis=1).copy(),
-                "radius": s.rad.copy(),
-                "alive": s.alive.astype(bool).copy(),
-            }
-        )
 
-    keep("settle")
-    for target, phase in ((n_settle, "settle"), (n_steps, "discharge")):
-        if phase == "discharge":
-            ig.set_walls(
-                s, funnel_walls(scene.D, scene.wall_angle_deg, scene.wall_height, shutter=False)
-            )
-        while s.steps < target:
-            if ig.step(s, min(every - s.steps % every, target - s.steps)):
-                keep(phase)
-                return out, s
-            if s.steps % every == 0 or s.steps == target:
-                keep(phase)
-    return out, s
+def same_realization(a, b) -> bool:
+    """Whether two DEMResults with snapshots are the same run: outcome, n_out, n_steps, arch and
+    the end state (alive, positions, velocities) bit for bit."""
+    if (a.outcome, a.n_out, a.n_steps) != (b.outcome, b.n_out, b.n_steps):
+        return False
+    if not np.array_equal(a.arch, b.arch):
+        return False
+    return all(np.array_equal(a.snapshot[k], b.snapshot[k]) for k in ("alive", "pos", "vel"))
 
 
 def _show_dem(scene, state, stem: Path, frames: int) -> dict[str, Path]:
-    import dem
+    from clog import dem
+    from clog.dem.protocol import steps_of
+    from clog.dem.run import BATCH_KEYS
     from clog.outcomes import JAMMED, NAMES
-    from dem.run import snapshot
 
-    res = dem.run_realization(scene, state, snapshot=True)
-    fr, s = dem_frames(scene, state, int(res.n_steps), frames)
-    end = snapshot(s, scene)
-    same = bool(
-        np.array_equal(end["alive"], res.snapshot["alive"])
-        and np.array_equal(end["pos"], res.snapshot["pos"])
-    )
+    stored = dem.run_realization(scene, state, snapshot=True)
+    fr, res = dem_frames(scene, state, int(stored.n_steps), frames)
+    same = same_realization(res, stored)
+    end = res.snapshot
     arch = np.asarray(res.arch, int) if res.outcome == JAMMED else np.zeros(0, int)
-    t_open = fr[0]["time"] + scene.t_settle
-    t_arch = t_open + res.t_jam if arch.size else math.inf
+    # the arch is marked from the last exit on
+    formed = steps_of(scene.t_settle, scene.dt_eff) + res.t_jam_steps if arch.size else math.inf
     for f in fr:
-        f["arch"] = arch if f["time"] >= t_arch - 1e-12 else np.zeros(0, int)
+        f["arch"] = arch if f["step"] >= formed else np.zeros(0, int)
     walls = np.asarray(end["walls"], float)
     shutter = np.vstack([walls, [[-scene.D / 2, 0.0, scene.D / 2, 0.0]]])
     paths = {}
@@ -152,8 +133,9 @@ def _show_dem(scene, state, stem: Path, frames: int) -> dict[str, Path]:
     )  # fmt: skip
     paths["open"] = _save(ax, stem.with_name(stem.name + "_open.png"))
     ax = figures.grains(
-        {**dem_snap(end)}, arch, title=f"{title}: end, {NAMES[res.outcome]} (t = {s.time:.3g})"
-    )
+        dem_snap(end), arch,
+        title=f"{title}: end, {NAMES[res.outcome]} (t = {res.n_steps * scene.dt_eff:.3g})",
+    )  # fmt: skip
     paths["end"] = _save(ax, stem.with_name(stem.name + "_end.png"))
     paths["gif"] = animate(
         fr, stem.with_name(stem.name + ".gif"), walls_of=lambda f: shutter
@@ -163,19 +145,23 @@ def _show_dem(scene, state, stem: Path, frames: int) -> dict[str, Path]:
     summary = {
         "model": "dem",
         "scene": _jsonable(scene),
-        "outcome": NAMES[res.outcome],
-        "reason": res.reason,
-        "n_out": int(res.n_out),
-        "remaining": int(res.remaining),
-        "t_jam": None if not math.isfinite(res.t_jam) else float(res.t_jam),
+        "outcome": NAMES[stored.outcome],
+        "reason": stored.reason,
+        **{k: _number(getattr(stored, k)) for k in BATCH_KEYS if k != "outcome"},
         "arch": arch.tolist(),
-        "n_steps": int(res.n_steps),
-        "cpu_s": float(res.cpu_s),
         "frames": len(fr),
         "replay_matches_realization": same,
     }
     paths["json"] = _write_json(stem.with_name(stem.name + ".json"), summary)
     return paths
+
+
+def _number(v):
+    """A JSON number: ints as int, NaN and infinities as None."""
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    v = float(v)
+    return v if math.isfinite(v) else None
 
 
 def dem_snap(snap: dict) -> dict:
@@ -312,7 +298,7 @@ def ca_frames(res) -> tuple[list[dict], np.ndarray]:
 
     The arch sites are marked from the first frame from which they stay occupied and no grain
     leaves any more (the arch has formed). Returns (frames, wall segments (2, 4))."""
-    from ca.lattice import GRAIN, VOID, WALL
+    from clog.ca.lattice import GRAIN, VOID, WALL
 
     g = res.geometry
     lat = np.asarray(res.lattice)
@@ -320,7 +306,8 @@ def ca_frames(res) -> tuple[list[dict], np.ndarray]:
     steps = np.asarray(res.frame_steps)
     if not len(stack) or not np.array_equal(stack[-1], lat):  # the final state, once
         stack = np.concatenate([stack, lat[None]])
-        steps = np.concatenate([steps, [max(res.steps, int(steps[-1]) + 1 if len(steps) else 0)]])
+        last = max(res.n_steps, int(steps[-1]) + 1 if len(steps) else 0)
+        steps = np.concatenate([steps, [last]])
     site = np.any((stack != WALL) & (stack != VOID), axis=0)
     rows, cols = np.nonzero(site)
     x, y = g.xy(rows, cols)
@@ -351,8 +338,8 @@ def ca_frames(res) -> tuple[list[dict], np.ndarray]:
 
 
 def _show_ca(params, state, stem: Path, frames: int) -> dict[str, Path]:
-    import ca
-    from clog.outcomes import NAMES
+    from clog import ca
+    from clog.outcomes import NAMES, RESULT_COLUMNS
 
     res = ca.run_realization(params, state, record=True, max_frames=max(2, frames))
     fr, walls = ca_frames(res)
@@ -364,7 +351,7 @@ def _show_ca(params, state, stem: Path, frames: int) -> dict[str, Path]:
     paths["start"] = _save(ax, stem.with_name(stem.name + "_start.png"))
     ax = figures.grains(
         {**fr[-1], "walls": walls}, fr[-1]["arch"], forces=False,
-        title=f"{title}: end, {NAMES[res.outcome]} (step {res.steps})",
+        title=f"{title}: end, {NAMES[res.outcome]} (step {res.n_steps})",
     )  # fmt: skip
     paths["end"] = _save(ax, stem.with_name(stem.name + "_end.png"))
     paths["gif"] = animate(
@@ -375,11 +362,8 @@ def _show_ca(params, state, stem: Path, frames: int) -> dict[str, Path]:
         "model": "ca",
         "params": _jsonable(params),
         "outcome": NAMES[res.outcome],
-        "n_out": int(res.n_out),
-        "remaining": int(res.remaining),
-        "steps": int(res.steps),
+        **{k: _number(getattr(res, k, math.nan)) for k in RESULT_COLUMNS if k != "outcome"},
         "arch_sites": arch,
-        "cpu_s": float(res.cpu_s),
         "frames": len(fr),
     }
     paths["json"] = _write_json(stem.with_name(stem.name + ".json"), summary)

@@ -24,7 +24,9 @@ def wilson(k, n, z: float = Z95):
     ``p_hat = k/n``; centre ``(p_hat + z^2/2n) / (1 + z^2/n)``; half-width
     ``z sqrt(p_hat (1 - p_hat)/n + z^2/4n^2) / (1 + z^2/n)`` (Wilson, JASA 22, 209, 1927).
     Works element-wise on arrays; ``n = 0`` gives the uninformative interval [0, 1].
-    Returns ``(low, high)``.
+    Returns ``(low, high)``. Equal to round-off to scipy's
+    ``binomtest(k, n).proportion_ci(method="wilson")`` (tests/pipeline/test_stats.py), which is
+    scalar-only: this vectorised form serves whole tables and cumulative curves at once.
     """
     k = np.asarray(k, dtype=float)
     n = np.asarray(n, dtype=float)

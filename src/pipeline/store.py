@@ -8,6 +8,11 @@ chunk finishes, with ``INSERT OR IGNORE`` inside a short transaction, so
 * a killed process loses at most the realizations in flight;
 * two processes may write the same study at once (SQLite's locking, ``busy_timeout``).
 
+A point is (model, full parameters, physics fingerprint): its ``params_hash`` covers all three,
+so realizations of different parameters or of different code versions are never pooled
+(:mod:`clog.pipeline.identity`). Each realization row also carries the fingerprint of the code
+that made it (``code_version``).
+
 Only the client process writes the store; workers return plain arrays.
 """
 
@@ -26,10 +31,12 @@ import numpy as np
 import pandas as pd
 
 from clog import __version__
-from pipeline.errors import ClogError
+from clog.fingerprint import fingerprint
+from clog.outcomes import RESULT_COLUMNS
+from clog.pipeline.errors import ClogError
 
 DB_NAME = "study.sqlite"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 _HEADER = b"SQLite format 3\x00"
 
 _SCHEMA = """
@@ -41,7 +48,8 @@ CREATE TABLE IF NOT EXISTS points (
     params TEXT NOT NULL,
     D REAL NOT NULL,
     mu REAL NOT NULL,
-    variant TEXT NOT NULL DEFAULT ''
+    variant TEXT NOT NULL DEFAULT '',
+    fingerprint TEXT NOT NULL
 );
 CREATE TABLE IF NOT EXISTS realizations (
     point_id INTEGER NOT NULL REFERENCES points(point_id),
@@ -51,9 +59,10 @@ CREATE TABLE IF NOT EXISTS realizations (
     n_out INTEGER NOT NULL,
     remaining INTEGER NOT NULL,
     arch_size INTEGER NOT NULL,
-    t_jam REAL,
-    flow_rate REAL,
     n_steps INTEGER,
+    t_jam_steps REAL,
+    t_jam_tau REAL,
+    flow_rate_per_tau REAL,
     cpu_s REAL NOT NULL,
     extra TEXT NOT NULL DEFAULT '{}',
     code_version TEXT NOT NULL,
@@ -62,12 +71,32 @@ CREATE TABLE IF NOT EXISTS realizations (
 );
 """
 
-COLUMNS = ("outcome", "n_out", "remaining", "arch_size", "t_jam", "flow_rate", "n_steps", "cpu_s")
+COLUMNS = RESULT_COLUMNS
+"""The result columns of a realization row (:data:`clog.outcomes.RESULT_SCHEMA`)."""
+
+LEGACY_FINGERPRINT = "0.1.0 (schema 1, no fingerprint)"
+"""The fingerprint given to points of a schema-1 study when it is upgraded."""
+
+_MIGRATE_1_2 = f"""
+ALTER TABLE points ADD COLUMN fingerprint TEXT NOT NULL DEFAULT '{LEGACY_FINGERPRINT}';
+ALTER TABLE realizations RENAME COLUMN flow_rate TO flow_rate_per_tau;
+ALTER TABLE realizations RENAME COLUMN t_jam TO t_jam_tau;
+ALTER TABLE realizations ADD COLUMN t_jam_steps REAL;
+UPDATE realizations SET t_jam_tau = NULL
+    WHERE point_id IN (SELECT point_id FROM points WHERE model = 'ca');
+UPDATE meta SET value = '2' WHERE key = 'schema_version'
+"""
+"""Schema 1 -> 2, in one transaction: result columns with units; points get a fingerprint. The
+CA's schema-1 t_jam (the step its jam was declared) is the row's n_steps already, so it goes."""
 
 
-def params_hash(model: str, params: Mapping) -> str:
-    """SHA-256 of the model name and its canonical (sorted-key JSON) parameters."""
-    text = json.dumps({"model": model, "params": _jsonable(params)}, sort_keys=True)
+def params_hash(model: str, params: Mapping, fp: str | None = None) -> str:
+    """SHA-256 of the model name, its canonical (sorted-key JSON) parameters and the physics
+    fingerprint of the code (default: this code's, :func:`clog.fingerprint.fingerprint`)."""
+    fp = fingerprint(model) if fp is None else fp
+    text = json.dumps(
+        {"model": model, "params": _jsonable(params), "fingerprint": fp}, sort_keys=True
+    )
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -91,6 +120,7 @@ class Study:
     def __init__(self, path: Path, conn: sqlite3.Connection):
         self.path = Path(path)
         self._conn = conn
+        self._fp: dict[int, str] = {}
 
     # -- opening ---------------------------------------------------------------------------
     @classmethod
@@ -101,10 +131,7 @@ class Study:
         user's is overwritten.
         """
         path = Path(path)
-        if path.exists() and not path.is_dir():
-            raise ClogError(f"output {str(path)!r} exists and is not a folder")
-        if path.is_dir() and not is_study(path) and any(path.iterdir()):
-            raise ClogError(f"output {str(path)!r} exists and is not a clog study (no {DB_NAME})")
+        cls.check_target(path)
         try:
             path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -112,6 +139,15 @@ class Study:
         if not os.access(path, os.W_OK):
             raise ClogError(f"study folder {str(path)!r} is not writable")
         return cls._connect(path, create=True)
+
+    @staticmethod
+    def check_target(path) -> None:
+        """Refuse (ClogError) a path that is a file, or a folder of files that is no study."""
+        path = Path(path)
+        if path.exists() and not path.is_dir():
+            raise ClogError(f"output {str(path)!r} exists and is not a folder")
+        if path.is_dir() and not is_study(path) and any(path.iterdir()):
+            raise ClogError(f"output {str(path)!r} exists and is not a clog study (no {DB_NAME})")
 
     @classmethod
     def open(cls, path) -> Study:
@@ -151,6 +187,12 @@ class Study:
                         " upgrade clog to read it"
                     )
                 conn.execute("PRAGMA journal_mode = WAL")
+                if existing == 1:
+                    with _transaction(conn):
+                        if _existing_schema(conn, db) == 1:  # not upgraded by another process
+                            for stmt in _MIGRATE_1_2.split(";"):
+                                if stmt.strip():
+                                    conn.execute(stmt)
             conn.execute("PRAGMA synchronous = NORMAL")
         except sqlite3.DatabaseError as exc:
             raise ClogError(f"{db} is corrupt or not a clog study: {exc}") from None
@@ -183,8 +225,10 @@ class Study:
 
     # -- points and realizations ---------------------------------------------------------------
     def point_id(self, model: str, params: Mapping, variant: str = "") -> int:
-        """The id of the point (model, params), registering it on first use."""
-        h = params_hash(model, params)
+        """The id of the point (model, params, this code's fingerprint), registering it on first
+        use."""
+        fp = fingerprint(model)
+        h = params_hash(model, params, fp)
         row = self._conn.execute(
             "SELECT point_id FROM points WHERE params_hash = ?", (h,)
         ).fetchone()
@@ -192,8 +236,8 @@ class Study:
             return int(row[0])
         with _transaction(self._conn):
             self._conn.execute(
-                "INSERT OR IGNORE INTO points (model, params_hash, params, D, mu, variant) "
-                "VALUES (?, ?, ?, ?, ?, ?)",
+                "INSERT OR IGNORE INTO points (model, params_hash, params, D, mu, variant,"
+                " fingerprint) VALUES (?, ?, ?, ?, ?, ?, ?)",
                 (
                     model,
                     h,
@@ -201,12 +245,87 @@ class Study:
                     float(params["D"]),
                     float(params["mu"]),
                     variant,
+                    fp,
                 ),
             )
         row = self._conn.execute(
             "SELECT point_id FROM points WHERE params_hash = ?", (h,)
         ).fetchone()
         return int(row[0])
+
+    def point_ids(self, model: str, params_list: Iterable, variant: str = "") -> list[int]:
+        """:meth:`point_id` of many points, registered in one transaction."""
+        fp = fingerprint(model)
+        rows = []
+        for p in params_list:
+            rows.append(
+                (
+                    model,
+                    params_hash(model, p, fp),
+                    json.dumps(_jsonable(p), sort_keys=True),
+                    float(p["D"]),
+                    float(p["mu"]),
+                    variant,
+                    fp,
+                )
+            )
+        with _transaction(self._conn):
+            self._conn.executemany(
+                "INSERT OR IGNORE INTO points (model, params_hash, params, D, mu, variant,"
+                " fingerprint) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                rows,
+            )
+        ids = dict(
+            self._conn.execute(
+                "SELECT params_hash, point_id FROM points WHERE model = ? AND fingerprint = ?",
+                (model, fp),
+            ).fetchall()
+        )
+        return [int(ids[r[1]]) for r in rows]
+
+    def other_fingerprints(self, model: str, params_list: Iterable) -> dict[str, int]:
+        """Among points with these exact parameters, how many realizations each *other* code
+        fingerprint holds (kept, never pooled with this code's)."""
+        fp = fingerprint(model)
+        want = {json.dumps(_jsonable(p), sort_keys=True) for p in params_list}
+        rows = self._conn.execute(
+            "SELECT p.params, p.fingerprint, COUNT(r.r) FROM points p LEFT JOIN realizations r"
+            " USING (point_id) WHERE p.model = ? AND p.fingerprint != ? GROUP BY p.point_id",
+            (model, fp),
+        )
+        out: dict[str, int] = {}
+        for params, other, n in rows:
+            if params in want and n:
+                out[other] = out.get(other, 0) + int(n)
+        return out
+
+    def done_all(self, point_ids: Iterable[int], seed: int) -> dict[int, set[int]]:
+        """:meth:`done` for many points in one query: point_id -> stored realization indices."""
+        out: dict[int, set[int]] = {int(p): set() for p in point_ids}
+        if not out:
+            return out
+        self._want(out)
+        rows = self._conn.execute(
+            "SELECT r.point_id, r.r FROM realizations r JOIN _want USING (point_id)"
+            " WHERE r.seed = ?",
+            (int(seed),),
+        )
+        for pid, r in rows:
+            out[int(pid)].add(int(r))
+        return out
+
+    def _want(self, point_ids: Iterable[int]) -> None:
+        """Fill the connection's temporary table ``_want`` with ``point_ids`` (for joins)."""
+        c = self._conn
+        c.execute("CREATE TEMP TABLE IF NOT EXISTS _want (point_id INTEGER PRIMARY KEY)")
+        c.execute("BEGIN")  # deferred: only the temporary database is written
+        try:
+            c.execute("DELETE FROM _want")
+            c.executemany("INSERT OR IGNORE INTO _want VALUES (?)", [(int(p),) for p in point_ids])
+        except BaseException:
+            c.execute("ROLLBACK")
+            raise
+        c.execute("COMMIT")
 
     def done(self, point_id: int, seed: int) -> set[int]:
         """Indices of the realizations of (point, seed) already stored."""
@@ -223,25 +342,38 @@ class Study:
         r = [int(x) for x in r]
         n = len(r)
         now = time.time()
+        version = self.fingerprint_of(point_id)
         cols = [_column(results[c], n) if c in results else [None] * n for c in COLUMNS]
         extra = results.get("extra")
         extra = ["{}"] * n if not extra else [json.dumps(_jsonable(e)) for e in extra]
         rows = [
-            (point_id, seed, ri, *vals, ex, __version__, now)
+            (point_id, seed, ri, *vals, ex, version, now)
             for ri, ex, *vals in zip(r, extra, *cols, strict=True)
         ]
         with _transaction(self._conn):
             before = self._conn.total_changes
             self._conn.executemany(
-                "INSERT OR IGNORE INTO realizations (point_id, seed, r, outcome, n_out, remaining,"
-                " arch_size, t_jam, flow_rate, n_steps, cpu_s, extra, code_version, created)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                f"INSERT OR IGNORE INTO realizations (point_id, seed, r, {', '.join(COLUMNS)},"
+                " extra, code_version, created)"
+                f" VALUES ({', '.join('?' * (len(COLUMNS) + 6))})",
                 rows,
             )
             return self._conn.total_changes - before
 
+    def fingerprint_of(self, point_id: int) -> str:
+        """The physics fingerprint of a point (recorded in each of its realization rows)."""
+        if point_id not in self._fp:
+            row = self._conn.execute(
+                "SELECT fingerprint FROM points WHERE point_id = ?", (int(point_id),)
+            ).fetchone()
+            if row is None:
+                raise KeyError(f"no point {point_id}")
+            self._fp[point_id] = row[0]
+        return self._fp[point_id]
+
     def points(self, model: str | None = None) -> pd.DataFrame:
-        q = "SELECT point_id, model, D, mu, variant, params FROM points"
+        """Every point: point_id, model, D, mu, variant, params (JSON), fingerprint."""
+        q = "SELECT point_id, model, D, mu, variant, params, fingerprint FROM points"
         args: tuple = ()
         if model:
             q += " WHERE model = ?"
@@ -251,7 +383,7 @@ class Study:
     def realizations(self, model: str | None = None) -> pd.DataFrame:
         """All stored realizations, joined with their point's model, D, mu and variant."""
         q = (
-            "SELECT p.model, p.D, p.mu, p.variant, r.point_id, r.seed, r.r, "
+            "SELECT p.model, p.D, p.mu, p.variant, p.fingerprint, r.point_id, r.seed, r.r, "
             + ", ".join(f"r.{c}" for c in COLUMNS)
             + ", r.extra, r.code_version, r.created FROM realizations r "
             "JOIN points p USING (point_id)"
@@ -263,11 +395,16 @@ class Study:
         return pd.read_sql_query(q + " ORDER BY r.point_id, r.seed, r.r", self._conn, params=args)
 
     def summaries(
-        self, model: str, seed: int | None = None, r_max: int | None = None
+        self,
+        model: str,
+        seed: int | None = None,
+        r_max: int | None = None,
+        point_ids: Iterable[int] | None = None,
     ) -> pd.DataFrame:
         """Per-point sums computed inside SQLite (memory does not grow with the realizations).
 
-        Columns: point_id, D, mu, variant, runs, n_jammed, n_flowed, n_timeout, n_unstable, and
+        ``point_ids`` restricts them to those points. Columns: point_id, D, mu, variant, runs,
+        n_jammed, n_flowed, n_timeout, n_unstable, and
         over the non-unstable realizations n_ok, sums and sums of squares of n_out and
         remaining, and the CPU seconds of all of them.
         """
@@ -278,6 +415,10 @@ class Study:
         if r_max is not None:
             where.append("r.r < ?")
             args.append(int(r_max))
+        join = ""
+        if point_ids is not None:
+            self._want(point_ids)
+            join = "JOIN _want w ON w.point_id = p.point_id"
         q = f"""
             SELECT p.point_id, p.D, p.mu, p.variant, COUNT(*) AS runs,
                 SUM(r.outcome = 0) AS n_jammed, SUM(r.outcome = 1) AS n_flowed,
@@ -288,10 +429,19 @@ class Study:
                 SUM(CASE WHEN r.outcome != 3 THEN r.remaining END) AS s_remaining,
                 SUM(CASE WHEN r.outcome != 3 THEN r.remaining * r.remaining END) AS ss_remaining,
                 SUM(r.cpu_s) AS cpu_s
-            FROM realizations r JOIN points p USING (point_id)
+            FROM realizations r JOIN points p USING (point_id) {join}
             WHERE {" AND ".join(where)}
             GROUP BY p.point_id ORDER BY p.D, p.mu, p.variant"""
         return pd.read_sql_query(q, self._conn, params=args)
+
+    def mean_cpu_s(self, model: str) -> float | None:
+        """Mean CPU seconds of a realization of ``model`` in this study (None if it has none)."""
+        row = self._conn.execute(
+            "SELECT AVG(r.cpu_s) FROM realizations r JOIN points p USING (point_id)"
+            " WHERE p.model = ?",
+            (model,),
+        ).fetchone()
+        return None if row[0] is None else float(row[0])
 
     def count(self, model: str | None = None) -> int:
         q = "SELECT COUNT(*) FROM realizations r JOIN points p USING (point_id)"

@@ -1,9 +1,9 @@
 """Sweeps: grid points x realizations, run in chunks on an executor, recorded as they finish.
 
-Realization ``r`` of a point with parameters ``p`` under ``--seed s`` draws from
-``SeedSequence(entropy=(s, *point_key(p)), spawn_key=(r,))`` (:mod:`clog.rng`): its result does
-not depend on the chunking, on the number of workers, on which other points are swept, or on
-whether the sweep was interrupted and resumed.
+Realization ``r`` of a point of model ``m`` with parameters ``p`` under ``--seed s`` draws from
+the states :func:`clog.rng.seeds` gives, ``SeedSequence(entropy=(s, *point_key(model=m, **p)),
+spawn_key=(r,))``: its result does not depend on the chunking, on the number of workers, on which
+other points are swept, or on whether the sweep was interrupted and resumed.
 """
 
 from __future__ import annotations
@@ -13,9 +13,68 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from clog.rng import point_key, realization_seeds
-from pipeline.models import ModelSpec, params_dict
-from pipeline.store import Study
+from clog.pipeline.models import ModelSpec, params_dict
+from clog.pipeline.store import Study
+from clog.rng import realization_seeds, seeding_key
+
+DEFAULT_CPU_S = {"ca": 7e-5, "dem": 1.4}
+"""CPU seconds of one realization of the reference scene (200 grains; bench/bench_ca.py,
+bench/bench_dem.py), the rate a sweep's estimate uses when its study has measured none yet."""
+
+CONFIRM_CPU_S = 3600.0
+"""A sweep estimated above one CPU hour ..."""
+CONFIRM_POINTS = 10**6
+"""... or of more points than this needs a confirmation (``--yes`` off a terminal)."""
+
+
+@dataclass(frozen=True)
+class SweepSize:
+    """What a sweep will cost before it runs: points, realizations still to run, CPU seconds."""
+
+    model: str
+    points: int
+    runs: int
+    todo: int
+    cpu_s_each: float
+    measured: bool  # the rate comes from this study's own realizations of the model
+
+    @property
+    def cpu_s(self) -> float:
+        return self.todo * self.cpu_s_each
+
+    @property
+    def needs_confirmation(self) -> bool:
+        return self.cpu_s > CONFIRM_CPU_S or self.points > CONFIRM_POINTS
+
+    def describe(self) -> str:
+        src = "measured in this study" if self.measured else "reference-scene rate"
+        return (
+            f"{self.points:,} points x {self.runs:,} runs = {self.points * self.runs:,}"
+            f" realizations ({self.todo:,} to run), about {_duration(self.cpu_s)} of CPU"
+            f" ({self.cpu_s_each:.2g} CPU s each, {src})"
+        )
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.3g} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.3g} min"
+    return f"{seconds / 3600:.3g} h"
+
+
+def sweep_size(
+    model: str, n_points: int, runs: int, n_grains: int = 200, study=None, todo=None
+) -> SweepSize:
+    """The size of a sweep of ``n_points`` x ``runs`` and its CPU estimate, from the study's own
+    mean CPU seconds per realization of ``model`` where it has some, else
+    :data:`DEFAULT_CPU_S` scaled by the grain count."""
+    rate = study.mean_cpu_s(model) if study is not None else None
+    measured = rate is not None
+    if rate is None:
+        rate = DEFAULT_CPU_S[model] * n_grains / 200
+    todo = n_points * runs if todo is None else todo
+    return SweepSize(model, n_points, runs, todo, rate, measured)
 
 
 @dataclass(frozen=True)
@@ -27,12 +86,8 @@ class Task:
     rs: Sequence[int]  # realization indices (a range when contiguous)
 
 
-def seeding_key(model: str, params) -> tuple[int, ...]:
-    return point_key(model=model, **params_dict(params))
-
-
 def task_states(task: Task) -> np.ndarray:
-    key = seeding_key(task.model.name, task.params)
+    key = seeding_key(task.model.name, params_dict(task.params))
     rs = task.rs
     if isinstance(rs, range) and rs.step == 1:
         return realization_seeds(task.seed, key, rs.start, rs.stop)
@@ -53,6 +108,7 @@ class Plan:
     points: list  # (point_id, params, missing ranges)
     seed: int
     chunk: int
+    point_ids: list  # every point of the sweep, done or not, in the order given
 
     @property
     def todo(self) -> int:
@@ -68,6 +124,8 @@ class Plan:
 
 
 def _missing_ranges(done: set[int], runs: int) -> list[range]:
+    if not done:
+        return [range(runs)]
     out, start = [], None
     for r in range(runs):
         if r in done:
@@ -94,13 +152,15 @@ def plan(
 
     ``chunk`` realizations go in one task (default: the model's own chunk size).
     """
+    params_list = list(params_list)
+    ids = study.point_ids(model.name, [params_dict(p) for p in params_list], variant)
+    done = study.done_all(ids, seed)
     points = []
-    for p in params_list:
-        pid = study.point_id(model.name, params_dict(p), variant)
-        ranges = _missing_ranges(study.done(pid, seed), runs)
+    for pid, p in zip(ids, params_list, strict=True):
+        ranges = _missing_ranges(done[pid], runs)
         if ranges:
             points.append((pid, p, ranges))
-    return Plan(model, points, seed, chunk or model.chunk)
+    return Plan(model, points, seed, chunk or model.chunk, ids)
 
 
 def execute(

@@ -14,8 +14,8 @@ import math
 import numpy as np
 import pandas as pd
 
-from pipeline.errors import ClogError
-from pipeline.stats import fit_transition
+from clog.pipeline.errors import ClogError
+from clog.pipeline.stats import fit_transition
 
 
 def fit_map(table: pd.DataFrame) -> pd.DataFrame:

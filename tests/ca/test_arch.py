@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 import naive
-from ca import CAParams, find_arch, geometry_for
-from ca.lattice import EMPTY, GRAIN
+from clog.ca import CAParams, find_arch, geometry_for
+from clog.ca.lattice import EMPTY, GRAIN
 
 N0 = 4
 

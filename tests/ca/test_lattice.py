@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import naive
-from ca import CAParams, geometry_for, run_realization
-from ca.lattice import EMPTY, GRAIN, WALL, build_lattice, fill_lattice, orifice_sites
+from clog.ca import CAParams, geometry_for, run_realization
+from clog.ca.lattice import EMPTY, GRAIN, WALL, build_lattice, fill_lattice, orifice_sites
 
 
 @pytest.mark.parametrize("n0", [1, 2, 3, 6])

@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from ca import CAParams, hold_probability
+from clog.ca import CAParams, hold_probability
 
 
 def test_defaults_and_hold_law():

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import naive
-from ca import CAParams, run_batch
+from clog.ca import CAParams, run_batch
 from clog.outcomes import JAMMED
 
 RUNS = 1000

@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 
 import naive
-from ca import CAParams, geometry_for
-from ca.lattice import EMPTY, GRAIN, WALL, build_lattice, fill_lattice, set_exit
-from ca.rules import HOLD_SCALE, hold_threshold, sweep
-from ca.run import kernel_args, realize
+from clog.ca import CAParams, geometry_for
+from clog.ca.lattice import EMPTY, GRAIN, WALL, build_lattice, fill_lattice, set_exit
+from clog.ca.rules import HOLD_SCALE, hold_threshold, sweep
+from clog.ca.run import kernel_args, realize
 
 MUS = np.linspace(0.0, 1.0, 21)
 
@@ -46,6 +46,7 @@ def test_kernel_realization_matches_naive_bit_for_bit(D, mu):
         )  # fmt: skip
         assert tuple(int(v) for v in got[:7]) == ref[:7]
         assert np.array_equal(lat, ref[7].ravel())
+        assert int(got[8]) == ref[8]  # the last exit's step
 
 
 def test_sweep_matches_naive_step_by_step_with_conservation_and_no_wall_overlap():

@@ -1,16 +1,17 @@
 import numpy as np
 import pytest
 
-from ca import CAParams, find_arch, run_batch, run_realization
-from ca.lattice import EMPTY, GRAIN
+from clog.ca import CAParams, find_arch, run_batch, run_realization
+from clog.ca.lattice import EMPTY, GRAIN
 from clog.outcomes import FLOWED, JAMMED, TIMEOUT
 from clog.rng import point_key, realization_seeds
 
-KEYS = {"outcome", "n_out", "steps", "remaining", "arch_size", "cpu_s"}
+KEYS = {"outcome", "n_out", "n_steps", "t_jam_steps", "remaining", "arch_size", "cpu_s"}
 DTYPES = {
     "outcome": np.int8,
     "n_out": np.int32,
-    "steps": np.int64,
+    "n_steps": np.int64,
+    "t_jam_steps": np.float64,
     "remaining": np.int32,
     "arch_size": np.int32,
     "cpu_s": np.float64,
@@ -36,7 +37,12 @@ def test_batch_shapes_dtypes_and_records(batch):
     assert np.all(res["arch_size"][o == FLOWED] == 0)
     jam = o == JAMMED
     assert np.all(res["remaining"][jam] > 0) and np.all(res["arch_size"][jam] >= 3)
-    assert np.all(res["steps"][jam] >= p.jam_window)
+    assert np.all(res["n_steps"][jam] >= p.jam_window)
+    # the last exit lies a positive multiple of the jam window before the declared jam
+    t_jam = res["t_jam_steps"]
+    assert np.all(np.isnan(t_jam[~jam])) and np.all(t_jam[jam] >= 0)
+    gap = res["n_steps"][jam] - t_jam[jam]
+    assert np.all(gap >= p.jam_window) and np.all(gap % p.jam_window == 0)
     assert np.all(res["cpu_s"] > 0)
 
 
@@ -45,18 +51,18 @@ def test_batch_is_bit_identical_whatever_the_threads(batch):
     for n_threads in (2, 3):
         other = run_batch(p, states, n_threads=n_threads)
         for k in KEYS - {"cpu_s"}:
-            assert np.array_equal(res[k], other[k]), k
+            assert np.array_equal(res[k], other[k], equal_nan=True), k
     half = run_batch(p, states[25:], n_threads=2)
-    assert np.array_equal(half["steps"], res["steps"][25:])
+    assert np.array_equal(half["n_steps"], res["n_steps"][25:])
 
 
 def test_realization_matches_batch_and_records(batch):
     p, states, res = batch
     for i in range(12):
         r = run_realization(p, states[i], record=True)
-        got = (r.outcome, r.n_out, r.steps, r.remaining, r.arch_size)
+        got = (r.outcome, r.n_out, r.n_steps, r.remaining, r.arch_size)
         want = tuple(
-            int(res[k][i]) for k in ("outcome", "n_out", "steps", "remaining", "arch_size")
+            int(res[k][i]) for k in ("outcome", "n_out", "n_steps", "remaining", "arch_size")
         )
         assert got == want
         g = r.geometry
@@ -76,7 +82,7 @@ def test_realization_matches_batch_and_records(batch):
 def test_frames_are_subsampled_when_the_buffer_fills():
     p = CAParams(D=6.0, mu=0.0)
     r = run_realization(p, np.array([9, 8, 7, 6], np.uint64), record=True, max_frames=8)
-    assert r.outcome == FLOWED and r.steps > 16
+    assert r.outcome == FLOWED and r.n_steps > 16
     assert 4 <= len(r.frames) <= 8
     steps = r.frame_steps
     assert steps[0] == 0 and np.all(np.diff(steps) == steps[1])
@@ -85,7 +91,7 @@ def test_frames_are_subsampled_when_the_buffer_fills():
 def test_timeout_when_the_run_is_cut_short():
     p = CAParams(D=6.0, mu=0.0, max_steps=5)
     res = run_batch(p, realization_seeds(2, point_key(x=1), 0, 10))
-    assert np.all(res["outcome"] == TIMEOUT) and np.all(res["steps"] == 5)
+    assert np.all(res["outcome"] == TIMEOUT) and np.all(res["n_steps"] == 5)
     assert np.all(res["remaining"] > 0)
 
 
@@ -110,7 +116,7 @@ def test_plot_state_draws_walls_grains_and_arch(batch):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ca import plot_state
+    from clog.ca import plot_state
 
     p, states, res = batch
     i = int(np.flatnonzero(res["outcome"] == JAMMED)[0])

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from dem import integrate as ig
-from dem.scene import contact_time, gamma_from_restitution, restitution
+from clog.dem import integrate as ig
+from clog.dem.scene import contact_time, gamma_from_restitution, restitution
 
 NO_WALLS = np.zeros((0, 4))
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from dem.jam import (
+from clog.dem.jam import (
     arch_is_stable,
     classify_window,
     contact_pairs,
@@ -306,9 +306,9 @@ def test_invalid_state_shapes():
 
 @pytest.mark.validate
 def test_jammed_dem_realizations_end_on_a_wall_to_wall_chain_at_the_outlet():
+    from clog.dem import Scene, run_realization
     from clog.outcomes import JAMMED
     from clog.rng import realization_seeds
-    from dem import Scene, run_realization
 
     D = 2.0
     scene = Scene(D=D, mu=0.5)

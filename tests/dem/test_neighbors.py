@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import naive_dem
-from dem import integrate as ig
+from clog.dem import integrate as ig
 
 
 def packing(seed, n_side=9, radius_noise=0.0):

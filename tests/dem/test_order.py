@@ -2,13 +2,13 @@
 
 A compressed 3 x 2 block of discs in a box (every contact pressed by 0.01 d, gravity on) keeps
 its contact set for ten collision times; its end state at dt = t_c/20 .. t_c/160 is compared
-with a run at t_c/640 (pipeline.convergence.order_check).
+with a run at t_c/640 (dem.validation.order_check).
 """
 
 import numpy as np
 import pytest
 
-from pipeline.convergence import order_check
+from clog.dem.validation import order_check
 
 TOL = 0.3
 

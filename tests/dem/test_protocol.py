@@ -1,4 +1,5 @@
-"""The protocol end to end: outcomes, extreme scenes, determinism, specialisation, snapshots."""
+"""The protocol end to end: outcomes, extreme scenes, determinism, specialisation, snapshots,
+observers (they never change a realization) and chunked stepping (bit-identical)."""
 
 import math
 
@@ -6,11 +7,13 @@ import numpy as np
 import pytest
 
 from clog import outcomes
+from clog.dem import FrameRecorder, Scene, run_batch, run_protocol, run_realization
+from clog.dem import integrate as ig
+from clog.dem import protocol as pr
+from clog.dem.run import BATCH_KEYS, build_system, lattice_sites
+from clog.dem.walls import funnel_walls
+from clog.outcomes import RESULT_COLUMNS
 from clog.rng import point_key, realization_seeds
-from dem import Scene, run_batch, run_realization
-from dem import integrate as ig
-from dem.run import build_system, lattice_sites
-from dem.walls import funnel_walls
 
 SEEDS = realization_seeds(2024, point_key(test="dem-protocol"), 0, 8)
 CLASSIFIED = {outcomes.JAMMED, outcomes.FLOWED, outcomes.TIMEOUT, outcomes.UNSTABLE}
@@ -21,10 +24,16 @@ def check_record(r, scene):
     assert r.outcome in CLASSIFIED
     assert 0 <= r.n_out <= scene.n_grains
     assert (r.reason != "") == (r.outcome == outcomes.UNSTABLE)
-    assert (r.arch.size > 0) == (r.outcome == outcomes.JAMMED)
-    assert math.isnan(r.t_jam) != (r.outcome == outcomes.JAMMED)
+    assert (r.arch.size > 0) == (r.outcome == outcomes.JAMMED) and r.arch_size == r.arch.size
+    assert math.isnan(r.t_jam_tau) != (r.outcome == outcomes.JAMMED)
+    assert math.isnan(r.t_jam_steps) != (r.outcome == outcomes.JAMMED)
+    if r.outcome == outcomes.JAMMED:  # the last exit, in steps and in tau, before the end
+        assert r.t_jam_steps == int(r.t_jam_steps) and r.t_jam_tau == r.t_jam_steps * scene.dt_eff
+        assert 0 <= r.t_jam_steps < r.n_steps
     assert r.n_steps > 0 and r.cpu_s > 0
-    assert np.isfinite(r.flow_rate)
+    assert np.isfinite(r.flow_rate_per_tau) and r.max_overlap_d > 0
+    # the blow-up check stops a run at 10 % of the contact's diameters (0.12 d at most here)
+    assert r.outcome == outcomes.UNSTABLE or r.max_overlap_d <= 0.12
 
 
 def test_small_silo_is_classified_and_a_pure_function_of_the_seed():
@@ -35,11 +44,11 @@ def test_small_silo_is_classified_and_a_pure_function_of_the_seed():
     assert np.array_equal(state, SEEDS[0])  # the caller's state is not consumed
     check_record(a, sc)
     assert a.outcome != outcomes.UNSTABLE
-    for f in ("outcome", "n_out", "remaining", "flow_rate", "n_steps"):
+    for f in ("outcome", "n_out", "remaining", "flow_rate_per_tau", "n_steps"):
         assert getattr(a, f) == getattr(b, f)
     assert np.array_equal(a.arch, b.arch)
     c = run_realization(sc, SEEDS[1])
-    assert (c.n_out, c.n_steps) != (a.n_out, a.n_steps) or c.flow_rate != a.flow_rate
+    assert (c.n_out, c.n_steps, c.flow_rate_per_tau) != (a.n_out, a.n_steps, a.flow_rate_per_tau)
 
 
 def test_orifice_below_one_diameter_lets_nothing_out_and_jams():
@@ -47,7 +56,8 @@ def test_orifice_below_one_diameter_lets_nothing_out_and_jams():
     r = run_realization(sc, SEEDS[2], snapshot=True)
     check_record(r, sc)
     assert r.outcome == outcomes.JAMMED
-    assert r.n_out == 0 and r.remaining == 30 and r.t_jam == 0.0 and r.flow_rate == 0.0
+    assert r.n_out == 0 and r.remaining == 30 and r.flow_rate_per_tau == 0.0
+    assert r.t_jam_tau == 0.0 and r.t_jam_steps == 0.0
     snap = r.snapshot
     pos, alive = snap["pos"], snap["alive"]
     # static pile: the walls carry the weight of all grains (vertical force balance)
@@ -71,7 +81,7 @@ def test_very_wide_orifice_flows_out():
     r = run_realization(sc, SEEDS[3])
     check_record(r, sc)
     assert r.outcome == outcomes.FLOWED
-    assert r.n_out == 100 and r.remaining == 0 and r.flow_rate > 5.0
+    assert r.n_out == 100 and r.remaining == 0 and r.flow_rate_per_tau > 5.0
 
 
 def test_single_grain_flows_out():
@@ -163,7 +173,12 @@ def test_batch_is_independent_of_the_thread_count():
     for k in one:
         if k != "cpu_s":
             assert np.array_equal(one[k], two[k], equal_nan=True), k
+    assert tuple(one) == (*RESULT_COLUMNS, "max_overlap_d")  # the one result schema
+    assert all(one[k].dtype == t for k, t in BATCH_KEYS.items())
     assert one["outcome"].dtype == np.int8 and one["n_steps"].dtype == np.int64
+    jam = one["outcome"] == outcomes.JAMMED
+    assert np.array_equal(np.isnan(one["t_jam_steps"]), ~jam)
+    assert np.array_equal(one["t_jam_tau"][jam], one["t_jam_steps"][jam] * sc.dt_eff)
     r = run_realization(sc, SEEDS[2])
     assert (r.outcome, r.n_out, r.remaining) == (one["outcome"][2], one["n_out"][2],
                                                  one["remaining"][2])  # fmt: skip
@@ -221,3 +236,91 @@ def test_frictionless_splash_escapes_over_the_walls_unless_there_is_a_lid():
     r = run_realization(lidded, state)
     check_record(r, lidded)
     assert r.outcome != outcomes.UNSTABLE
+
+
+# -- observers and chunked stepping ----------------------------------------------------------------
+STATE_ARRAYS = ("gr", "alive", "ctl", "counts", "obs", "rng", "start", "nbj", "psx", "wl_i",
+                "wl_w", "wsx", "walls")  # fmt: skip
+
+
+def test_stepping_in_chunks_is_bit_identical_to_one_call():
+    # velocity Verlet keeps its whole state between two steps in the system's arrays (positions,
+    # full-step velocities, F(t), lists, shear histories, the noise stream, the rebuild flag)
+    sc = Scene(**SMALL, sigma=0.5)  # friction and noise: shear histories and the random stream
+    one = build_system(sc, SEEDS[0])
+    chunked = build_system(sc, SEEDS[0])
+    ig.step(one, 6000)
+    for n in (1, 2, 997, 1, 3000, 1999):
+        ig.step(chunked, n)
+    assert one.steps == chunked.steps == 6000 and one.ctl[ig.C_REBUILDS] > 5
+    assert np.any(one.psx != 0.0)  # tangential springs were loaded
+    for name in STATE_ARRAYS:
+        assert np.array_equal(getattr(one, name), getattr(chunked, name)), name
+
+
+class EventLog:
+    """Observer recording (kind, phase, step) of every event, FRAMEs every ``every`` steps."""
+
+    def __init__(self, every):
+        self.every = every
+        self.events = []
+        self.end = None
+
+    def __call__(self, ev):
+        self.events.append((ev.kind, ev.phase, ev.step))
+        assert ev.time == ev.step * ev.scene.dt_eff
+        if ev.kind == pr.WINDOW:
+            assert ev.jammed == (ev.arch.size > 0)
+        if ev.kind == pr.END:
+            self.end = ev.result
+
+
+JAM_SCENE = dict(D=2.0, n_grains=60, t_settle=4.0, t_max=12.0, jam_window=2.0, t_remaining=3.0)
+
+
+def test_observers_see_the_protocol_and_do_not_change_it():
+    sc = Scene(**JAM_SCENE)
+    plain = run_realization(sc, SEEDS[4], snapshot=True)
+    assert plain.outcome == outcomes.JAMMED  # the run passes the jam checks' windows
+    log, rec = EventLog(7), FrameRecorder(1001)  # frame steps split the loop off the windows
+    seen = run_realization(sc, SEEDS[4], snapshot=True, observers=[log, rec])
+    for f in ("outcome", "reason", "n_out", "remaining", "arch_size", "n_steps", "t_jam_tau",
+              "t_jam_steps", "flow_rate_per_tau", "max_overlap_d"):  # fmt: skip
+        assert getattr(seen, f) == getattr(plain, f), f
+    assert np.array_equal(seen.arch, plain.arch)
+    for k in ("pos", "vel", "alive", "contacts", "fn", "ft", "walls"):
+        assert np.array_equal(seen.snapshot[k], plain.snapshot[k]), k
+    assert log.end is not None and log.end.n_steps == plain.n_steps
+    # the events, in order: placement, frames, settled and opened at the same step, windows
+    n_set = pr.steps_of(sc.t_settle, sc.dt_eff)
+    n_win = pr.steps_of(sc.jam_window, sc.dt_eff)
+    kinds = [k for k, _, _ in log.events if k != pr.FRAME]
+    n_windows = (plain.n_steps - n_set) // n_win
+    assert kinds == [pr.PLACED, pr.SETTLED, pr.OPENED, *[pr.WINDOW] * n_windows, pr.END]
+    at = {k: st for k, _, st in log.events if k != pr.WINDOW}
+    assert at[pr.PLACED] == 0 and at[pr.SETTLED] == at[pr.OPENED] == n_set
+    windows = [st for k, _, st in log.events if k == pr.WINDOW]
+    assert windows == [n_set + n_win * (k + 1) for k in range(n_windows)]
+    frames = [(ph, st) for k, ph, st in log.events if k == pr.FRAME]
+    assert [st for _, st in frames] == list(range(7, plain.n_steps + 1, 7))
+    assert all((ph == pr.SETTLE) == (st <= n_set) for ph, st in frames)
+    # the recorder: placement, every 1001 steps, the end of settling and the end, once each
+    steps = [f["step"] for f in rec.frames]
+    assert steps == sorted({0, *range(1001, plain.n_steps + 1, 1001), n_set, plain.n_steps})
+    assert rec.t_open == n_set * sc.dt_eff
+    assert np.array_equal(rec.frames[-1]["pos"], plain.snapshot["pos"])
+
+
+def test_an_unstable_run_tells_its_observers_the_end():
+    log = EventLog(0)
+    r = run_protocol(Scene(**{**SMALL, "t_max": 10.0, "k_n": 1e3}), SEEDS[5], [log])
+    assert r.outcome == outcomes.UNSTABLE and "settling" in r.reason  # the soft drop overlaps
+    assert [k for k, _, _ in log.events] == [pr.PLACED, pr.END] and log.end == r
+    assert math.isnan(r.t_jam_tau) and math.isnan(r.t_jam_steps)
+
+
+def test_bad_observers_are_refused():
+    with pytest.raises(ValueError, match="every"):
+        FrameRecorder(0)
+    with pytest.raises(ValueError, match="callable"):
+        run_protocol(Scene(**SMALL), SEEDS[0], [42])

@@ -2,8 +2,8 @@ import math
 
 import pytest
 
-from dem import Scene
-from dem.scene import contact_time, gamma_from_restitution, restitution, stability_limit
+from clog.dem import Scene
+from clog.dem.scene import contact_time, gamma_from_restitution, restitution, stability_limit
 
 
 def test_reference_defaults_match_the_reference_scene():

@@ -5,8 +5,8 @@ import pytest
 from click.testing import CliRunner
 
 from clog import __version__
-from pipeline.cli import main
-from pipeline.store import DB_NAME, Study
+from clog.pipeline.cli import main
+from clog.pipeline.store import DB_NAME, Study
 
 SMALL = ["--D", "1:3:1", "--mu", "0,0.5", "--runs", 60, "--seed", 4]
 
@@ -204,7 +204,13 @@ def test_export_round_trips_through_pandas(small_screen, tmp_path):
     with Study.open(small_screen) as st:
         assert len(real) == st.count()
         stored = st.realizations()
-    pd.testing.assert_frame_equal(real, stored)
+    assert set(real["outcome"]) <= {"jammed", "flowed", "timeout", "unstable"}  # by name
+    pd.testing.assert_series_equal(
+        real["outcome_code"], stored["outcome"], check_names=False, check_dtype=False
+    )
+    assert (real["jammed"] == (stored["outcome"] == 0)).all()
+    pd.testing.assert_frame_equal(real.drop(columns=["outcome", "outcome_code", "jammed"]),
+                                  stored.drop(columns=["outcome"]))
     summ = pd.read_csv(tmp_path / "x" / "ca_points_summary.csv")
     assert (summ["runs"] >= 60).all() and set(summ["D"]) == {1.0, 2.0, 3.0}
     one_line_error(invoke("export", "--study", tmp_path / "none"), "no clog study")
@@ -228,8 +234,8 @@ def test_time_step_past_a_tenth_of_the_contact_time_warns_in_one_line(small_scre
     p = subprocess.run(
         [
             sys.executable,
-            "-c",
-            "from pipeline.cli import main; main()",
+            "-m",
+        "clog",
             "refine",
             "--study",
             str(study),

@@ -1,7 +1,7 @@
 import pytest
 
-from pipeline.config import from_dict, load, parse_duration
-from pipeline.errors import ClogError
+from clog.pipeline.config import from_dict, load, parse_duration
+from clog.pipeline.errors import ClogError
 
 
 def test_defaults_without_a_file():

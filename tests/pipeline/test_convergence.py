@@ -1,8 +1,8 @@
-"""The convergence ladder, the energy check, extreme scenes end to end into a study, N = 5000."""
+"""The convergence study: the ladder run into a study folder, its table and figure, and
+extreme scenes end to end into a study (the numerics: tests/dem/test_validation.py)."""
 
 import json
 import math
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -10,49 +10,20 @@ import pandas as pd
 import pytest
 
 from clog import outcomes
+from clog.dem.validation import convergence_rungs
+from clog.pipeline import convergence as cv
+from clog.pipeline.errors import ClogError
+from clog.pipeline.executors import LocalExecutor
+from clog.pipeline.models import MODELS, params_dict
+from clog.pipeline.store import COLUMNS, Study
 from clog.rng import point_key, realization_seeds
-from dem import Scene
-from dem import integrate as ig
-from dem.run import Y_EXIT, build_system
-from dem.walls import funnel_walls
-from pipeline import convergence as cv
-from pipeline.errors import ClogError
-from pipeline.executors import LocalExecutor
-from pipeline.models import MODELS, params_dict
-from pipeline.store import COLUMNS, Study
 
-SEEDS = realization_seeds(77, point_key(test="convergence"), 0, 8)
 TINY = dict(n_grains=30, t_settle=2.5, t_max=8.0, t_remaining=4.0)
 LADDER = dict(dt_fractions=(20, 50), k_ns=(2e4, 2e5), t_energy=1.0, **TINY)
 
 
-# -- the rungs ---------------------------------------------------------------------------------
-def test_default_rungs_span_both_ladders_and_share_the_reference():
-    rungs = cv.convergence_rungs(3.0, 0.5)
-    dt = [r for r in rungs if r.ladder == "dt"]
-    kn = [r for r in rungs if r.ladder == "k_n"]
-    base = Scene(D=3.0, mu=0.5)
-    assert [r.dt_fraction for r in dt] == [10, 20, 50, 100, 200]
-    for r in dt:
-        assert r.scene.k_n == 2e5 and r.scene.dt_eff == pytest.approx(base.t_c / r.dt_fraction)
-    assert [r.k_n for r in kn] == [2e4, 2e5, 2e6]
-    for r in kn:  # the restitution is held, the time step follows t_c(k_n)
-        assert r.scene.e_eff == pytest.approx(base.e_eff, rel=1e-9)
-        assert r.scene.dt_eff == pytest.approx(r.scene.t_c / 50)
-    assert kn[1].scene == dt[2].scene  # one shared reference rung
-    assert len({r.scene for r in rungs}) == 7
-    assert kn[0].scene.t_c == pytest.approx(base.t_c * math.sqrt(10), rel=1e-9)
-
-
-def test_an_unstable_time_step_is_refused_in_one_line():
-    with pytest.raises(ValueError, match=r"dt_fractions: t_c/1\.5 .*stability limit"):
-        cv.convergence_rungs(3.0, 0.5, dt_fractions=(1.5, 50))
-    with pytest.raises(ValueError, match="dt is set by the convergence ladder"):
-        cv.convergence_rungs(3.0, 0.5, dt=1e-4)
-    with pytest.raises(ValueError, match="not a DEM scene field"):
-        cv.convergence_rungs(3.0, 0.5, grains=10)
-    with pytest.raises(ValueError, match="k_ns"):
-        cv.convergence_rungs(3.0, 0.5, k_ns=(-1.0,))
+# -- bad input ---------------------------------------------------------------------------------
+def test_bad_input_is_refused_in_one_line_before_anything_runs():
     with pytest.raises(ValueError, match="runs"):
         cv.run_convergence("unused", 3.0, 0.5, 0, 1)
     with pytest.raises(ClogError, match=r"^dt_fractions: t_c/1\.5 .*stability limit"):
@@ -62,7 +33,7 @@ def test_an_unstable_time_step_is_refused_in_one_line():
 
 # -- the table's statistics (no DEM) ---------------------------------------------------------------
 def _summary(p, n_out, sem, flow=2.0, cpu=1.0, unstable=0, runs=40):
-    from pipeline.stats import wilson
+    from clog.pipeline.stats import wilson
 
     lo, hi = wilson(round(p * runs), runs)
     return {
@@ -76,7 +47,7 @@ def _summary(p, n_out, sem, flow=2.0, cpu=1.0, unstable=0, runs=40):
 
 
 def test_acceptance_uses_the_finest_interval_and_marks_the_cheapest():
-    rungs = cv.convergence_rungs(3.0, 0.5, dt_fractions=(10, 20, 50, 100), k_ns=(2e5,))
+    rungs = convergence_rungs(3.0, 0.5, dt_fractions=(10, 20, 50, 100), k_ns=(2e5,))
     fine = {
         10: _summary(0.9, 30.0, 1.0, cpu=0.2),
         20: _summary(0.5, 30.5, 1.0, cpu=0.4),
@@ -126,7 +97,7 @@ def test_ladder_writes_its_table_figure_and_study(ladder):
     with Study.open(out) as st:
         rows = st.realizations("dem")
         assert len(rows) == 9 and set(rows["variant"]) == {"convergence"}
-        over = [json.loads(x)["max_overlap"] for x in rows["extra"]]
+        over = [json.loads(x)["max_overlap_d"] for x in rows["extra"]]
     assert all(0.0 < o < 0.1 for o in over)  # the kernel's running maximum, below the blow-up
     assert set(t["ladder"]) == {"dt", "k_n"} and t["finest"].sum() == 2
     for _, r in t.iterrows():
@@ -152,29 +123,6 @@ def test_ladder_resumes_from_its_study_and_does_not_depend_on_workers(ladder, tm
     keep = ["runs", "n_jammed", "n_flowed", "p_jam", "n_out_mean", "flow_rate_mean",
             "max_overlap_mean", "energy_error"]  # fmt: skip
     pd.testing.assert_frame_equal(one[keep], t[keep])
-
-
-def test_energy_error_of_the_damping_free_run_falls_with_dt():
-    sc = Scene(n_grains=30)
-    errs = []
-    for f in (20, 40, 80):
-        e = cv.energy_check(Scene(n_grains=30, dt=sc.t_c / f), SEEDS[0], t_run=5.5, samples=100)
-        assert e["energy_status"] == 0 and e["energy_t"] == pytest.approx(5.5, abs=1e-3)
-        errs.append(e["energy_error"])
-    assert 0 < errs[2] < errs[1] < errs[0] < 1e-2
-    assert errs[0] / errs[2] > 4  # faster than first order (measured ~6x over 4x in dt)
-
-
-def test_system_energy_is_what_the_formula_says():
-    s = build_system(Scene(n_grains=3, t_settle=0.0), SEEDS[1])
-    ke = 0.5 * np.sum(s.mass * (s.vx**2 + s.vy**2)) + np.sum(0.25 * s.mass * s.rad**2 * s.w**2)
-    assert cv.system_energy(s) == pytest.approx(ke + np.sum(s.mass * s.y), rel=1e-12)
-    s.gr[1, 1] = s.y[0] + 0.9  # grain 1 right above grain 0: overlap 0.1 ...
-    s.gr[0, 1] = s.x[0]
-    ig.init(s)
-    ke = 0.5 * np.sum(s.mass * (s.vx**2 + s.vy**2)) + np.sum(0.25 * s.mass * s.rad**2 * s.w**2)
-    spring = 0.5 * 2e5 * 0.1**2  # ... stores k_n delta^2 / 2
-    assert cv.system_energy(s) == pytest.approx(ke + np.sum(s.mass * s.y) + spring, rel=1e-9)
 
 
 # -- extreme scenes, end to end through the public API into a study --------------------------------
@@ -219,7 +167,7 @@ def _check_study(rows, n_cases, runs):
     assert set(rows["outcome"]) <= {0, 1, 2, 3}
     for c in COLUMNS:
         v = rows[c].to_numpy(float)
-        if c == "t_jam":  # documented NULL: t_jam exists only for jammed realizations
+        if c in ("t_jam_tau", "t_jam_steps"):  # documented NULL: only jammed ones have one
             assert np.all(np.isnan(v) == (rows["outcome"] != outcomes.JAMMED))
             assert np.all(v[np.isfinite(v)] >= 0)
         else:
@@ -250,69 +198,3 @@ def test_extreme_full_protocols_end_classified_with_no_nan_in_the_study(tmp_path
     # k_n = 1e3 grains dropped from the lattice (~5 d/tau) overlap more than 10 % of d on
     # impact (v / omega_0 = 0.11 d): the engine says so rather than running on
     assert got["soft_full"] == [outcomes.UNSTABLE] * 2
-
-
-def test_a_time_step_beyond_the_stability_limit_is_refused_not_run():
-    with pytest.raises(ValueError, match="stability limit"):
-        MODELS["dem"].params(k_n=1e7, dt=1e-3)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        with pytest.raises(RuntimeWarning, match="t_c/10"):
-            Scene(k_n=1e7, dt=1.0e-4)
-
-
-# -- 5000 grains in one silo ---------------------------------------------------------------------
-def _reference_forces(s, idx, walls):
-    """All-grains, all-walls normal spring-dashpot forces (mu = 0) on the grains ``idx``."""
-    k_n, g_n = s.par[0], s.par[1]
-    pos = np.stack([s.x, s.y], 1)
-    vp = np.stack([s.vxp, s.vyp], 1)
-    live = s.alive.astype(bool)
-    out = np.zeros((idx.size, 2))
-    for a, i in enumerate(idx):
-        d = pos[i] - pos
-        r = np.hypot(d[:, 0], d[:, 1])
-        rs = s.rad[i] + s.rad
-        hit = live & (r < rs)
-        hit[i] = False
-        nrm = d[hit] / r[hit, None]
-        meff = s.mass[i] * s.mass[hit] / (s.mass[i] + s.mass[hit])
-        vn = np.sum((vp[i] - vp[hit]) * nrm, axis=1)
-        fn = k_n * (rs[hit] - r[hit]) - meff * g_n * vn
-        out[a] = np.sum(fn[:, None] * nrm, axis=0)
-        for ax, ay, bx, by in walls:
-            e = np.array([bx - ax, by - ay])
-            t = np.clip((pos[i] - (ax, ay)) @ e / (e @ e), 0, 1)
-            dd = pos[i] - (np.array([ax, ay]) + t * e)
-            rr = np.hypot(*dd)
-            if rr < s.rad[i]:
-                n = dd / rr
-                out[a] += (k_n * (s.rad[i] - rr) - s.mass[i] * g_n * (vp[i] @ n)) * n
-    return out
-
-
-def test_five_thousand_grains_step_without_overflow_and_forces_match_all_pairs():
-    sc = Scene(n_grains=5000, wall_height=105.0, mu=0.0)
-    s = build_system(sc, SEEDS[2])
-    assert s.x.size == 5000 and s.y.max() < sc.wall_height
-    c = 0.97 / 1.1  # squeeze the lattice to spacing 0.97 d: ~2 pressed contacts per grain
-    s.gr[0] = s.x * c
-    s.gr[1] = 12.1 + (s.y - 12.1) * c
-    walls = funnel_walls(sc.D, sc.wall_angle_deg, sc.wall_height, shutter=True)
-    row = np.flatnonzero(s.y < 12.6)  # the bottom row (jittered by up to 0.04 d)
-    low = row[np.argsort(s.x[row])]
-    for i, side in ((low[0], -1), (low[-1], 1)):  # push the bottom row's ends onto the walls
-        s.gr[0, i] = side * (sc.D / 2 + s.y[i] / math.tan(math.radians(60)) - 0.46 / math.sin(
-            math.radians(60)))  # fmt: skip
-    assert ig.init(s) == 0
-    assert s.counts[ig.K_PAIRS] > 5000 and s.counts[ig.K_WALL] >= 2
-    rng = np.random.default_rng(0)
-    idx = np.unique(np.concatenate([rng.choice(5000, 300, replace=False), low[[0, -1]]]))
-    for n_steps in (0, 200):  # at the start (walls pressed) and after 200 steps
-        assert ig.step(s, n_steps) == 0 and s.steps == n_steps
-        ref = _reference_forces(s, idx, walls)
-        got = np.stack([s.fx[idx], s.fy[idx]], 1)
-        assert np.abs(ref).max() > 1000  # real contact forces, not zeros
-        np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-6)
-    assert int(s.alive.sum()) == 5000
-    assert np.all(s.y[s.alive.astype(bool)] > Y_EXIT)

@@ -9,9 +9,9 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from pipeline.executors import DaskExecutor, LocalExecutor  # noqa: E402
-from pipeline.screen import ScreenSpec, run_screen  # noqa: E402
-from pipeline.store import DB_NAME  # noqa: E402
+from clog.pipeline.executors import DaskExecutor, LocalExecutor  # noqa: E402
+from clog.pipeline.screen import ScreenSpec, run_screen  # noqa: E402
+from clog.pipeline.store import DB_NAME  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
@@ -96,8 +96,8 @@ def test_dask_refine_equals_local(cluster, tmp_path):
 
     import numpy as np
 
-    from pipeline.config import from_dict
-    from pipeline.refine import run_refine
+    from clog.pipeline.config import from_dict
+    from clog.pipeline.refine import run_refine
 
     cfg = from_dict(
         {
@@ -109,8 +109,8 @@ def test_dask_refine_equals_local(cluster, tmp_path):
                 "max_runs": 6,
                 "seed": 5,
             },
+            "silo": {"n_grains": 30},
             "dem": {
-                "n_grains": 30,
                 "t_settle": 3.0,
                 "t_max": 10.0,
                 "jam_window": 2.0,
@@ -121,7 +121,11 @@ def test_dask_refine_equals_local(cluster, tmp_path):
     base = tmp_path / "base"
     with LocalExecutor(2) as ex:
         run_screen(
-            base, ScreenSpec(D=tuple(np.arange(1.0, 6.01, 0.5)), mu=(0.5,), runs=40, seed=1), ex
+            base,
+            ScreenSpec(
+                D=tuple(np.arange(1.0, 6.01, 0.5)), mu=(0.5,), runs=40, seed=1, ca=cfg.ca_params()
+            ),
+            ex,
         )
     shutil.copytree(base, tmp_path / "dask")
     with LocalExecutor(2) as ex:

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from pipeline.store import DB_NAME
+from clog.pipeline.store import DB_NAME
 
 pytestmark = pytest.mark.slow
 
@@ -19,7 +19,8 @@ COLS = "p.D, p.mu, r.seed, r.r, r.outcome, r.n_out, r.remaining, r.arch_size, r.
 
 
 def clog(*args, **kw):
-    cmd = [sys.executable, "-c", "from pipeline.cli import main; main()", *args]
+    cmd = [sys.executable, "-m",
+        "clog", *args]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 

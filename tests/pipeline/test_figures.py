@@ -10,8 +10,8 @@ from matplotlib.collections import EllipseCollection, LineCollection
 from matplotlib.container import ErrorbarContainer
 
 from clog.outcomes import FLOWED, JAMMED, UNSTABLE
-from pipeline import figures
-from pipeline.stats import Z95, logistic, point_table, wilson
+from clog.pipeline import figures
+from clog.pipeline.stats import Z95, logistic, point_table, wilson
 
 
 @pytest.fixture(autouse=True)
@@ -79,14 +79,62 @@ def test_pjam_vs_D_error_bars_are_the_wilson_intervals(table):
     assert [t.get_text() for t in ax.get_legend().get_texts()] == [r"$\mu$ = 0.2", r"$\mu$ = 0.8"]
 
 
+GOOD_FIT = {"D50": 2.5, "D50_se": 0.1, "width": 0.4, "width_se": 0.1, "ok": True}
+
+
+def _curves(ax):
+    return [ln for ln in ax.get_lines() if len(ln.get_xdata()) == 200]
+
+
 def test_pjam_vs_D_draws_the_fitted_logistic(table):
-    fits = {0.5: {"D50": 2.5, "width": 0.4}, 0.2: {"D50": float("nan"), "width": 1.0}}
+    fits = {0.5: GOOD_FIT, 0.2: {**GOOD_FIT, "D50": float("nan")}}
     ax = figures.pjam_vs_D(table, mus=[0.2, 0.5], fits=fits)
-    curves = [ln for ln in ax.get_lines() if len(ln.get_xdata()) == 200]
+    curves = _curves(ax)
     assert len(curves) == 1  # the NaN fit draws nothing
     x, y = curves[0].get_data()
     np.testing.assert_allclose(y, logistic(np.asarray(x), 2.5, 0.4))
     assert x.min() == 1.0 and x.max() == 4.0
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"width": 0.027, "width_se": 14.0},  # the DEM mu = 0.25 "fit": a step, not a curve
+        {"ok": False},
+        {"D50_se": float("nan")},
+        {"width_se": float("inf")},
+    ],
+)
+def test_pjam_vs_D_draws_no_curve_for_an_unusable_fit(table, bad):
+    fit = {**GOOD_FIT, **bad}
+    ax = figures.pjam_vs_D(table, mus=[0.5], fits={0.5: fit})
+    assert _curves(ax) == []
+    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]  # the points alone
+    assert len(c.lines[0].get_xdata()) == 4
+    assert figures.usable_logistic(GOOD_FIT) and not figures.usable_logistic(fit)
+
+
+def test_pjam_vs_D_marks_the_interpolated_crossing_of_a_too_sharp_transition():
+    from clog.pipeline.report import transition_fits
+
+    sharp = pd.DataFrame(
+        {"model": "dem", "variant": "", "mu": 0.25, "D": [2.46, 3.16, 3.86, 4.55],
+         "runs": [18, 60, 18, 18], "n_unstable": 0, "n_jammed": [18, 32, 0, 0], "cpu_s": 1.0}
+    )  # fmt: skip
+    (f,) = transition_fits(sharp).to_dict("records")
+    lo, hi = wilson(sharp["n_jammed"].to_numpy(), sharp["runs"].to_numpy())
+    pts = sharp.assign(p_jam=sharp["n_jammed"] / sharp["runs"], p_jam_low=lo, p_jam_high=hi)
+    ax = figures.pjam_vs_D(pts, fits={0.25: f})
+    assert _curves(ax) == []  # no logistic of width ~0 drawn through the points
+    points, cross = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    assert len(points.lines[0].get_xdata()) == 4
+    x, y = (np.asarray(v, float) for v in cross.lines[0].get_data())
+    assert x.tolist() == [pytest.approx(f["D50"])] and y.tolist() == [0.5]
+    (band,) = cross.lines[2]
+    seg = band.get_segments()[0]
+    np.testing.assert_allclose(sorted(seg[:, 0]), [f["D50_low"], f["D50_high"]])
+    assert f["D50_low"] < f["D50"] < f["D50_high"]
+    assert f["method"] == "interpolated" and not figures.usable_logistic(f)
 
 
 def test_mean_curves_have_95_percent_normal_intervals(table):
@@ -97,7 +145,7 @@ def test_mean_curves_have_95_percent_normal_intervals(table):
     np.testing.assert_allclose(y, sub["n_out_mean"])
     np.testing.assert_allclose(hi - y, Z95 * sub["n_out_sem"])
     np.testing.assert_allclose(y - lo, Z95 * sub["n_out_sem"])
-    ax = figures.remaining_vs_mu(table, Ds=[1.0, 2.0, 4.0])
+    ax = figures.remaining_vs_mu(table, Ds=[1.0, 2.0, 4.0], model="ca")
     conts = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
     assert len(conts) == 3
     x, y, _, _ = _bars(conts[2])
@@ -149,18 +197,55 @@ def test_pjam_difference_bars_are_the_given_interval():
     np.testing.assert_allclose(hi, [0.3, 0.05])
 
 
+CAL = pd.DataFrame(
+    {"D50_ca": [2.0, 3.0, 4.0], "D50_ca_se": [0.1] * 3, "D50_dem": [3.0, 4.5, 6.0],
+     "D50_dem_se": [0.2] * 3}
+)  # fmt: skip
+CAL_FIT = {"slope": 1.5, "slope_se": 0.1, "intercept": 0.0, "intercept_se": 0.2}
+
+
+def _calibration_line(ax):
+    """(line, its legend label) of the calibration line (50 points), if drawn."""
+    legend = [t.get_text() for t in ax.get_legend().get_texts()] if ax.get_legend() else []
+    lines = [ln for ln in ax.get_lines() if len(ln.get_xdata()) == 50]
+    for ln in lines:
+        assert ln.get_label() in legend  # it is in the legend
+    return [(ln, ln.get_label()) for ln in lines]
+
+
 def test_d50_calibration_line_is_the_fit():
-    cal = pd.DataFrame(
-        {"D50_ca": [2.0, 3.0, 4.0], "D50_ca_se": [0.1] * 3, "D50_dem": [3.0, 4.5, 6.0],
-         "D50_dem_se": [0.2] * 3}
-    )  # fmt: skip
-    fit = {"slope": 1.5, "slope_se": 0.1, "intercept": 0.0, "intercept_se": 0.2}
-    ax = figures.d50_calibration(cal, fit)
-    (line,) = [ln for ln in ax.get_lines() if len(ln.get_xdata()) == 50]
+    ax = figures.d50_calibration(CAL, {**CAL_FIT, "n": 3, "dof": 1})
+    ((line, label),) = _calibration_line(ax)
     x, y = line.get_data()
     np.testing.assert_allclose(y, 1.5 * np.asarray(x))
+    assert label.count(r"$\pm$") == 2  # slope and intercept with their errors
     (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
     assert c.has_xerr and c.has_yerr
+
+
+def test_d50_calibration_claims_no_error_from_two_points_and_no_line_from_one():
+    two = CAL.iloc[:2]
+    # even when handed errors (a chi-squared fit with 0 degrees of freedom), two points get the
+    # line through them and no parameter errors
+    ax = figures.d50_calibration(two, CAL_FIT)
+    ((line, label),) = _calibration_line(ax)
+    x, y = line.get_data()
+    np.testing.assert_allclose(y, 1.5 * np.asarray(x))
+    assert r"$\pm$" not in label
+    assert "2 points: no error estimate, nothing to validate the line" in label
+    ax.figure.canvas.draw()  # the label is valid mathtext
+    ax = figures.d50_calibration(CAL.iloc[:1], {**CAL_FIT, "n": 1})
+    assert _calibration_line(ax) == []
+
+
+def test_remaining_panels_name_their_own_observable(table):
+    ca = figures.remaining_vs_mu(table, model="ca")
+    dem = figures.remaining_vs_mu(table, model="dem", t_remaining=20.0)
+    assert ca.get_ylabel() != dem.get_ylabel()
+    assert ca.get_ylabel().startswith("CA: ") and "grains left when the run ends" in ca.get_ylabel()
+    assert dem.get_ylabel().startswith("DEM: ")
+    assert "grains inside at t = 20 tau of discharge" in dem.get_ylabel()
+    assert "CA" in ca.get_title() and "DEM" in dem.get_title()
 
 
 def test_error_vs_cpu_reference_falls_as_one_over_sqrt_n():

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from pipeline.errors import ClogError
-from pipeline.grid import parse_range
+from clog.pipeline.errors import ClogError
+from clog.pipeline.grid import parse_range
 
 
 def test_range_includes_stop():

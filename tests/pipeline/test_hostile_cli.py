@@ -10,8 +10,8 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pipeline.cli import main
-from pipeline.store import DB_NAME, Study
+from clog.pipeline.cli import main
+from clog.pipeline.store import DB_NAME, Study
 
 numbers = st.sampled_from(
     [

@@ -6,8 +6,8 @@ import string
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pipeline.config import StudyConfig, from_dict, load
-from pipeline.errors import ClogError
+from clog.pipeline.config import StudyConfig, from_dict, load
+from clog.pipeline.errors import ClogError
 
 hostile_scalar = st.one_of(
     st.none(),

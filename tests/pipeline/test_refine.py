@@ -12,12 +12,12 @@ import pandas as pd
 import pytest
 
 from clog.outcomes import UNSTABLE
-from pipeline.config import load
-from pipeline.executors import LocalExecutor
-from pipeline.refine import run_refine
-from pipeline.screen import ScreenSpec, run_screen
-from pipeline.stats import wilson
-from pipeline.store import DB_NAME, Study
+from clog.pipeline.config import load
+from clog.pipeline.executors import LocalExecutor
+from clog.pipeline.refine import run_refine
+from clog.pipeline.screen import ScreenSpec, run_screen
+from clog.pipeline.stats import wilson
+from clog.pipeline.store import DB_NAME, Study
 
 CONFIG = """
 [refine]
@@ -28,8 +28,9 @@ min_runs = 4
 max_runs = 12
 budget = "10m"
 seed = 2
-[dem]
+[silo]
 n_grains = 40
+[dem]
 t_settle = 4.0
 t_max = 15.0
 jam_window = 2.0
@@ -61,8 +62,13 @@ def screened(tmp_path_factory):
     out = tmp_path_factory.mktemp("screen") / "study"
     with LocalExecutor(2) as ex:
         run_screen(
-            out, ScreenSpec(D=tuple(np.arange(1.0, 6.01, 0.5)), mu=(0.25, 0.5), runs=60, seed=1), ex
-        )
+            out,
+            ScreenSpec(
+                D=tuple(np.arange(1.0, 6.01, 0.5)), mu=(0.25, 0.5), runs=60, seed=1,
+                ca={"n_grains": 40},  # the [silo] of CONFIG
+            ),
+            ex,
+        )  # fmt: skip
     return out
 
 
@@ -122,8 +128,8 @@ def test_sigkill_during_refine_then_resume(screened, config, refined, tmp_path):
     shutil.copytree(screened, out)
     cmd = [
         sys.executable,
-        "-c",
-        "from pipeline.cli import main; main()",
+        "-m",
+        "clog",
         "refine",
         "--study",
         str(out),

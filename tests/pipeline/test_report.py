@@ -1,18 +1,23 @@
 import base64
 import html
+import json
 import math
 import re
+from html.parser import HTMLParser
 
 import numpy as np
 import pandas as pd
 import pytest
+from click.testing import CliRunner
 
-import dem
+from clog import dem
+from clog.ca import CAParams
 from clog.outcomes import FLOWED, JAMMED
-from pipeline.errors import ClogError
-from pipeline.executors import LocalExecutor
-from pipeline.models import get_model
-from pipeline.report import (
+from clog.pipeline.cli import main
+from clog.pipeline.errors import ClogError
+from clog.pipeline.executors import LocalExecutor
+from clog.pipeline.models import get_model, params_dict
+from clog.pipeline.report import (
     NO_DEM,
     Mapping,
     build_report,
@@ -25,11 +30,12 @@ from pipeline.report import (
     pjam_comparison,
     rerun_realization,
     runs_for_halfwidth,
+    transition_fits,
 )
-from pipeline.screen import ScreenSpec, run_screen
-from pipeline.stats import wilson
-from pipeline.store import Study
-from pipeline.sweep import execute, plan
+from clog.pipeline.screen import ScreenSpec, run_screen
+from clog.pipeline.stats import wilson
+from clog.pipeline.store import Study
+from clog.pipeline.sweep import execute, plan
 
 HOSTILE = "<script>alert('x')</script> & radius_noise=0.1"
 SHORT = dict(n_grains=40, t_settle=2.0, t_max=10.0, jam_window=2.0, t_remaining=3.0)
@@ -43,7 +49,10 @@ TABLES = (
 
 
 def _screen(path):
-    spec = ScreenSpec(D=(1.5, 2.5, 3.5, 4.5, 5.5), mu=(0.1, 0.3), runs=20, seed=1)
+    # the same silo as the DEM points (SHORT: 40 grains), so that the models may be compared
+    spec = ScreenSpec(
+        D=(1.5, 2.5, 3.5, 4.5, 5.5), mu=(0.1, 0.3), runs=20, seed=1, ca={"n_grains": 40}
+    )
     with LocalExecutor(2) as ex:
         run_screen(path, spec, ex)
 
@@ -104,13 +113,15 @@ def test_report_compares_the_models_at_both_frictions(report):
     np.testing.assert_allclose(d50["dD50"], d50["D50_dem"] - d50["D50_ca"], rtol=1e-5)  # a=1, b=0
     cal = pd.read_csv(out / "calibration.csv").iloc[0]
     assert cal["n"] == 2 and cal["dof"] == 0
-    # two points: the line passes through both
+    # two points: the line passes through both, and nothing estimates its errors
     assert cal["slope"] == pytest.approx(
         np.diff(d50["D50_dem"])[0] / np.diff(d50["D50_ca"])[0], rel=1e-4
     )
-    assert math.isfinite(cal["slope_se"]) and cal["slope_se"] > 0
+    assert math.isnan(cal["slope_se"]) and math.isnan(cal["intercept_se"])
     text = report.read_text(encoding="utf-8")
-    assert "Weighted least squares D50_dem = slope x D50_ca + intercept over 2 frictions" in text
+    assert "through the 2 frictions" in text
+    assert "2 points: no error estimate, nothing to validate the line" in text
+    assert "Weighted least squares" not in text and "degrees of freedom" not in text
     comp = pd.read_csv(out / "pjam_comparison.csv")
     assert (
         len(comp) == 8
@@ -142,8 +153,11 @@ def test_report_tables_match_the_store(study, report):
 def test_report_escapes_names_from_the_study(report):
     text = report.read_text(encoding="utf-8")
     assert "<script>" not in text and "<b>bold</b>" not in text
-    assert html.escape(HOSTILE) in text
+    assert "&lt;script&gt;alert(" in text and HOSTILE in html.unescape(text)
     assert "&lt;b&gt;bold&lt;/b&gt;" in text
+    header, *rows = _Tables(text).tables["points-dem"]
+    variants = {r[header.index("variant")] for r in rows}
+    assert variants == {"base", HOSTILE}  # the cell holds the name itself, escaped in the page
 
 
 def test_the_arch_snapshot_reruns_a_stored_jammed_realization(study, report):
@@ -229,6 +243,20 @@ def test_calibration_fit_recovers_a_known_line():
         math.sqrt(np.linalg.inv(A.T @ A / 0.05**2)[0, 0]), rel=1e-4
     )
     assert math.isnan(fit_calibration(cal.iloc[:1])["slope"])
+
+
+def test_calibration_errors_need_a_degree_of_freedom():
+    cal = pd.DataFrame(
+        {"D50_ca": [2.0, 3.0, 4.0], "D50_ca_se": [0.1] * 3, "D50_dem": [3.0, 4.6, 6.0],
+         "D50_dem_se": [0.2] * 3}
+    )  # fmt: skip
+    two = fit_calibration(cal.iloc[:2])
+    assert (two["n"], two["dof"]) == (2, 0)
+    assert two["slope"] == pytest.approx(1.6) and two["intercept"] == pytest.approx(-0.2)
+    assert all(math.isnan(two[k]) for k in ("slope_se", "intercept_se", "chi2"))
+    three = fit_calibration(cal)
+    assert (three["n"], three["dof"]) == (3, 1)
+    assert 0 < three["slope_se"] < 1 and three["chi2"] > 0
 
 
 def test_d50_comparison_maps_friction_and_width():
@@ -319,8 +347,8 @@ def test_load_mapping_reads_refine_or_falls_back_to_identity(tmp_path):
 
 
 def test_a_transition_too_sharp_to_fit_gets_an_interpolated_d50():
-    from pipeline.report import transition_fits
-    from pipeline.stats import interpolated_transition
+    from clog.pipeline.report import transition_fits
+    from clog.pipeline.stats import interpolated_transition
 
     pts = pd.DataFrame(
         {
@@ -338,3 +366,153 @@ def test_a_transition_too_sharp_to_fit_gets_an_interpolated_d50():
     it = interpolated_transition(pts["D"], pts["n_jammed"], pts["runs"])
     assert f["usable"] and f["method"] == "interpolated"
     assert (f["D50"], f["D50_se"]) == pytest.approx((it["D50"], it["D50_se"]))
+
+
+def test_report_captions_give_each_model_its_own_remaining_definition(report):
+    text = report.read_text(encoding="utf-8")
+    assert "CA: grains left when the run ends; DEM: grains inside at t = 3 tau of discharge" in text
+
+
+def test_report_cites_the_seed_study_and_the_reference_scene(report):
+    text = html.unescape(report.read_text(encoding="utf-8"))
+    cite = 'Huisman and Mejía, "Clogging in Granular Flow through a Bottleneck" (2025)'
+    assert f"Figure numbers (seed study Fig. N) are those of the seed study, {cite}" in text
+    assert "docs/reference-scene.md" in text and "shared/reference-scene" not in text
+
+
+# -- points are identities, not (D, mu) ------------------------------------------------------------
+class _Tables(HTMLParser):
+    """The report's tables by id: a list of rows (header first) of cell texts."""
+
+    def __init__(self, text):
+        super().__init__()
+        self.tables, self._id, self._row, self._cell = {}, None, None, None
+        self.feed(text)
+
+    def handle_starttag(self, tag, attrs):
+        if tag == "table":
+            self._id = dict(attrs).get("id")
+            self.tables[self._id] = []
+        elif tag == "tr" and self._id is not None:
+            self._row = []
+        elif tag in ("td", "th") and self._row is not None:
+            self._cell = []
+
+    def handle_endtag(self, tag):
+        if tag in ("td", "th") and self._cell is not None:
+            self._row.append("".join(self._cell))
+            self._cell = None
+        elif tag == "tr" and self._row is not None:
+            self.tables[self._id].append(self._row)
+            self._row = None
+        elif tag == "table":
+            self._id = None
+
+    def handle_data(self, data):
+        if self._cell is not None:
+            self._cell.append(data)
+
+
+def _rows(k, n, n_grains):
+    outcome = [JAMMED] * k + [FLOWED] * (n - k)
+    n_out = [5] * k + [n_grains] * (n - k)
+    return {"outcome": outcome, "n_out": n_out, "remaining": [n_grains - x for x in n_out],
+            "arch_size": [3] * k + [0] * (n - k), "cpu_s": [0.01] * n}  # fmt: skip
+
+
+CA_JAMMED = {1.5: 9, 2.5: 5, 3.5: 2}  # of 10, for n_grains = 40; 2 fewer for n_grains = 30
+
+
+DEM_JAMMED = {1.5: (3, 4), 2.5: (1, 4), 3.5: (0, 4)}  # D: (jammed, runs)
+SHARP = {2.46: (18, 18), 3.16: (32, 60), 3.86: (0, 18), 4.55: (0, 18)}  # too sharp for a logistic
+
+
+def _fake_study(path, dem_grains=None, dem_points=DEM_JAMMED):
+    """CA points at n_grains 40 and 30 on one (D, mu) grid; optionally DEM points at dem_grains."""
+    with Study.create(path) as st:
+        for g in (40, 30):
+            for D, k in CA_JAMMED.items():
+                for mu in (0.1, 0.3):
+                    pid = st.point_id("ca", params_dict(CAParams(D=D, mu=mu, n_grains=g)))
+                    st.record(pid, 1, range(10), _rows(k if g == 40 else k - 2, 10, g))
+        if dem_grains is not None:
+            short = {**SHORT, "n_grains": dem_grains}
+            for D, (k, n) in dem_points.items():
+                pid = st.point_id("dem", params_dict(dem.Scene(D=D, mu=0.1, **short)))
+                st.record(pid, 1, range(n), _rows(k, n, dem_grains))
+    return path
+
+
+def test_ca_points_of_two_parameter_sets_are_two_rows_with_their_n_grains(tmp_path):
+    path = build_report(_fake_study(tmp_path / "s"), tmp_path / "out")
+    header, *rows = _Tables(path.read_text(encoding="utf-8")).tables["points-ca"]
+    assert "n_grains" in header
+    col = {c: i for i, c in enumerate(header)}
+    cells = {(r[col["D"]], r[col["mu"]], r[col["n_grains"]]): r for r in rows}
+    assert len(rows) == len(cells) == 12  # 3 D x 2 mu x 2 n_grains, nothing pooled
+    for D, k in CA_JAMMED.items():
+        for g, kk in ((40, k), (30, k - 2)):
+            r = cells[(f"{D:g}", "0.1", str(g))]
+            assert r[col["runs"]] == "10"
+            assert r[col["jammed / flowed / timeout / unstable"]] == f"{kk} / {10 - kk} / 0 / 0"
+    pts = pd.read_csv(tmp_path / "out" / "points.csv")
+    ca = pts[pts["model"] == "ca"]
+    assert len(ca) == 12 and (ca["runs"] == 10).all()
+    assert sorted(ca["n_grains"].unique()) == [30, 40]
+    assert (ca.groupby(["D", "mu"]).size() == 2).all()
+    fits = pd.read_csv(tmp_path / "out" / "fits.csv")
+    assert len(fits[fits["model"] == "ca"]) == 4  # one fit per (parameter set, mu)
+
+
+def test_points_table_keys_on_the_point_not_on_d_and_mu():
+    from clog.pipeline.report import points_table
+
+    rows = []
+    for pid, (g, k) in enumerate(((40, 8), (30, 2)), start=1):
+        for r in range(10):
+            rows.append(dict(point_id=pid, model="ca", variant="", D=2.0, mu=0.1,
+                             outcome=JAMMED if r < k else FLOWED, n_out=5, remaining=g - 5,
+                             cpu_s=0.01))  # fmt: skip
+    df = pd.DataFrame(rows)
+    points = pd.DataFrame(
+        {"point_id": [1, 2], "params": [json.dumps({"D": 2.0, "mu": 0.1, "n_grains": g})
+                                        for g in (40, 30)]}
+    )  # fmt: skip
+    t = points_table(df, points).set_index("point_id")
+    assert t.loc[1, "p_jam"] == 0.8 and t.loc[2, "p_jam"] == 0.2
+    assert t["set"].tolist() == [1, 2]
+    fits = transition_fits(t.reset_index())
+    assert sorted(fits["set"]) == [1, 2]
+
+
+def test_dem_points_are_compared_with_the_ca_set_of_their_silo(tmp_path):
+    path = build_report(_fake_study(tmp_path / "s", dem_grains=30), tmp_path / "out")
+    comp = pd.read_csv(tmp_path / "out" / "pjam_comparison.csv").set_index("D")
+    for D, k in CA_JAMMED.items():  # the n_grains = 30 set, not the pooled grid
+        assert comp.loc[D, "p_ca"] == pytest.approx((k - 2) / 10)
+    text = path.read_text(encoding="utf-8")
+    assert "Compared: the CA points with n_grains=30 and the DEM points, which share" in text
+
+
+def test_dem_points_without_a_ca_set_of_their_silo_are_refused_in_one_line(tmp_path):
+    study = _fake_study(tmp_path / "s", dem_grains=50)
+    with pytest.raises(ClogError) as err:
+        build_report(study)
+    msg = str(err.value)
+    assert "\n" not in msg
+    assert msg.startswith("cannot compare the CA (n_grains=") and "DEM (n_grains=50" in msg
+    assert not (study / "report").exists()
+    res = CliRunner().invoke(main, ["report", "--study", str(study)])
+    assert res.exit_code == 2
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert lines == [f"clog: error: {msg}"]
+
+
+def test_report_draws_and_says_no_logistic_for_a_transition_too_sharp_to_fit(tmp_path):
+    path = build_report(_fake_study(tmp_path / "s", 40, SHARP), tmp_path / "out")
+    fits = pd.read_csv(tmp_path / "out" / "fits.csv", keep_default_na=False)
+    (f,) = fits[fits["model"] == "dem"].to_dict("records")
+    assert f["method"] == "interpolated" and not f["width_se"] < f["width"]
+    text = html.unescape(path.read_text(encoding="utf-8"))
+    assert "DEM: mu = 0.1: the logistic fit is not usable (width " in text
+    assert f"points only, with the interpolated D50 crossing {f['D50']:.3g}" in text

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from clog.outcomes import FLOWED, JAMMED, TIMEOUT, UNSTABLE
-from pipeline.stats import fit_transition, logistic, summarize, wilson
+from clog.pipeline.stats import fit_transition, logistic, summarize, wilson
 
 
 @pytest.mark.parametrize(
@@ -76,7 +76,7 @@ def test_fit_transition_refuses_data_without_a_transition():
 
 
 def test_interpolated_transition_of_a_sharp_jump():
-    from pipeline.stats import interpolated_transition
+    from clog.pipeline.stats import interpolated_transition
 
     D = np.array([2.46, 3.16, 3.86, 4.55])
     n = np.array([18, 60, 18, 18])
@@ -95,3 +95,18 @@ def test_interpolated_transition_of_a_sharp_jump():
         (it["D50_high"] - it["D50_low"]) / (2 * 1.959964), rel=1e-4
     )
     assert not interpolated_transition(D, np.zeros(4), n)["ok"]  # never jams: no crossing
+
+
+def test_wilson_matches_scipy_to_round_off():
+    # scipy's binomtest is scalar-only, so stats.wilson keeps its vectorised formula; it must be
+    # scipy's Wilson interval (no continuity correction) to round-off
+    from scipy.stats import binomtest
+
+    n = np.array([1, 2, 3, 7, 10, 40, 263, 1000, 12345])
+    for nn in n:
+        k = np.unique(np.linspace(0, nn, 9).round().astype(int))
+        lo, hi = wilson(k, np.full_like(k, nn))
+        for ki, low, high in zip(k, lo, hi, strict=True):
+            ref = binomtest(int(ki), int(nn)).proportion_ci(confidence_level=0.95, method="wilson")
+            assert low == pytest.approx(ref.low, abs=1e-12, rel=1e-12), (ki, nn)
+            assert high == pytest.approx(ref.high, abs=1e-12, rel=1e-12), (ki, nn)

@@ -3,9 +3,18 @@ import sqlite3
 import numpy as np
 import pytest
 
-from clog.outcomes import FLOWED, JAMMED
-from pipeline.errors import ClogError
-from pipeline.store import DB_NAME, SCHEMA_VERSION, Study, params_hash, write_atomic
+from clog import fingerprint as fpmod
+from clog.fingerprint import fingerprint
+from clog.outcomes import FLOWED, JAMMED, RESULT_COLUMNS
+from clog.pipeline.errors import ClogError
+from clog.pipeline.store import (
+    DB_NAME,
+    LEGACY_FINGERPRINT,
+    SCHEMA_VERSION,
+    Study,
+    params_hash,
+    write_atomic,
+)
 
 
 def _chunk(n, base=0):
@@ -14,9 +23,10 @@ def _chunk(n, base=0):
         "n_out": np.arange(base, base + n),
         "remaining": np.full(n, 3),
         "arch_size": np.full(n, 4),
-        "t_jam": np.full(n, np.nan),
-        "flow_rate": np.full(n, 1.5),
         "n_steps": np.full(n, 100),
+        "t_jam_steps": np.full(n, np.nan),
+        "t_jam_tau": np.full(n, np.nan),
+        "flow_rate_per_tau": np.full(n, 1.5),
         "cpu_s": np.full(n, 0.01),
     }
 
@@ -33,7 +43,8 @@ def test_records_are_stored_once_and_read_back(tmp_path):
     assert len(df) == 8
     assert df["r"].tolist() == list(range(8))
     assert df["n_out"].tolist() == list(range(8))
-    assert df["t_jam"].isna().all()  # NaN stored as NULL
+    assert df["t_jam_tau"].isna().all()  # NaN stored as NULL
+    assert (df["code_version"] == fingerprint("ca")).all()
     assert (df["D"] == 2.0).all() and (df["mu"] == 0.3).all()
 
 
@@ -117,7 +128,7 @@ def test_write_atomic_keeps_the_old_file_when_writing_fails(tmp_path):
 
 
 def test_sql_summaries_equal_the_pandas_summary(tmp_path):
-    from pipeline.stats import from_sums, point_table
+    from clog.pipeline.stats import from_sums, point_table
 
     rng = np.random.default_rng(2)
     with Study.create(tmp_path / "s") as st:
@@ -151,3 +162,84 @@ def test_sql_summaries_equal_the_pandas_summary(tmp_path):
         np.testing.assert_allclose(
             fast[col].to_numpy(float), slow[col].to_numpy(float), rtol=1e-9, err_msg=col
         )
+
+
+def test_the_store_has_one_result_schema_with_units():
+    from clog.pipeline.store import COLUMNS
+
+    assert COLUMNS == RESULT_COLUMNS
+    assert {"t_jam_tau", "t_jam_steps", "flow_rate_per_tau", "n_steps"} <= set(COLUMNS)
+
+
+def test_a_point_of_other_code_is_a_new_point_never_pooled(tmp_path, monkeypatch):
+    params = {"D": 2.0, "mu": 0.3}
+    with Study.create(tmp_path / "s") as st:
+        old = st.point_id("ca", params)
+        st.record(old, 1, range(4), _chunk(4))
+        # the CA's code changes: another physics fingerprint
+        monkeypatch.setattr(fpmod, "fingerprint", lambda model: f"{model}-changed")
+        monkeypatch.setattr("clog.pipeline.store.fingerprint", fpmod.fingerprint)
+        new = st.point_id("ca", params)
+        assert new != old
+        assert st.done(new, 1) == set()  # a resumed sweep runs it anew
+        assert st.other_fingerprints("ca", [params]) == {fingerprint("ca"): 4}
+        st.record(new, 1, range(2), _chunk(2))
+        sums = st.summaries("ca", point_ids=[new])
+        assert sums["runs"].tolist() == [2]  # the four old rows are not pooled
+        pts = st.points("ca").set_index("point_id")
+        assert pts.loc[old, "fingerprint"] == fingerprint("ca")
+        assert pts.loc[new, "fingerprint"] == "ca-changed"
+        df = st.realizations("ca")
+        assert set(df.loc[df.point_id == new, "code_version"]) == {"ca-changed"}
+
+
+def test_batched_point_ids_and_done_equal_the_one_by_one_calls(tmp_path):
+    plist = [{"D": 1.0 + 0.5 * i, "mu": 0.1} for i in range(7)]
+    with Study.create(tmp_path / "s") as st:
+        one = [st.point_id("ca", p) for p in plist[:3]]
+        ids = st.point_ids("ca", plist)
+        assert ids[:3] == one and len(set(ids)) == 7
+        assert ids == [st.point_id("ca", p) for p in plist]
+        st.record(ids[4], 3, [0, 2, 5], _chunk(3))
+        done = st.done_all(ids, 3)
+        assert done == {i: st.done(i, 3) for i in ids} and done[ids[4]] == {0, 2, 5}
+
+
+def test_a_schema_1_study_is_upgraded_in_place_and_kept_apart(tmp_path):
+    """A study written by clog 0.1 (schema 1) opens: its rows are kept, with units in the
+    column names, under a legacy fingerprint that no new point shares."""
+    folder = tmp_path / "old"
+    folder.mkdir()
+    con = sqlite3.connect(folder / DB_NAME)
+    con.executescript(
+        """
+        CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+        CREATE TABLE points (point_id INTEGER PRIMARY KEY, model TEXT NOT NULL,
+            params_hash TEXT NOT NULL UNIQUE, params TEXT NOT NULL, D REAL NOT NULL,
+            mu REAL NOT NULL, variant TEXT NOT NULL DEFAULT '');
+        CREATE TABLE realizations (point_id INTEGER NOT NULL, seed INTEGER NOT NULL,
+            r INTEGER NOT NULL, outcome INTEGER NOT NULL, n_out INTEGER NOT NULL,
+            remaining INTEGER NOT NULL, arch_size INTEGER NOT NULL, t_jam REAL,
+            flow_rate REAL, n_steps INTEGER, cpu_s REAL NOT NULL,
+            extra TEXT NOT NULL DEFAULT '{}', code_version TEXT NOT NULL,
+            created REAL NOT NULL, PRIMARY KEY (point_id, seed, r));
+        INSERT INTO meta VALUES ('schema_version', '1');
+        INSERT INTO points VALUES (1, 'ca', 'h1', '{"D": 2.0, "mu": 0.3}', 2.0, 0.3, '');
+        INSERT INTO points VALUES (2, 'dem', 'h2', '{"D": 3.0, "mu": 0.5}', 3.0, 0.5, '');
+        INSERT INTO realizations VALUES (1, 1, 0, 0, 10, 5, 3, 40.0, NULL, 40, 0.1, '{}',
+            '0.1.0', 0);
+        INSERT INTO realizations VALUES (2, 1, 0, 0, 12, 8, 4, 6.5, 2.0, 9000, 1.0, '{}',
+            '0.1.0', 0);
+        """
+    )
+    con.commit()
+    con.close()
+    with Study.open(folder) as st:
+        assert st.get_meta("schema_version") == SCHEMA_VERSION
+        df = st.realizations().set_index("model")
+        assert df.loc["dem", "t_jam_tau"] == 6.5 and df.loc["dem", "flow_rate_per_tau"] == 2.0
+        assert np.isnan(df.loc["ca", "t_jam_tau"]) and df.loc["ca", "n_steps"] == 40
+        assert st.points()["fingerprint"].eq(LEGACY_FINGERPRINT).all()
+        assert st.point_id("ca", {"D": 2.0, "mu": 0.3}) not in (1, 2)
+    with Study.open(folder) as st:  # opening again changes nothing
+        assert st.count() == 2

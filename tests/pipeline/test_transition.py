@@ -2,10 +2,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.errors import ClogError
-from pipeline.refine import next_target
-from pipeline.stats import logistic
-from pipeline.transition import band, choose_points, fit_map
+from clog.pipeline.errors import ClogError
+from clog.pipeline.refine import next_target
+from clog.pipeline.stats import logistic
+from clog.pipeline.transition import band, choose_points, fit_map
 
 
 def synthetic_map(d50_of_mu, width=0.35, runs=200, seed=5):
@@ -65,8 +65,8 @@ def test_next_target_grows_until_the_interval_is_tight():
 
 
 def test_a_map_too_sharp_to_fit_still_gives_a_band():
-    from pipeline.stats import fit_transition
-    from pipeline.transition import empirical_band
+    from clog.pipeline.stats import fit_transition
+    from clog.pipeline.transition import empirical_band
 
     D = np.arange(1.0, 4.01, 0.5)
     k = np.array([100, 100, 100, 0, 0, 0, 0])

@@ -1,0 +1,6 @@
+"""``python -m clog``: the same command line as the ``clog`` script."""
+
+from clog.pipeline.cli import main
+
+if __name__ == "__main__":
+    main()
