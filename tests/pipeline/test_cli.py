@@ -2,26 +2,12 @@
 
 import pandas as pd
 import pytest
-from click.testing import CliRunner
 
+from cli_helpers import invoke, one_line_error
 from clog import __version__
-from clog.pipeline.cli import main
 from clog.pipeline.store import DB_NAME, Study
 
 SMALL = ["--D", "1:3:1", "--mu", "0,0.5", "--runs", 60, "--seed", 4]
-
-
-def invoke(*args):
-    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
-
-
-def one_line_error(res, *needles):
-    assert res.exit_code == 2, res.output
-    lines = [ln for ln in res.output.splitlines() if ln.strip()]
-    assert len(lines) == 1, res.output
-    assert "error" in lines[0] and "Traceback" not in res.output
-    for n in needles:
-        assert n in lines[0], lines[0]
 
 
 def test_version_and_help():

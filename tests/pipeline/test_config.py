@@ -92,3 +92,13 @@ def test_durations(text, s):
 def test_bad_durations(bad):
     with pytest.raises(ClogError, match="budget"):
         parse_duration("budget", bad)
+
+
+def test_the_example_study_files_load():
+    from pathlib import Path
+
+    examples = sorted((Path(__file__).resolve().parents[2] / "examples").glob("*.toml"))
+    assert examples
+    for p in examples:
+        cfg = load(p)
+        assert cfg.ca_params()["n_grains"] == cfg.dem_params()["n_grains"] == cfg.silo.n_grains

@@ -11,10 +11,9 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from click.testing import CliRunner
 
+from cli_helpers import invoke, one_line_error
 from clog import fingerprint as fpmod
-from clog.pipeline.cli import main
 from clog.pipeline.config import StudyConfig, from_dict
 from clog.pipeline.errors import ClogError
 from clog.pipeline.executors import LocalExecutor
@@ -25,19 +24,6 @@ from clog.pipeline.screen import ScreenSpec, run_screen
 from clog.pipeline.store import DB_NAME, Study
 
 GRID = dict(D=(2.0, 3.0, 4.0), mu=(0.5,), runs=40, seed=3)
-
-
-def invoke(*args):
-    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
-
-
-def one_line_error(res, *needles):
-    assert res.exit_code == 2, res.output
-    lines = [ln for ln in res.output.splitlines() if ln.strip()]
-    assert len(lines) == 1, res.output
-    assert "error" in lines[0] and "Traceback" not in res.output
-    for n in needles:
-        assert n in lines[0], lines[0]
 
 
 @pytest.fixture(scope="module")
