@@ -84,10 +84,13 @@ def screen_size(out: Path, spec: ScreenSpec) -> SweepSize:
     own, if ``out`` is already a study with CA realizations)."""
     n_points = len(spec.D) * len(spec.mu)
     n_grains = int(spec.ca.get("n_grains", 200))
-    if not is_study(out):
-        return sweep_size("ca", n_points, spec.runs, n_grains)
-    with Study.open(out) as study:
-        return sweep_size("ca", n_points, spec.runs, n_grains, study)
+    if is_study(out):
+        try:
+            with Study.open(out) as study:
+                return sweep_size("ca", n_points, spec.runs, n_grains, study)
+        except ClogError:  # being created by another process, or broken: Study.create tells
+            pass
+    return sweep_size("ca", n_points, spec.runs, n_grains)
 
 
 def run_screen(

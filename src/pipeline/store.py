@@ -469,6 +469,8 @@ def _check_header(db: Path) -> None:
             head = fh.read(16)
     except OSError as exc:
         raise ClogError(f"cannot read {db}: {exc.strerror}") from None
+    if head == b"":  # a study another process has just begun to create (SQLite's empty file)
+        return
     if head != _HEADER:
         raise ClogError(f"{db} is corrupt or not an SQLite database; it was left untouched")
 
