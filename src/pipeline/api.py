@@ -67,6 +67,8 @@ def refine_config(
     min_runs=None,
     max_runs=None,
     seed=None,
+    target_d50=None,
+    design=None,
 ) -> StudyConfig:
     """``cfg`` with the refine's options given."""
     i, f = _config._int, _config._float
@@ -85,6 +87,10 @@ def refine_config(
         kw["max_runs"] = i("max-runs", max_runs, 1, MAX_RUNS)
     if seed is not None:
         kw["seed"] = i("seed", seed, 0, MAX_SEED)
+    if target_d50 is not None:
+        kw["target_d50"] = f("target-d50", target_d50, 0, 5, lo_open=True)
+    if design is not None:
+        kw["design"] = _config._choice("design", design, _config.DESIGNS)
     r = dataclasses.replace(cfg.refine, **kw)
     if r.max_runs < r.min_runs:
         raise ClogError(f"max-runs ({r.max_runs}) is below min-runs ({r.min_runs})")
@@ -139,19 +145,24 @@ def refine(
     min_runs=None,
     max_runs=None,
     seed=None,
+    target_d50=None,
+    design=None,
     grains=None,
     config=None,
     workers=None,
     executor=None,
     progress=None,
 ) -> pd.DataFrame:
-    """``clog refine``: the DEM in the CA map's transition band of the study, in adaptive rounds
-    until every Wilson half-width is within ``target_ci`` or ``budget`` is spent; returns the
-    table it writes to ``refine.csv`` (``table.attrs["budget_hit"]``: the budget cut it)."""
+    """``clog refine``: the DEM finds its own transition at each friction (the CA's prediction
+    its prior), in rounds until every D50 interval is within ``target_d50`` and bracketed, or
+    ``budget`` is spent; returns the table it writes to ``refine.csv`` (``attrs["transition"]``:
+    ``transition.csv``; ``attrs["budget_hit"]``: the budget cut it)."""
     from clog.pipeline.refine import run_refine
 
     cfg = with_grains(load_config(config), grains)
-    cfg = refine_config(cfg, mu, points, target_ci, budget, min_runs, max_runs, seed)
+    cfg = refine_config(
+        cfg, mu, points, target_ci, budget, min_runs, max_runs, seed, target_d50, design
+    )
     with _local(executor, workers) as ex:
         return run_refine(Path(study), cfg, ex, progress=progress)
 

@@ -190,12 +190,12 @@ def _do_refine(study, cfg, ex):
 
     with _executor(ex) as executor:
         table = run_refine(study, cfg, executor, progress=_progress("refine"))
-    click.echo(format_table(table))
+    click.echo(format_table(table, table.attrs.get("transition")))
     if table.attrs.get("budget_hit"):
         click.echo(
             "refine: budget spent before every interval reached the target; rerun to continue"
         )
-    click.echo(f"refine: wrote {study}/refine.csv and refine.parquet")
+    click.echo(f"refine: wrote {study}/refine.csv, refine.parquet and transition.csv")
     return table
 
 
@@ -252,6 +252,18 @@ _refine_opts = [
     click.option("--min-runs", default=None, type=int, help="first-round runs per point  [10]"),
     click.option("--max-runs", default=None, type=int, help="most runs per point  [400]"),
     click.option("--seed", default=None, type=int, help="root seed  [default: 1]"),
+    click.option(
+        "--target-d50",
+        default=None,
+        type=float,
+        help="half-width (d) of each friction's DEM D50 95 % interval to reach  [default: 0.1]",
+    ),
+    click.option(
+        "--design",
+        type=click.Choice(["adaptive", "fixed"]),
+        default=None,
+        help="adaptive: the DEM finds its transition; fixed: points across the CA band",
+    ),
 ]
 
 
@@ -276,11 +288,14 @@ def _apply(opts):
 @_grains_opt
 @_workers_opt
 @_config_opt
-def refine(study, mu, points, target_ci, budget, min_runs, max_runs, seed, grains, ex, config_path):
-    """Run the DEM in the CA map's transition band until the intervals are tight."""
+def refine(
+    study, mu, points, target_ci, budget, min_runs, max_runs, seed, target_d50, design, grains,
+    ex, config_path,
+):  # fmt: skip
+    """Let the DEM find its transition (the CA's map as its prior) until each D50 is tight."""
     cfg = _api().refine_config(
         _api().with_grains(_config(config_path), grains),
-        mu, points, target_ci, budget, min_runs, max_runs, seed,
+        mu, points, target_ci, budget, min_runs, max_runs, seed, target_d50, design,
     )  # fmt: skip
     _do_refine(study, cfg, ex)
 
@@ -325,33 +340,47 @@ def show(model, D, mu, seed, r, out):
 )
 @click.option("--runs", default=None, type=int, help="CA realizations per point  [200]")
 @_apply(
-    _refine_opts[:1]
-    + [
-        click.option("--points", default=None, type=int, help="DEM points per mu  [4]"),
-        click.option("--target-ci", default=None, type=float, help="target half-width  [0.1]"),
+    [
+        click.option(
+            "--mu", default=None, help="frictions  [default: 0,0.25,0.5,0.6,0.75,1]"
+        ),
+        click.option("--target-d50", default=None, type=float, help="D50 half-width  [0.1]"),
+        click.option("--target-ci", default=None, type=float, help="slice half-width  [0.2]"),
         click.option("--budget", default=None, help="refine wall-clock budget  [6m]"),
-        click.option("--max-runs", default=None, type=int, help="most DEM runs per point  [60]"),
+        click.option("--max-runs", default=None, type=int, help="most DEM runs per point  [48]"),
     ]
 )
 @_grains_opt
 @_yes_opt
 @_workers_opt
 @_config_opt
-def run(out, runs, mu, points, target_ci, budget, max_runs, grains, yes, ex, config_path):
-    """The main job on a small default study: screen, refine, report (about 10 min on 2 cores)."""
+def run(out, runs, mu, target_d50, target_ci, budget, max_runs, grains, yes, ex, config_path):
+    """The main job on a small default study: screen, refine, report (about 10 min on 2 cores).
+
+    Without --config: the DEM's transition at mu = 0, 0.25, 0.5, 0.6, 0.75 and 1, slices at
+    D = 3, 3.5 and 4 for the friction figures, and a 10 % radius-noise variant at mu = 0.6.
+    """
     cfg = _api().with_grains(_config(config_path), grains)
     if config_path is None:
-        cfg = dataclasses.replace(
-            cfg,
-            refine=dataclasses.replace(
-                cfg.refine, points=4, target_ci=0.1, budget=360.0, min_runs=12, max_runs=60
-            ),
-        )
+        refine, variants = _main_job()
+        cfg = dataclasses.replace(cfg, refine=refine, variants=variants)
     scfg = _api().screen_config(cfg, None, None, runs, None)
-    cfg = _api().refine_config(cfg, mu, points, target_ci, budget, None, max_runs, None)
+    cfg = _api().refine_config(
+        cfg, mu, None, target_ci, budget, None, max_runs, None, target_d50, None
+    )
     _do_screen(out, scfg, ex, yes)
     _do_refine(out, cfg, ex)
     _do_report(out, None)
+
+
+def _main_job():
+    from clog.pipeline.config import RefineConfig, Variant
+
+    refine = RefineConfig(
+        mu=(0.0, 0.25, 0.5, 0.6, 0.75, 1.0), target_d50=0.1, target_ci=0.2, budget=360.0,
+        min_runs=4, batch=4, max_runs=48, slice_D=(3.0, 3.5, 4.0),
+    )  # fmt: skip
+    return refine, (Variant("radius noise 10 %", {"radius_noise": 0.1}, (0.6,)),)
 
 
 @main.command()

@@ -18,7 +18,11 @@ Every unknown key and every out-of-range value is reported by its dotted name, e
     [refine]              # the DEM in the CA's transition band
     mu = [0.25, 0.5, 0.75]   # CA friction values to refine (nearest grid values are used)
     points = 3            # DEM points per mu across the band
-    target_ci = 0.05      # Wilson 95 % half-width to reach at every point
+    design = "adaptive"   # the DEM finds its transition ("fixed": points across the CA band)
+    target_d50 = 0.1      # half-width (d) of each friction's DEM D50 95 % interval
+    target_ci = 0.05      # Wilson 95 % half-width of slice points (fixed design: every point)
+    batch = 4             # realizations per chosen point and round
+    slice_D = [3.5, 4.0]  # widths (multiples of 1/8 d) every friction measures, for P(mu)
     budget = "20m"        # wall-clock budget: "90s", "20m", "1.5h" or seconds
     min_runs = 10
     max_runs = 400
@@ -160,22 +164,34 @@ class ScreenConfig:
     ca: dict = field(default_factory=dict)
 
 
+DESIGNS = ("adaptive", "fixed")
+
+
 @dataclass(frozen=True)
 class RefineConfig:
+    """The refine's settings (see :mod:`clog.pipeline.refine`)."""
+
     mu: tuple[float, ...] = (0.25, 0.5, 0.75)
-    points: int = 3
-    target_ci: float = 0.05
+    points: int = 3  # fixed design: widths across the CA band per friction
+    target_ci: float = 0.05  # Wilson half-width of slice points (and of the fixed design)
     budget: float = 20 * 60.0
-    min_runs: int = 10
+    min_runs: int = 10  # first-round realizations per point
     max_runs: int = 400
     seed: int = 1
     mapping: Mapping = Mapping()
+    design: str = "adaptive"
+    target_d50: float = 0.1  # half-width of the DEM D50's 95 % interval (adaptive design)
+    batch: int = 4  # realizations per chosen point and round
+    slice_D: tuple[float, ...] = ()  # lattice widths every friction measures to target_ci
 
 
 @dataclass(frozen=True)
 class Variant:
+    """A scene variant run on its own lines; ``mu``: its frictions (None: the refine's)."""
+
     name: str
     overrides: dict
+    mu: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -235,6 +251,23 @@ def _model_overrides(where: str, table, model: str) -> dict:
     except (TypeError, ValueError) as exc:
         raise ClogError(f"{where}: {str(exc).splitlines()[0]}") from None
     return dict(table)
+
+
+def _choice(name, v, allowed) -> str:
+    if v not in allowed:
+        raise ClogError(f"{name} must be one of {', '.join(allowed)}, got {v!r}")
+    return v
+
+
+def _lattice(name, v) -> tuple[float, ...]:
+    """Widths on the refine's D lattice (multiples of 1/8 d), positive."""
+    from clog.pipeline.design import LATTICE
+
+    Ds = _range(name, v)
+    for D in Ds:
+        if D <= 0 or abs(D / LATTICE - round(D / LATTICE)) > 1e-9:
+            raise ClogError(f"{name}: {D:g} is not a positive multiple of {LATTICE:g} d")
+    return tuple(sorted(set(Ds)))
 
 
 def _range(name, v) -> tuple[float, ...]:
@@ -298,6 +331,10 @@ def from_dict(data: dict) -> StudyConfig:
         max_runs=_int("refine.max_runs", r.get("max_runs", 400), 1, MAX_RUNS),
         seed=_int("refine.seed", r.get("seed", 1), 0, MAX_SEED),
         mapping=mapping,
+        design=_choice("refine.design", r.get("design", "adaptive"), DESIGNS),
+        target_d50=_float("refine.target_d50", r.get("target_d50", 0.1), 0, 5, lo_open=True),
+        batch=_int("refine.batch", r.get("batch", 4), 1, 10_000),
+        slice_D=_lattice("refine.slice_D", r["slice_D"]) if "slice_D" in r else (),
     )
     if refine.max_runs < refine.min_runs:
         raise ClogError(
@@ -315,7 +352,11 @@ def from_dict(data: dict) -> StudyConfig:
         name = v.pop("name", None)
         if not isinstance(name, str) or not name.strip():
             raise ClogError(f"variants[{i}].name must be a non-empty string")
-        variants.append(Variant(name.strip(), _model_overrides(f"variants[{i}]", v, "dem")))
+        vmu = tuple(_range(f"variants[{i}].mu", v.pop("mu"))) if "mu" in v else None
+        if vmu is not None and min(vmu) < 0:
+            raise ClogError(f"variants[{i}].mu must be >= 0, got {min(vmu):g}")
+        overrides = _model_overrides(f"variants[{i}]", v, "dem")
+        variants.append(Variant(name.strip(), overrides, vmu))
     names = [v.name for v in variants]
     if len(set(names)) != len(names):
         raise ClogError("variants: names must be unique")

@@ -61,7 +61,9 @@ def pjam_heatmap(table: pd.DataFrame, ax=None, title: str | None = None, d50=Non
     """P_jam(D, mu) as a colour map with the P_jam = 0.5 contour.
 
     ``table`` has columns D, mu, p_jam (one row per grid point). ``d50`` optionally overlays
-    transition lines: a dict ``label -> DataFrame(mu, D50, D50_se)``.
+    transition lines: a dict ``label -> DataFrame(mu, D50, D50_se)``, or with columns
+    ``D50_low`` and ``D50_high`` instead of ``D50_se``: an interval (e.g. a posterior's 95 %
+    quantiles), drawn as asymmetric error bars.
     """
     ax = _axes(ax)
     piv = table.pivot_table(index="mu", columns="D", values="p_jam")
@@ -76,11 +78,17 @@ def pjam_heatmap(table: pd.DataFrame, ax=None, title: str | None = None, d50=Non
         )
         ax.clabel(cs, fmt={0.5: "0.5"}, fontsize=8)
     for label, line in (d50 or {}).items():
-        ok = np.isfinite(line["D50"])
+        x = line["D50"].to_numpy(float)
+        ok = np.isfinite(x)
+        if "D50_low" in line and "D50_high" in line:
+            lo, hi = line["D50_low"].to_numpy(float), line["D50_high"].to_numpy(float)
+            xerr = _nonneg(np.vstack([x - lo, hi - x])[:, ok])
+        else:
+            xerr = line["D50_se"].to_numpy(float)[ok]
         ax.errorbar(
-            line["D50"][ok],
-            line["mu"][ok],
-            xerr=line["D50_se"][ok],
+            x[ok],
+            line["mu"].to_numpy(float)[ok],
+            xerr=xerr,
             fmt="o-",
             ms=3,
             capsize=2,
@@ -101,6 +109,127 @@ def save(ax, path) -> None:
     fig = ax.figure
     write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=130))
     plt.close(fig)
+
+
+def transition_surface(lines: pd.DataFrame, D, mu) -> np.ndarray:
+    """P_jam(D, mu) joined from per-friction logistics: ``z[i, j]`` at ``mu[i]``, ``D[j]``.
+
+    ``lines`` has one row per measured friction (columns mu, D50, width); D50 and the width are
+    interpolated linearly in mu between them. Outside the measured friction range (and with
+    fewer than two frictions) the surface is NaN: it is never extrapolated.
+    """
+    D, mu = np.asarray(D, float), np.asarray(mu, float)
+    z = np.full((mu.size, D.size), np.nan)
+    ok = lines[np.isfinite(lines["D50"].to_numpy(float)) & (lines["width"].to_numpy(float) > 0)]
+    ok = ok.sort_values("mu")
+    if len(ok) < 2:
+        return z
+    x = ok["mu"].to_numpy(float)
+    inside = (mu >= x[0] - 1e-12) & (mu <= x[-1] + 1e-12)
+    d50 = np.interp(mu[inside], x, ok["D50"].to_numpy(float))
+    w = np.interp(mu[inside], x, ok["width"].to_numpy(float))
+    z[inside] = logistic(D[None, :], d50[:, None], w[:, None])
+    return z
+
+
+def dem_map(
+    lines: pd.DataFrame,
+    points: pd.DataFrame | None = None,
+    D_range=None,
+    mu_range=None,
+    ax=None,
+    title=None,
+):
+    """The DEM's fitted P_jam(D, mu) (:func:`transition_surface`) as a colour map, the same
+    colour scale as :func:`pjam_heatmap`.
+
+    ``lines``: one row per measured friction with mu, D50, D50_low, D50_high (its 95 %
+    interval) and width. With two or more frictions: the surface between the lowest and the
+    highest friction, its P = 0.5 line D50(mu) (white) and the D50 interval as a band. With
+    fewer: only each friction's P = 0.5 point with its interval. ``points`` (columns D, mu,
+    p_jam) overlays the measured points as squares coloured by their P_jam. Returns the axes.
+    """
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    ax = _axes(ax)
+    ln = lines.sort_values("mu")
+    ln = ln[np.isfinite(ln["D50"].to_numpy(float))]
+    xs = [ln["D50_low"].to_numpy(float), ln["D50_high"].to_numpy(float)]
+    ys = [ln["mu"].to_numpy(float)]
+    if points is not None and len(points):
+        xs.append(points["D"].to_numpy(float))
+        ys.append(points["mu"].to_numpy(float))
+    allx = np.concatenate(xs) if xs else np.array([])
+    allx = allx[np.isfinite(allx)]
+    if D_range is None:
+        D_range = (allx.min() - 0.5, allx.max() + 0.5) if allx.size else (0.0, 1.0)
+    if mu_range is None:
+        ally = np.concatenate(ys)
+        mu_range = (ally.min() - 0.05, ally.max() + 0.05) if ally.size else (0.0, 1.0)
+    norm = Normalize(0, 1)
+    if len(ln) >= 2:
+        mu = np.linspace(ln["mu"].min(), ln["mu"].max(), 120)
+        D = np.linspace(D_range[0], D_range[1], 240)
+        z = transition_surface(ln, D, mu)
+        ax.pcolormesh(D, mu, z, shading="nearest", cmap="viridis", norm=norm)
+        lo = np.interp(mu, ln["mu"], ln["D50_low"])
+        hi = np.interp(mu, ln["mu"], ln["D50_high"])
+        ax.fill_betweenx(mu, lo, hi, color="w", alpha=0.3, lw=0, label=r"$D_{50}$ 95 % interval")
+        ax.plot(np.interp(mu, ln["mu"], ln["D50"]), mu, "w-", lw=1.5, label="P = 0.5")
+    if len(ln):
+        x = ln["D50"].to_numpy(float)
+        ax.errorbar(
+            x,
+            ln["mu"].to_numpy(float),
+            xerr=_nonneg(np.vstack([x - xs[0], xs[1] - x])),
+            fmt="o",
+            ms=4 if len(ln) >= 2 else 7,
+            capsize=3,
+            color="w" if len(ln) >= 2 else "C3",
+            mec="k",
+            label=r"$D_{50}$ per friction (95 %)",
+            zorder=4,
+        )
+    if points is not None and len(points):
+        ax.scatter(
+            points["D"].to_numpy(float),
+            points["mu"].to_numpy(float),
+            c=points["p_jam"].to_numpy(float),
+            cmap="viridis",
+            norm=norm,
+            marker="s",
+            s=22,
+            edgecolors="k",
+            linewidths=0.6,
+            label="measured DEM points",
+            zorder=3,
+        )
+    ax.figure.colorbar(ScalarMappable(norm=norm, cmap="viridis"), ax=ax, label=r"$P_\mathrm{jam}$")
+    ax.set_xlim(*D_range)
+    ax.set_ylim(*mu_range)
+    if ax.get_legend_handles_labels()[0]:  # below the axes: the map fills them
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, fontsize=7)
+    ax.set_xlabel("orifice width D [grain diameters]")
+    ax.set_ylabel(r"friction coefficient $\mu$")
+    ax.set_title(title or r"DEM: fitted $P_\mathrm{jam}(D, \mu)$")
+    return ax
+
+
+def posterior_curve(ax, row, D_range, color="C0", label=None):
+    """A friction's transition line ``row`` (D50, D50_low, D50_high, width: a posterior's median
+    and 95 % interval) on P_jam-against-D axes: the logistic with the median D50 and width over
+    ``D_range``, and the D50 interval as a horizontal bar at P = 0.5. Returns the axes."""
+    d50, lo, hi, w = (float(row[k]) for k in ("D50", "D50_low", "D50_high", "width"))
+    if np.isfinite(d50) and np.isfinite(w) and w > 0:
+        grid = np.linspace(D_range[0], D_range[1], 200)
+        ax.plot(grid, logistic(grid, d50, w), color=color, lw=1, label=label)
+    if np.isfinite(d50):
+        ax.errorbar(
+            [d50], [0.5], xerr=_nonneg(np.array([[d50 - lo], [hi - d50]])), fmt="|", ms=9,
+            capsize=3, color=color,
+        )  # fmt: skip
+    return ax
 
 
 # -- curves of point summaries ---------------------------------------------------------------

@@ -27,6 +27,23 @@ the study's CA -> DEM mapping (meta key ``refine``): ``D_dem = a D_ca + b``,
   (iterated), standard errors from the covariance with absolute sigma, and chi^2 / dof, given only
   with at least three frictions (dof >= 1); a faithful mapping gives slope = a, intercept = b.
 
+The refine's own transition lines (meta ``refine["transition"]``, the rows of
+``STUDY/transition.csv``: per model, variant and friction D50 with its 95 % interval, width,
+bracketed, runs, CPU s) are shown as they are in the table "Transition lines", and where the
+study has them the DEM's D50 everywhere is the design posterior's (:mod:`clog.pipeline.design`)
+rather than a fit of the report's: on the transition figure (with its 95 % interval), in Fig. 3
+(the logistic with the posterior's median D50 and width), in the DEM map (per refined friction
+that logistic, D50 and width joined linearly in mu, never extrapolated beyond the refined
+frictions) and in the comparison (bracketed frictions only; 1 s.e. = the 95 % half-width / 1.96).
+A study without them keeps the report's own fits and says how to get them.
+
+Figs. 2, 3 and 8 are drawn at :data:`REPRESENTATIVE_MU` (the seed study's friction; the DEM's
+nearest friction when it lacks it, and the CA grid's nearest the mapped one), Fig. 4 at the
+friction where each variant was run (the refine's lines), Figs. 5-7 at the DEM's slice widths
+(measured at every friction). Whatever of the seed study the study lacks is named in one sentence
+with the config or command that adds it. The cost table's "CPU share at 0.05 < P_jam < 0.95"
+(:func:`open_cpu_share`) is the design's efficiency.
+
 Figure numbers ("seed study Fig. N") are those of Huisman and Mejía, "Clogging in Granular Flow
 through a Bottleneck" (2025); the scene is docs/reference-scene.md.
 """
@@ -47,7 +64,9 @@ import pandas as pd
 
 from clog.outcomes import JAMMED, UNSTABLE
 from clog.pipeline import figures, identity
+from clog.pipeline.design import LATTICE, snap
 from clog.pipeline.errors import ClogError
+from clog.pipeline.refine import TRANSITION_COLUMNS
 from clog.pipeline.stats import (
     Z95,
     fit_transition,
@@ -66,6 +85,13 @@ SEED_STUDY = 'Huisman and Mejía, "Clogging in Granular Flow through a Bottlenec
 REFERENCE_SCENE = "docs/reference-scene.md"
 MAX_EXTRA_MAPS = 3
 """CA parameter sets beyond the compared one that get a map of their own."""
+REPRESENTATIVE_MU = 0.6
+"""The seed study's representative friction: Figs. 2, 3 and 8 are drawn at it (or the nearest
+friction the study has)."""
+OPEN_BAND = (0.05, 0.95)
+"""A point whose measured P_jam lies strictly inside this band is where a realization still
+says something about the transition (the design's efficiency counts CPU seconds there)."""
+MAX_VARIANT_PANELS = 4
 
 
 def _fig_ref(n: int) -> str:
@@ -500,9 +526,30 @@ def runs_for_halfwidth(h: float = TARGET_HALFWIDTH, p: float = 0.5, z: float = Z
     return int(n[np.argmax(half <= h)])
 
 
+def open_cpu_share(df: pd.DataFrame, band: tuple[float, float] = OPEN_BAND) -> float:
+    """The share of the CPU seconds of ``df`` (realizations) spent at points (``point_id``) whose
+    measured P_jam (jammed / classified realizations) lies strictly inside ``band``.
+
+    Every realization of such a point counts, unstable ones included; a point with no classified
+    realization has no P_jam and counts outside. NaN when ``df`` spent no CPU time.
+    """
+    if df.empty:
+        return math.nan
+    pid = df["point_id"]
+    jam = (df["outcome"] == JAMMED).groupby(pid).sum()
+    ok = (df["outcome"] != UNSTABLE).groupby(pid).sum()
+    cpu = df["cpu_s"].astype(float).groupby(pid).sum()
+    p = jam / ok.where(ok > 0)
+    inside = (p > band[0]) & (p < band[1])
+    total = float(cpu.sum())
+    return float(cpu[inside].sum()) / total if total > 0 else math.nan
+
+
 def cost_table(df: pd.DataFrame) -> pd.DataFrame:
-    """Per model: realizations, CPU s, CPU s per realization (mean, s.e.m.) and the CPU seconds
-    one point costs at the target precision (P_jam = 0.5, Wilson half-width TARGET_HALFWIDTH)."""
+    """Per model: realizations, CPU s, CPU s per realization (mean, s.e.m.), the CPU seconds
+    one point costs at the target precision (P_jam = 0.5, Wilson half-width TARGET_HALFWIDTH)
+    and ``cpu_share_open``, the share of the CPU seconds spent at points whose measured P_jam
+    lies in OPEN_BAND (:func:`open_cpu_share`: for the DEM, the design's efficiency)."""
     n_star = runs_for_halfwidth()
     rows = []
     for model in MODELS:
@@ -522,6 +569,7 @@ def cost_table(df: pd.DataFrame) -> pd.DataFrame:
                 "runs_for_target": n_star,
                 "cpu_for_target": n_star * mean,
                 "cpu_for_target_sem": n_star * sem,
+                "cpu_share_open": open_cpu_share(df[df["model"] == model]),
             }
         )
     t = pd.DataFrame(rows)
@@ -561,6 +609,51 @@ def rerun_realization(study: Study, point_id: int, seed: int, r: int, **run_kw):
     return params, ca.run_realization(params, state, **run_kw)
 
 
+def representative_mu(mus, target: float = REPRESENTATIVE_MU) -> float | None:
+    """The value of ``mus`` nearest ``target`` (the lower of two equally near); None if empty."""
+    u = np.unique(np.asarray(list(mus), dtype=float))
+    u = u[np.isfinite(u)]
+    if u.size == 0:
+        return None
+    return float(u[int(np.argmin(np.abs(u - target)))])
+
+
+def refine_transition(refine) -> pd.DataFrame | None:
+    """The refine's transition lines (meta ``refine["transition"]``: the rows of
+    ``STUDY/transition.csv``, columns :data:`refine.TRANSITION_COLUMNS`), or None when the study
+    has none (a study refined before clog wrote them) or they are malformed."""
+    rows = refine.get("transition") if isinstance(refine, dict) else None
+    if not isinstance(rows, list) or not rows or not all(isinstance(r, dict) for r in rows):
+        return None
+    t = pd.DataFrame(rows)
+    if not set(TRANSITION_COLUMNS) <= set(t.columns):
+        return None
+    t = t[list(TRANSITION_COLUMNS)].copy()
+    try:
+        t["model"] = t["model"].astype(str)
+        t["variant"] = t["variant"].fillna("").astype(str)
+        for c in ("mu", "D50", "D50_low", "D50_high", "width", "cpu_s"):
+            t[c] = pd.to_numeric(t[c], errors="coerce").astype(float)
+        t["bracketed"] = t["bracketed"].map(lambda v: v is True or v == 1 or v == "True")
+        t["runs"] = pd.to_numeric(t["runs"], errors="coerce").fillna(0).astype(int)
+    except (TypeError, ValueError):
+        return None
+    return t.reset_index(drop=True)
+
+
+def _refine_frame(refine, key: str, columns: list[str]) -> pd.DataFrame:
+    """Meta ``refine[key]`` (a list of records) as a frame with at least ``columns``; empty when
+    absent or malformed."""
+    rows = refine.get(key) if isinstance(refine, dict) else None
+    if isinstance(rows, list) and rows and all(isinstance(r, dict) for r in rows):
+        t = pd.DataFrame(rows)
+        if set(columns) <= set(t.columns):
+            if "variant" in t:
+                t["variant"] = t["variant"].fillna("").astype(str)
+            return t
+    return pd.DataFrame(columns=columns)
+
+
 def _pick_jammed(df: pd.DataFrame, point_ids):
     """The jammed realization of ``point_ids`` at the widest D (largest arch, first seed, r)."""
     d = df[df["point_id"].isin(list(point_ids)) & (df["outcome"] == JAMMED)]
@@ -594,6 +687,11 @@ def ci(p, lo, hi) -> str:
     if not math.isfinite(p):
         return "n/a"
     return f"{p:.3f} [{lo:.3f}, {hi:.3f}]"
+
+
+def _percent(v) -> str:
+    v = float(v)
+    return "n/a" if not math.isfinite(v) else f"{100 * v:.1f} %"
 
 
 def _cpu(v) -> str:
@@ -708,6 +806,12 @@ class _Section:
         }
 
 
+def _step(values, default: float) -> float:
+    """The median spacing of the sorted unique ``values`` (``default`` with fewer than two)."""
+    u = np.unique(np.asarray(values, float))
+    return float(np.median(np.diff(u))) if u.size > 1 else default
+
+
 def _panels(n: int = 2, figsize=(11, 4.3)):
     fig, axes = figures.plt.subplots(1, n, figsize=figsize, constrained_layout=True)
     return fig, np.atleast_1d(axes)
@@ -782,7 +886,8 @@ def _page(study_path: Path, meta: dict, mapping: Mapping, sections, build_s: flo
     settings = []
     for key in ("screen", "refine"):
         if isinstance(meta.get(key), dict):
-            value = {k: v for k, v in meta[key].items() if k != "fits"}  # fits: in fits.csv
+            # fits: in fits.csv; transition: in the transition lines table (transition.csv)
+            value = {k: v for k, v in meta[key].items() if k not in ("fits", "transition")}
             settings.append({"key": key, "value": json.dumps(value, sort_keys=True, default=str)})
     intro = [
         f"Written by {meta.get('created_by') or 'clog'}; CA -> DEM mapping: {mapping.source}"
@@ -819,6 +924,168 @@ class _Report:
         }
         self.set_of = {"ca": pairing.ca, "dem": pairing.dem}
         self.has_dem = pairing.dem is not None
+        refine = study.get_meta("refine")
+        self.refine = refine if isinstance(refine, dict) else {}
+        self.trans = refine_transition(self.refine)
+        self.refine_points = _refine_frame(
+            self.refine, "points", ["point_id", "variant", "role", "D_dem", "mu_dem"]
+        )
+        self.refine_lines = _refine_frame(self.refine, "lines", ["variant", "mu_ca", "mu_dem"])
+        self.trans_dem, self.trans_note = self._dem_lines()
+        self.rep = self._representative()
+        self.widths, self.widths_note = self._fixed_widths()
+
+    # -- what the refine measured
+    def _dem_lines(self) -> tuple[pd.DataFrame | None, str]:
+        """The refine's DEM transition lines of the base scene (one row per friction, sorted),
+        when they describe the DEM set drawn here; else None and why (or "")."""
+        if self.trans is None or not self.has_dem:
+            return None, ""
+        t = self.trans
+        rows = t[(t["model"] == "dem") & (t["variant"] == "")].sort_values("mu")
+        if rows.empty:
+            return None, ""
+        rp = self.refine_points
+        base = set(rp.loc[rp["variant"] == "", "point_id"].astype(int)) if len(rp) else set()
+        if base and not base & set(self.tab["dem"]["point_id"].astype(int)):
+            return None, (
+                "The refine's transition lines (transition.csv) are of DEM points of another"
+                " parameter set than the one drawn here, so the DEM's D50 comes from the report's"
+                " own fits."
+            )
+        return rows.reset_index(drop=True), ""
+
+    def trans_row(self, mu) -> dict | None:
+        """The refine's DEM transition line (base scene) at friction ``mu``, if any."""
+        if self.trans_dem is None or mu is None:
+            return None
+        t = self.trans_dem
+        hit = t[np.isclose(t["mu"].to_numpy(float), float(mu), rtol=0, atol=1e-9)]
+        return hit.iloc[0].to_dict() if len(hit) else None
+
+    def _representative(self) -> dict:
+        """The friction Figs. 2, 3 and 8 draw: the DEM's nearest REPRESENTATIVE_MU, and the CA
+        grid friction nearest that friction mapped to CA units."""
+        dem = representative_mu(self.tab["dem"]["mu"]) if self.has_dem else None
+        want = float(self.mapping.to_ca(0.0, REPRESENTATIVE_MU if dem is None else dem)[1])
+        return {"dem": dem, "ca": representative_mu(self.tab["ca"]["mu"], want), "ca_want": want}
+
+    def mus_of(self, model: str):
+        mu = self.rep[model]
+        return None if mu is None else [mu]
+
+    def _add_mu_hint(self, mu_dem: float) -> str:
+        mu_ca = float(self.mapping.to_ca(0.0, mu_dem)[1])
+        hint = f"add {mu_ca:g} to [refine] mu in the study's config"
+        if not math.isclose(mu_ca, mu_dem):
+            hint += f" (CA units: DEM mu = {mu_dem:g} by the mapping)"
+        return hint + " and rerun clog refine"
+
+    def rep_text(self) -> str:
+        """Which friction the panels show, and what to run when the study lacks mu = 0.6."""
+        dem, ca, want = self.rep["dem"], self.rep["ca"], self.rep["ca_want"]
+        seed = REPRESENTATIVE_MU
+        ca_part = f"the CA at mu = {ca:g}" if ca is not None else "no CA friction"
+        if not math.isclose(ca if ca is not None else math.nan, want):
+            ca_part += f" (the CA grid friction nearest {want:.3g})"
+        elif dem is not None and not math.isclose(ca, dem):
+            ca_part += " (the DEM's friction mapped to CA units)"
+        if dem is None:
+            return (
+                f"Drawn at the friction of the seed study, mu = {seed:g}: {ca_part}. The DEM panel"
+                f" is empty ({NO_DEM}): {self._add_mu_hint(seed)}."
+            )
+        if math.isclose(dem, seed):
+            return (
+                f"Drawn at the seed study's representative friction: the DEM at mu = {dem:g},"
+                f" {ca_part}; the other frictions are in the points tables."
+            )
+        return (
+            f"Drawn at the DEM at mu = {dem:g} (its friction nearest the seed study's mu ="
+            f" {seed:g}), {ca_part}. Left out: the DEM at mu = {seed:g}, which the study lacks;"
+            f" to get it, {self._add_mu_hint(seed)}."
+        )
+
+    def _fixed_widths(self) -> tuple[dict, str]:
+        """The widths Figs. 5-7 draw against mu per model (None: the default pick) and, where the
+        DEM has no width measured at every friction, the sentence that says so.
+
+        The DEM: its slice widths (refine points of role "slice", base scene) when it has any;
+        else the widths measured at every friction; else those measured at two or more. With
+        slices, the CA draws its grid widths nearest the slices mapped to CA units.
+        """
+        out = {"ca": None, "dem": None}
+        dem = self.tab["dem"]
+        if dem.empty:
+            return out, ""
+        rp = self.refine_points
+        slices = []
+        if len(rp) and "role" in rp:
+            ids = set(dem["point_id"].astype(int))
+            sl = rp[(rp["role"] == "slice") & (rp["variant"] == "")]
+            sl = sl[sl["point_id"].astype(int).isin(ids)]
+            slices = sorted({float(d) for d in dem.loc[dem["point_id"].isin(sl["point_id"]), "D"]})
+        mus = np.unique(dem["mu"].to_numpy(float))
+        per_D = dem.groupby("D")["mu"].nunique()
+        if slices:
+            out["dem"] = slices
+            ca_D = np.unique(self.tab["ca"]["D"].to_numpy(float))
+            if ca_D.size:
+                mapped = self.mapping.to_ca(np.array(slices), 0.0)[0]
+                out["ca"] = sorted({float(ca_D[np.argmin(np.abs(ca_D - d))]) for d in mapped})
+            return out, ""
+        if mus.size < 2:
+            return out, (
+                f"The DEM has one friction (mu = {mus[0]:g}), so its curves against mu are single"
+                " points; to get more, add frictions to [refine] mu in the study's config and"
+                " rerun clog refine."
+            )
+        every = per_D[per_D == mus.size].index.to_numpy(float)
+        if every.size:
+            out["dem"] = figures.pick(every)
+            return out, ""
+        some = per_D[per_D >= 2].index.to_numpy(float)
+        out["dem"] = figures.pick(some) if some.size else []
+        if self.trans_dem is not None:
+            span = self.trans_dem["D50"].to_numpy(float)
+        else:
+            span = dem["D"].to_numpy(float)
+        span = span[np.isfinite(span)]
+        suggest = ", ".join(f"{d:g}" for d in sorted({snap(span.min()), snap(span.max())}))
+        shown = "the widths measured at two or more frictions" if some.size else "nothing"
+        return out, (
+            f"Left out: DEM curves at widths measured at every friction (the DEM has no slice"
+            f" points), so its panel shows {shown}; to get them, set [refine] slice_D ="
+            f" [{suggest}] (multiples of {LATTICE:g} d; examples/seed-study.toml has the seed"
+            " study's) in the study's config and rerun clog refine."
+        )
+
+    def vs_mu(self, plot):
+        """A Figs. 5-7 panel: ``plot(table, Ds, ax, model)`` at the model's fixed widths."""
+
+        def draw(t, ax, m):
+            Ds = self.widths[m]
+            if Ds is not None and not len(Ds):
+                _no_data(ax, "no width measured\nat two frictions")
+                ax.set_title(MODEL_NAMES[m])
+                return
+            plot(t, Ds, ax, m)
+
+        return draw
+
+    def widths_text(self) -> str:
+        w = self.widths
+        if not self.has_dem or not w["dem"]:
+            return self.widths_note
+        text = "DEM widths: " + ", ".join(f"{d:g}" for d in w["dem"])
+        if w["ca"] is not None:
+            text += (
+                " (its slice widths, measured at every friction); CA widths: the CA grid's"
+                " nearest to them mapped to CA units, " + ", ".join(f"{d:g}" for d in w["ca"])
+            )
+        elif not self.widths_note:
+            text += " (measured at every friction)"
+        return f"{text}. {self.widths_note}".strip()
 
     # -- helpers
     def set_fits(self, model: str) -> pd.DataFrame:
@@ -844,7 +1111,7 @@ class _Report:
             f" ({label}); every set is in the {MODEL_NAMES[model]} points table."
         )
 
-    def side_by_side(self, name, title, plot, text) -> _Section:
+    def side_by_side(self, name, title, plot, text, extra: str = "") -> _Section:
         fig, axes = _panels()
         for ax, model in zip(axes, MODELS, strict=True):
             if self.tab[model].empty:
@@ -855,7 +1122,7 @@ class _Report:
         path = _save_fig(fig, self.out / f"{name}.png")
         runs = "; ".join(self.cpu_of(m) for m in MODELS if not self.tab[m].empty)
         notes = "".join(self.set_note(m) for m in MODELS)
-        return _Section(title, name, [f"{text} Data: {runs}.{notes}"], path)
+        return _Section(title, name, [f"{text} Data: {runs}.{notes}", extra], path)
 
     # -- sections
     def sections(self) -> list[_Section]:
@@ -864,28 +1131,38 @@ class _Report:
             self.side_by_side(
                 "nout_vs_D",
                 f"Mean grains out against D ({_fig_ref(2)})",
-                lambda t, ax, m: figures.nout_vs_D(t, ax=ax, title=f"{MODEL_NAMES[m]}: N_out vs D"),
+                lambda t, ax, m: figures.nout_vs_D(
+                    t, mus=self.mus_of(m), ax=ax, title=f"{MODEL_NAMES[m]}: N_out vs D"
+                ),
                 "Mean number of grains that left the silo, 95 % intervals (1.96 s.e.m.).",
+                self.rep_text(),
             ),
             self.side_by_side(
                 "nout_vs_mu",
                 f"Mean grains out against friction for several D ({_fig_ref(5)})",
-                lambda t, ax, m: figures.nout_vs_mu(
-                    t, ax=ax, title=f"{MODEL_NAMES[m]}: N_out vs mu"
+                self.vs_mu(
+                    lambda t, Ds, ax, m: figures.nout_vs_mu(
+                        t, Ds, ax=ax, title=f"{MODEL_NAMES[m]}: N_out vs mu"
+                    )
                 ),
                 "Mean number of grains that left the silo, 95 % intervals (1.96 s.e.m.).",
+                self.widths_text(),
             ),
             self.side_by_side(
                 "pjam_vs_mu",
                 f"P_jam against friction for several D ({_fig_ref(6)})",
-                lambda t, ax, m: figures.pjam_vs_mu(
-                    t, ax=ax, title=f"{MODEL_NAMES[m]}: P_jam vs mu"
+                self.vs_mu(
+                    lambda t, Ds, ax, m: figures.pjam_vs_mu(
+                        t, Ds, ax=ax, title=f"{MODEL_NAMES[m]}: P_jam vs mu"
+                    )
                 ),
                 "P_jam with its 95 % Wilson interval.",
+                self.widths_text(),
             ),
             self.remaining(),
             self.variants(),
             self.transition(),
+            self.dem_map(),
             self.snapshots(),
             self.comparison(),
             self.cost(),
@@ -919,17 +1196,40 @@ class _Report:
                 parts.append(f"mu = {m:g}: {why}; points only")
         return f"{MODEL_NAMES[model]}: " + "; ".join(parts) + "." if parts else ""
 
+    def posterior_note(self, mu: float) -> str:
+        r = self.trans_row(mu)
+        note = (
+            f"DEM: mu = {mu:g}: the refine's design posterior (transition.csv), median D50 ="
+            f" {r['D50']:.3f} with 95 % interval [{r['D50_low']:.3f}, {r['D50_high']:.3f}] (bar at"
+            f" P = 0.5) and median width {r['width']:.3g}, drawn as the logistic with these"
+        )
+        if not r["bracketed"]:
+            note += "; not yet bracketed by measured points, so the D50 still leans on the CA prior"
+        return note + "."
+
     def pjam_vs_D(self) -> _Section:
         mapping = self.mapping
 
         def plot(t, ax, model):
-            fits = {float(r["mu"]): r.to_dict() for _, r in self.set_fits(model).iterrows()}
-            figures.pjam_vs_D(t, ax=ax, fits=fits, title=f"{MODEL_NAMES[model]}: P_jam vs D")
+            mus = self.mus_of(model)
+            title = f"{MODEL_NAMES[model]}: P_jam vs D"
+            row = self.trans_row(mus[0]) if model == "dem" and mus else None
+            if row is not None:
+                figures.pjam_vs_D(t, mus, ax=ax, title=title)
+                figures.posterior_curve(
+                    ax, row, (t["D"].min(), t["D"].max()), color="C0",
+                    label=rf"design posterior, $\mu$ = {mus[0]:g}",
+                )  # fmt: skip
+            else:
+                fits = {float(r["mu"]): r.to_dict() for _, r in self.set_fits(model).iterrows()}
+                figures.pjam_vs_D(t, mus, ax=ax, fits=fits, title=title)
             if model == "dem":
-                self.ca_prediction_on_dem_axes(ax, figures.pick(t["mu"]), t["D"])
+                self.ca_prediction_on_dem_axes(ax, mus or figures.pick(t["mu"]), t["D"])
 
         notes = " ".join(
-            self.fit_note(m, figures.pick(self.tab[m]["mu"]))
+            self.posterior_note(self.rep[m])
+            if m == "dem" and self.trans_row(self.rep[m]) is not None
+            else self.fit_note(m, self.mus_of(m) or figures.pick(self.tab[m]["mu"]))
             for m in MODELS
             if not self.tab[m].empty
         )
@@ -944,7 +1244,11 @@ class _Report:
             " measured."
         )
         return self.side_by_side(
-            "pjam_vs_D", f"P_jam against D at fixed friction ({_fig_ref(3)})", plot, text
+            "pjam_vs_D",
+            f"P_jam against D at fixed friction ({_fig_ref(3)})",
+            plot,
+            text,
+            " ".join(p for p in (self.rep_text(), self.trans_note) if p),
         )
 
     def ca_prediction_on_dem_axes(self, ax, dem_mus, Ds):
@@ -983,9 +1287,9 @@ class _Report:
         ca_def = figures.remaining_definition("ca")
         dem_def = figures.remaining_definition("dem", t_rem)
 
-        def plot(t, ax, model):
+        def plot(t, Ds, ax, model):
             figures.remaining_vs_mu(
-                t, ax=ax, model=model, t_remaining=t_rem,
+                t, Ds, ax=ax, model=model, t_remaining=t_rem,
                 title=f"{MODEL_NAMES[model]}: {figures.remaining_definition(model, t_rem)}",
             )  # fmt: skip
 
@@ -997,25 +1301,47 @@ class _Report:
         return self.side_by_side(
             "remaining_vs_mu",
             f"Grains remaining against friction ({_fig_ref(7)})",
-            plot,
+            self.vs_mu(plot),
             text,
+            self.widths_text(),
         )
+
+    def variant_mus(self, model: str, t: pd.DataFrame) -> list[float]:
+        """The frictions Fig. 4 draws a model's variants at: for the DEM of a refine, where each
+        variant was run (its refine lines, DEM units; of several, the one nearest
+        REPRESENTATIVE_MU); else the friction most variant points have."""
+        var = t[t["variant"] != ""]
+        lines = self.refine_lines
+        if model == "dem" and len(lines):
+            have = np.unique(var["mu"].to_numpy(float))
+            mus = set()
+            for _, g in lines[lines["variant"] != ""].groupby("variant"):
+                run = [m for m in g["mu_dem"].astype(float) if np.isclose(have, m, atol=1e-9).any()]
+                if run:
+                    mus.add(representative_mu(run))
+            if mus:
+                return sorted(mus)
+        return [float(var["mu"].value_counts().idxmax())]
 
     def variants(self) -> _Section:
         title = f"Scene variants side by side ({_fig_ref(4)})"
         pts = self.pts
         models = [m for m in MODELS if (pts.loc[pts["model"] == m, "variant"] != "").any()]
         if not models:
+            mu_ca = float(self.mapping.to_ca(0.0, REPRESENTATIVE_MU)[1])
             return _Section(
                 title,
                 "variants",
-                ["The study has no scene variants (radius noise, agitation, ...)."],
+                [
+                    "Left out: the study has no scene variants (radius noise, agitation, ...),"
+                    " which the seed study's Fig. 4 compares; to get them, add a [[variants]]"
+                    ' table to the study\'s config (e.g. name = "radius noise 10 %", radius_noise'
+                    f" = 0.1, mu = [{mu_ca:g}]; examples/seed-study.toml has the seed study's) and"
+                    " rerun clog refine."
+                ],
             )
-        fig, axes = figures.plt.subplots(
-            2, len(models), figsize=(5.5 * len(models), 8), constrained_layout=True, squeeze=False
-        )
-        texts = []
-        for j, m in enumerate(models):
+        panels = []
+        for m in models:
             t = pts[(pts["model"] == m) & ((pts["variant"] != "") | (pts["set"] == self.set_of[m]))]
             # one curve per (variant, set): a variant name that two parameter sets share gets
             # the set's parameters in its label
@@ -1027,19 +1353,72 @@ class _Report:
                     for v, s in zip(t["variant"], t["set"], strict=True)
                 ]
             )
-            var_mus = t.loc[t["variant"] != "", "mu"]
-            mu = float(var_mus.value_counts().idxmax())
-            figures.variants_vs_D(t, mu, "n_out_mean", ax=axes[0, j], title=f"{MODEL_NAMES[m]}")
-            figures.variants_vs_D(t, mu, "p_jam", ax=axes[1, j], title=f"{MODEL_NAMES[m]}")
-            sub = t[np.isclose(t["mu"], mu)]
+            panels += [(m, mu, t) for mu in self.variant_mus(m, t)]
+        left = panels[MAX_VARIANT_PANELS:]
+        panels = panels[:MAX_VARIANT_PANELS]
+        fig, axes = figures.plt.subplots(
+            2, len(panels), figsize=(5.5 * len(panels), 8), constrained_layout=True, squeeze=False
+        )
+        texts, missing = [], []
+        for j, (m, mu, t) in enumerate(panels):
+            head = f"{MODEL_NAMES[m]}, mu = {mu:g}"
+            figures.variants_vs_D(t, mu, "n_out_mean", ax=axes[0, j], title=head)
+            figures.variants_vs_D(t, mu, "p_jam", ax=axes[1, j], title=head)
+            sub = t[np.isclose(t["mu"], mu, rtol=0, atol=1e-9)]
+            names = sorted(set(sub["variant"]) - {""})
             texts.append(
-                f"{MODEL_NAMES[m]} at mu = {mu:g}: variants"
-                f" {', '.join(sorted(set(t['variant']) - {''}))}"
+                f"{head}: variants {', '.join(names)}"
                 f" ({int(sub['runs'].sum())} realizations, {_cpu(sub['cpu_s'].sum())} CPU s)"
             )
+            if not (sub["variant"] == "").any():
+                where = (
+                    f"the base scene at mu = {mu:g}, where the variants {', '.join(names)} were"
+                    " run, so they have no base curve to compare with"
+                )
+                hint = self._add_mu_hint(mu) if m == "dem" else "screen the CA there"
+                missing.append(f"Left out: {where}; to get it, {hint}.")
         path = _save_fig(fig, self.out / "variants.png")
-        text = "Mean N_out (top) and P_jam (bottom) against D, 95 % intervals. " + "; ".join(texts)
-        return _Section(title, "variants", [text + "."], path)
+        source = (
+            " The DEM's variants at the friction where the refine ran each (its lines; of"
+            f" several, the one nearest mu = {REPRESENTATIVE_MU:g}, the others are in the points"
+            " tables)."
+            if len(self.refine_lines)
+            else ""
+        )
+        text = (
+            "Mean N_out (top) and P_jam (bottom) against D, 95 % intervals, the base scene with"
+            f" its variants at one friction per column.{source} " + "; ".join(texts) + "."
+        )
+        if left:
+            text += (
+                f" {len(left)} more (model, friction) column(s) are not drawn"
+                f" ({', '.join(f'{MODEL_NAMES[m]} mu = {mu:g}' for m, mu, _ in left)}); their"
+                " points are in the points tables."
+            )
+        return _Section(title, "variants", [text, *missing], path)
+
+    def transition_table(self) -> list[dict]:
+        """The refine's transition lines, exactly its rows (``STUDY/transition.csv``)."""
+        t = self.trans
+        if t is None:
+            return []
+        disp = pd.DataFrame(
+            {
+                "model": t["model"].map(lambda m: MODEL_NAMES.get(m, m)),
+                "variant": t["variant"].replace("", "base"),
+                "mu (DEM)": t["mu"].map("{:g}".format),
+                "D50 [95%]": [
+                    f"{v:.3f} [{lo:.3f}, {hi:.3f}]" if math.isfinite(v) else "n/a"
+                    for v, lo, hi in zip(t["D50"], t["D50_low"], t["D50_high"], strict=True)
+                ],
+                "width": t["width"].map(lambda w: f"{w:.3f}" if math.isfinite(w) else "n/a"),
+                "bracketed": t["bracketed"].map({True: "yes", False: "no"}),
+                "runs": t["runs"],
+                "CPU s": t["cpu_s"].map(_cpu),
+            }
+        )
+        csv = _write_csv(self.out / "transition.csv", t)
+        return [_table("Transition lines (transition.csv)", disp, csv, "transition-lines")]
 
     def transition(self) -> _Section:
         mapping, pts = self.mapping, self.pts
@@ -1047,17 +1426,31 @@ class _Report:
         lines = {}
         c = self.set_fits("ca")
         c = c[c["usable"].astype(bool)].sort_values("mu")
+        posterior = self.trans_dem is not None
+        # with the refine's lines, both models' intervals are 95 % (as in transition.csv)
+        k = Z95 if posterior else 1.0
+        D50c, sec = c["D50"].to_numpy(float), c["D50_se"].to_numpy(float)
         lines["CA D50"] = pd.DataFrame(
-            {"mu": c["mu"].to_numpy(float), "D50": c["D50"].to_numpy(float),
-             "D50_se": c["D50_se"].to_numpy(float)}
+            {"mu": c["mu"].to_numpy(float), "D50": D50c, "D50_low": D50c - k * sec,
+             "D50_high": D50c + k * sec}
         )  # fmt: skip
-        d = self.set_fits("dem") if self.has_dem else self.fits.iloc[0:0]
-        d = d[d["usable"].astype(bool)].sort_values("mu")
-        if not d.empty:
+        if posterior:
+            d = self.trans_dem
             Dc, mc = mapping.to_ca(d["D50"], d["mu"])
-            lines["DEM D50 (mapped to CA units)"] = pd.DataFrame(
-                {"mu": mc, "D50": Dc, "D50_se": d["D50_se"].to_numpy(float) / abs(mapping.a)}
+            lo, _ = mapping.to_ca(d["D50_low"], d["mu"])
+            hi, _ = mapping.to_ca(d["D50_high"], d["mu"])
+            lines["DEM D50, design posterior (mapped to CA units)"] = pd.DataFrame(
+                {"mu": mc, "D50": Dc, "D50_low": np.minimum(lo, hi), "D50_high": np.maximum(lo, hi)}
             )
+        else:
+            d = self.set_fits("dem") if self.has_dem else self.fits.iloc[0:0]
+            d = d[d["usable"].astype(bool)].sort_values("mu")
+            if not d.empty:
+                Dc, mc = mapping.to_ca(d["D50"], d["mu"])
+                se = d["D50_se"].to_numpy(float) / abs(mapping.a)
+                lines["DEM D50 (mapped to CA units)"] = pd.DataFrame(
+                    {"mu": mc, "D50": Dc, "D50_low": Dc - se, "D50_high": Dc + se}
+                )
         others = [s for s in self.pairing.ca_sets if s != self.pairing.ca][:MAX_EXTRA_MAPS]
         fig, axes = _panels(1 + len(others), figsize=(6.4 * (1 + len(others)), 4.8))
         label = self.labels.get(("ca", self.pairing.ca), "")
@@ -1075,11 +1468,32 @@ class _Report:
                 title=f"CA P_jam map, {self.labels.get(('ca', s), f'set {s}')}",
             )
         path = _save_fig(fig, self.out / "transition.png")
+        drawn = pd.concat(
+            [ln.assign(line=label) for label, ln in lines.items()], ignore_index=True
+        )[["line", "mu", "D50", "D50_low", "D50_high"]]
+        if posterior:
+            unbracketed = [f"{m:g}" for m, b in zip(d["mu"], d["bracketed"], strict=True) if not b]
+            points = (
+                "Points: the CA's D50 per friction with its 95 % interval (1.96 s.e. of the"
+                " logistic fit where usable, else the interpolated 0.5 crossing) and the DEM's"
+                " D50 per refined friction from the refine's sequential design: the median of its"
+                " grid posterior with the 2.5-97.5 % quantiles, the numbers of the table below"
+                f" (transition.csv); {len(c)} CA rows and {len(d)} DEM rows."
+            )
+            if unbracketed:
+                points += (
+                    f" The DEM's measured points do not yet bracket P = 0.5 at mu ="
+                    f" {', '.join(unbracketed)}: there its D50 leans on the CA prior."
+                )
+        else:
+            points = (
+                "Points: D50 with 1 s.e. per friction (the logistic fit where usable, else the"
+                f" interpolated 0.5 crossing); {len(c)} CA rows and {len(d)} DEM rows bracket the"
+                " transition."
+            )
         text = (
             f"Colour: the CA's P_jam ({int(ca['runs'].sum())} realizations,"
-            f" {_cpu(ca['cpu_s'].sum())} CPU s). Points: D50 with 1 s.e. per friction (the"
-            " logistic fit where usable, else the interpolated 0.5 crossing);"
-            f" {len(c)} CA rows and {len(d)} DEM rows bracket the transition. DEM values are"
+            f" {_cpu(ca['cpu_s'].sum())} CPU s). {points} DEM values are"
             f" mapped to CA units by {mapping.source} (D_ca = (D_dem - {mapping.b:g}) /"
             f" {mapping.a:g}, mu_ca = (mu_dem - {mapping.e:g}) / {mapping.c:g})."
         )
@@ -1094,7 +1508,101 @@ class _Report:
             text += f" DEM: {NO_DEM}."
         elif d.empty:
             text += " No DEM friction has a D50 with an error estimate yet."
-        return _Section("Transition line D50(mu) on the CA map", "transition", [text], path)
+        notes = [self.trans_note]
+        if self.has_dem and self.trans is None:
+            notes.append(
+                "Left out: the refine's transition lines (the DEM's D50 per friction from its"
+                " design posterior, transition.csv), which this study has none of, so the DEM's"
+                " D50 here is the report's own fit; to get them, rerun clog refine on the study."
+            )
+        tables = self.transition_table()
+        tables.append(_table("", pd.DataFrame(), _write_csv(self.out / "d50_lines.csv", drawn)))
+        if len(tables) > 1:
+            notes.append(
+                "The table holds the refine's rows (transition.csv), one per model, variant and"
+                " friction (DEM units): DEM rows from the design's grid posterior (median D50,"
+                " its 2.5-97.5 % quantiles, median width) over the realizations the refine used;"
+                " CA rows from the CA's logistic fit at the line's CA friction (D50 +- 1.96 s.e.),"
+                " mapped to DEM units. Bracketed: a measured point with P_jam > 0.5 lies below"
+                " one with P_jam < 0.5."
+            )
+        return _Section(
+            "Transition line D50(mu) on the CA map", "transition", [text, *notes], path, tables
+        )
+
+    def dem_map(self) -> _Section:
+        """The DEM's fitted P_jam(D, mu) beside the CA's map (both in DEM units)."""
+        title = "DEM map: the DEM's fitted P_jam(D, mu) beside the CA's"
+        if not self.has_dem:
+            return _Section(title, "dem_map", [f"DEM: {NO_DEM}."])
+        mapping, dem = self.mapping, self.tab["dem"]
+        ca = self.tab["ca"]
+        Dd, md = mapping.to_dem(ca["D"], ca["mu"])
+        ca_dem = ca.assign(D=Dd, mu=md)
+        lines = self.trans_dem
+        xs = np.concatenate([Dd, dem["D"].to_numpy(float)])
+        ys = np.concatenate([md, dem["mu"].to_numpy(float)])
+        if lines is not None:
+            xs = np.concatenate([xs, lines["D50_low"], lines["D50_high"]])
+        pad_x, pad_y = 0.5 * _step(Dd, 0.25), 0.5 * _step(md, 0.05)
+        D_range = (float(np.nanmin(xs) - pad_x), float(np.nanmax(xs) + pad_x))
+        mu_range = (float(np.nanmin(ys) - pad_y), float(np.nanmax(ys) + pad_y))
+        fig, axes = _panels(2, figsize=(12.8, 4.8))
+        figures.pjam_heatmap(ca_dem, ax=axes[0], title="CA P_jam map (in DEM units)")
+        figures.dem_map(
+            lines if lines is not None else pd.DataFrame(columns=list(TRANSITION_COLUMNS)),
+            dem, D_range, mu_range, ax=axes[1],
+            title="DEM: measured points"
+            if lines is None
+            else "DEM: fitted P_jam(D, mu) and its measured points"
+            if len(lines) >= 2
+            else "DEM: D50 of its one friction and its measured points",
+        )  # fmt: skip
+        for ax in axes:
+            ax.set_xlim(*D_range)
+            ax.set_ylim(*mu_range)
+        path = _save_fig(fig, self.out / "dem_map.png")
+        ca_text = (
+            f"Left: the CA's P_jam map ({int(ca['runs'].sum())} realizations), drawn in DEM units"
+            f" by {mapping.source} (D_dem = {mapping.a:g} D_ca + {mapping.b:g}, mu_dem ="
+            f" {mapping.c:g} mu_ca + {mapping.e:g}). Right, on the same colour scale:"
+        )
+        pts_text = (
+            f"squares: the {len(dem)} measured DEM points ({int(dem['runs'].sum())} realizations,"
+            f" {_cpu(dem['cpu_s'].sum())} CPU s) coloured by their measured P_jam."
+        )
+        tables = []
+        if lines is None:
+            text = f"{ca_text} {pts_text}"
+            why = self.trans_note or (
+                "Left out: the DEM's fitted surface, which is drawn from the refine's transition"
+                " lines (transition.csv), which this study has none of; to get it, rerun clog"
+                " refine on the study."
+            )
+            return _Section(title, "dem_map", [text, why], path)
+        mus = ", ".join(f"{m:g}" for m in lines["mu"])
+        if len(lines) >= 2:
+            text = (
+                f"{ca_text} the DEM's fitted P_jam(D, mu): at each of its {len(lines)} refined"
+                f" frictions (mu = {mus}) the logistic 1/(1 + exp((D - D50)/w)) with the design"
+                " posterior's median D50 and median width (transition.csv, base scene), D50 and w"
+                " interpolated linearly in mu between them; nothing is drawn outside mu ="
+                f" {lines['mu'].min():g}..{lines['mu'].max():g} (never extrapolated). White line:"
+                " P = 0.5, the D50(mu) line; light band: its 95 % interval (the posterior's"
+                f" 2.5-97.5 % quantiles, interpolated likewise); white dots: the measured"
+                f" frictions' D50 with that interval; {pts_text}"
+            )
+        else:
+            text = (
+                f"{ca_text} the DEM has one refined friction (mu = {mus}), so there is no surface"
+                " to interpolate between frictions: only its curve's P = 0.5 point is drawn (the"
+                " design posterior's median D50 with its 95 % interval, transition.csv); "
+                f"{pts_text} For a map, add frictions to [refine] mu in the study's config and"
+                " rerun clog refine."
+            )
+        csv = _write_csv(self.out / "dem_map.csv", lines)
+        tables.append(_table("", pd.DataFrame(), csv))
+        return _Section(title, "dem_map", [text], path, tables)
 
     def snapshots(self) -> _Section:
         """Fig. 8: a jammed realization of each model re-run from its stored seed, side by side."""
@@ -1102,14 +1610,21 @@ class _Report:
         fig, axes = _panels(figsize=(11, 6.4))
         texts = [self.snapshot_panel(model, ax) for ax, model in zip(axes, MODELS, strict=True)]
         path = _save_fig(fig, self.out / "arch.png")
-        return _Section(title, "arch", [" ".join(texts)], path)
+        return _Section(title, "arch", [" ".join(texts), self.rep_text()], path)
 
     def snapshot_panel(self, model: str, ax) -> str:
         name = MODEL_NAMES[model]
         if self.tab[model].empty:
             _no_data(ax)
             return f"{name}: {NO_DEM}."
-        row = _pick_jammed(self.df, self.tab[model]["point_id"])
+        t, mu = self.tab[model], self.rep[model]
+        at = t[np.isclose(t["mu"].to_numpy(float), mu, rtol=0, atol=1e-9)]
+        row = _pick_jammed(self.df, at["point_id"])
+        note = ""
+        if row is None:
+            row = _pick_jammed(self.df, t["point_id"])
+            if row is not None:
+                note = f" (no {name} realization jammed at mu = {mu:g})"
         if row is None:
             _no_data(ax, f"no {name} realization jammed")
             return f"{name}: no realization of the base scene jammed in this study."
@@ -1121,7 +1636,10 @@ class _Report:
             )
         except (TypeError, ValueError) as exc:  # parameters stored by another code version
             _no_data(ax, f"{name}: cannot re-run")
-            return f"{name}: the realization could not be re-run ({exc})."
+            return (
+                f"{name}: realization r = {row['r']} of seed {row['seed']} at D = {row['D']:g},"
+                f" mu = {row['mu']:g}{note} could not be re-run ({exc})."
+            )
         cpu = time.thread_time() - t0
         where = f"D = {row['D']:g}, mu = {row['mu']:g}, seed {row['seed']}, r {row['r']}"
         same = "same" if int(res.n_out) == int(row["n_out"]) else "DIFFERENT"
@@ -1144,8 +1662,8 @@ class _Report:
             detail = f"{res.remaining} grains remain, the arch has {res.arch_size} sites."
         return (
             f"{name}: realization r = {row['r']} of seed {row['seed']} at D = {row['D']:g},"
-            f" mu = {row['mu']:g}, re-run from its stored seed in {cpu:.3g} CPU s ({same} N_out as"
-            f" stored: {row['n_out']}); {detail}"
+            f" mu = {row['mu']:g}{note}, re-run from its stored seed in {cpu:.3g} CPU s ({same}"
+            f" N_out as stored: {row['n_out']}); {detail}"
         )
 
     def comparison(self) -> _Section:
@@ -1154,7 +1672,7 @@ class _Report:
             return _Section(title, "ca_vs_dem", [f"{NO_DEM}."])
         mapping, out = self.mapping, self.out
         comp = pjam_comparison(self.tab["ca"], self.tab["dem"], mapping)
-        pair_fits = pd.concat([self.set_fits("ca"), self.set_fits("dem")], ignore_index=True)
+        pair_fits = pd.concat([self.set_fits("ca"), self.dem_d50s()], ignore_index=True)
         d50 = d50_comparison(pair_fits, mapping)
         fit = fit_calibration(d50)
         fig, axes = _panels(3, figsize=(15, 4.5))
@@ -1272,7 +1790,41 @@ class _Report:
             " from the mapping, not fitted: for a D50_ca(mu) line that is linear (or a power law)"
             " in mu, a D50_ca(c mu) + b cannot separate a from c."
         )
+        if self.trans_dem is not None:
+            text += (
+                " DEM D50s: the refine's design posterior (transition.csv), the median with 1 s.e."
+                " taken as its 95 % half-width / 1.96, at the frictions its measured points"
+                " bracket (an unbracketed one leans on the CA prior and is not compared)."
+            )
         return _Section(title, "ca_vs_dem", [pair, text], path, tables)
+
+    def dem_d50s(self) -> pd.DataFrame:
+        """The DEM's D50 per friction for the comparison: the refine's design posterior where the
+        study has its transition lines (bracketed frictions only; se = the 95 % half-width /
+        1.96), else the report's own fits."""
+        if self.trans_dem is None:
+            return self.set_fits("dem")
+        t = self.trans_dem
+        return pd.DataFrame(
+            {
+                "model": "dem", "variant": "", "set": self.pairing.dem, "mu": t["mu"],
+                "runs": t["runs"], "cpu_s": t["cpu_s"], "D50": t["D50"],
+                "D50_se": (t["D50_high"] - t["D50_low"]) / (2 * Z95), "width": t["width"],
+                "usable": t["bracketed"].astype(bool), "method": "posterior",
+            }
+        )  # fmt: skip
+
+    def slice_cpu_share(self) -> float | None:
+        """The share of the DEM's CPU seconds spent at the refine's slice points (None: none)."""
+        rp = self.refine_points
+        if not len(rp) or "role" not in rp:
+            return None
+        ids = set(rp.loc[rp["role"] == "slice", "point_id"].astype(int))
+        dem = self.df[self.df["model"] == "dem"]
+        total = float(dem["cpu_s"].sum())
+        if not ids or total <= 0:
+            return None
+        return float(dem.loc[dem["point_id"].isin(ids), "cpu_s"].sum()) / total
 
     def cost(self) -> _Section:
         df, out = self.df, self.out
@@ -1300,6 +1852,9 @@ class _Report:
                     pm(*v)
                     for v in zip(cost["cpu_for_target"], cost["cpu_for_target_sem"], strict=True)
                 ],
+                f"CPU share at {OPEN_BAND[0]:g} < P_jam < {OPEN_BAND[1]:g}": cost[
+                    "cpu_share_open"
+                ].map(_percent),
             }
         )
         text = (
@@ -1316,6 +1871,20 @@ class _Report:
             )
         else:
             text += f" DEM: {NO_DEM}."
+        text += (
+            f" CPU share at {OPEN_BAND[0]:g} < P_jam < {OPEN_BAND[1]:g}: the share of a model's CPU"
+            " seconds spent at points whose measured P_jam lies strictly inside that band, where"
+            " a realization still tells something about the transition (at a point that nearly"
+            " always jams or flows it tells almost nothing). For the DEM it is the design's"
+            " efficiency (every DEM point counts: slice and variant points too); for the CA"
+            " screen, the share of its grid inside the transition."
+        )
+        slice_share = self.slice_cpu_share()
+        if slice_share is not None:
+            text += (
+                f" Slice points (widths every friction measures, for the curves against mu) took"
+                f" {_percent(slice_share)} of the DEM's CPU seconds, inside the band or not."
+            )
         tables = [
             _table("Run time", disp, _write_csv(out / "cost.csv", cost), "cost"),
             _table("", pd.DataFrame(), _write_csv(out / "convergence.csv", conv_all)),

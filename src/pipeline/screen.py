@@ -15,7 +15,7 @@ from clog.pipeline.errors import ClogError
 from clog.pipeline.identity import varying_columns
 from clog.pipeline.models import get_model, params_dict
 from clog.pipeline.stats import from_sums
-from clog.pipeline.store import Study, is_study, write_atomic
+from clog.pipeline.store import DB_NAME, Study, is_study, write_atomic
 from clog.pipeline.sweep import SweepSize, execute, plan, sweep_size
 
 DEFAULT_D = "1:6:0.25"
@@ -88,8 +88,10 @@ def screen_size(out: Path, spec: ScreenSpec) -> SweepSize:
         try:
             with Study.open(out) as study:
                 return sweep_size("ca", n_points, spec.runs, n_grains, study)
-        except ClogError:  # being created by another process, or broken: Study.create tells
-            pass
+        except ClogError:
+            if (Path(out) / DB_NAME).stat().st_size:  # broken: refused before anything runs
+                raise
+            # else an empty database: another process has just begun to create this study
     return sweep_size("ca", n_points, spec.runs, n_grains)
 
 

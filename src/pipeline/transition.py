@@ -54,6 +54,30 @@ def band(fit: dict, p_lo: float = 0.1) -> tuple[float, float]:
     return fit["D50"] - half, fit["D50"] + half
 
 
+def ca_prior(table: pd.DataFrame, mus) -> pd.DataFrame:
+    """The CA's D50 at each requested friction (nearest CA grid value): the logistic fit's, or,
+    for a map too sharp to fit, where the measured P_jam falls through 0.5. A friction whose map
+    shows no transition is an error naming it."""
+    fits = fit_map(table)
+    grid_mu = fits["mu"].to_numpy()
+    rows = []
+    for want in mus:
+        fit = fits.iloc[int(np.argmin(np.abs(grid_mu - want)))].to_dict()
+        D50 = fit["D50"]
+        if not fit["ok"]:
+            g = table[np.isclose(table["mu"], fit["mu"])]
+            n = g["n_jammed"] + g["n_flowed"] + g["n_timeout"]
+            emp = empirical_band(g["D"], g["n_jammed"] / n.where(n > 0), 0.5)
+            if emp is None:
+                raise ClogError(
+                    f"the CA map shows no jamming transition at mu = {fit['mu']:g} within"
+                    f" D = {table['D'].min():g}..{table['D'].max():g}; widen the screen's D range"
+                )
+            D50 = 0.5 * (emp[0] + emp[1])
+        rows.append({"mu_ca": float(fit["mu"]), "D50_ca": float(D50)})
+    return pd.DataFrame(rows).drop_duplicates("mu_ca").reset_index(drop=True)
+
+
 def choose_points(table: pd.DataFrame, mus, n_points: int, p_lo: float = 0.1) -> pd.DataFrame:
     """DEM points (in CA units) across the transition band of each requested friction.
 

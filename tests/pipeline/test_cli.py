@@ -265,3 +265,14 @@ def test_convergence_command_prints_the_ladder_and_the_order(tmp_path):
     order = float(line.split("positions")[1].split(",")[0])
     assert abs(order - 2.0) < 0.3
     one_line_error(invoke("convergence", "--dt", "0", "--out", tmp_path / "x"), "dt")
+
+
+def test_the_main_job_asks_for_the_seed_studys_figures():
+    from clog.pipeline.cli import _main_job
+    from clog.pipeline.design import LATTICE
+
+    refine, variants = _main_job()
+    assert refine.design == "adaptive" and refine.mu == (0.0, 0.25, 0.5, 0.6, 0.75, 1.0)
+    assert len(refine.slice_D) >= 3 and all(d % LATTICE == 0 for d in refine.slice_D)
+    assert [(v.overrides, v.mu) for v in variants] == [({"radius_noise": 0.1}, (0.6,))]
+    assert refine.budget <= 360  # the main job stays within 10 minutes on 2 cores

@@ -314,3 +314,76 @@ def test_d50_difference_plots_each_friction_with_its_error():
     assert x.tolist() == [0.2, 0.4]
     np.testing.assert_allclose(lo, [-0.3, 0.2])
     np.testing.assert_allclose(hi, [0.1, 0.4])
+
+
+def test_pjam_heatmap_draws_an_interval_line_as_asymmetric_bars(table):
+    line = pd.DataFrame(
+        {"mu": [0.2, 0.5], "D50": [1.9, 2.5], "D50_low": [1.7, 2.4], "D50_high": [2.0, 2.9]}
+    )
+    ax = figures.pjam_heatmap(table, d50={"DEM": line})
+    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    (bars,) = c.lines[2]
+    ends = [sorted(s[:, 0]) for s in bars.get_segments()]
+    np.testing.assert_allclose(ends, [[1.7, 2.0], [2.4, 2.9]])
+
+
+LINES = pd.DataFrame(
+    {"mu": [0.6, 0.2], "D50": [3.0, 2.0], "D50_low": [2.8, 1.9], "D50_high": [3.1, 2.2],
+     "width": [0.4, 0.2]}
+)  # fmt: skip
+
+
+def test_transition_surface_joins_the_frictions_linearly_and_never_extrapolates():
+    D, mu = np.array([1.5, 2.0, 3.0]), np.array([0.1, 0.2, 0.4, 0.6, 0.7])
+    z = figures.transition_surface(LINES, D, mu)
+    assert z.shape == (5, 3)
+    assert np.isnan(z[[0, 4]]).all()  # outside 0.2..0.6
+    np.testing.assert_allclose(z[1], logistic(D, 2.0, 0.2))
+    np.testing.assert_allclose(z[2], logistic(D, 2.5, 0.3))  # halfway: D50 2.5, width 0.3
+    np.testing.assert_allclose(z[3], logistic(D, 3.0, 0.4))
+    assert np.isnan(figures.transition_surface(LINES.iloc[:1], D, mu)).all()
+
+
+def test_dem_map_draws_the_surface_its_half_line_and_the_points():
+    from matplotlib.collections import PathCollection, QuadMesh
+
+    pts = pd.DataFrame({"D": [1.5, 2.5, 3.5], "mu": [0.2, 0.4, 0.6], "p_jam": [1.0, 0.5, 0.0]})
+    ax = figures.dem_map(LINES, pts, D_range=(1.0, 4.0), mu_range=(0.0, 0.8))
+    (mesh,) = [c for c in ax.collections if isinstance(c, QuadMesh)]
+    z = np.ma.filled(mesh.get_array(), np.nan)
+    assert np.isfinite(z).any() and np.nanmin(z) >= 0 and np.nanmax(z) <= 1
+    assert mesh.norm.vmin == 0 and mesh.norm.vmax == 1  # the CA map's colour scale
+    (half,) = [ln for ln in ax.lines if ln.get_label() == "P = 0.5"]
+    x, y = half.get_data()
+    np.testing.assert_allclose(x, np.interp(y, [0.2, 0.6], [2.0, 3.0]))
+    assert y.min() == pytest.approx(0.2) and y.max() == pytest.approx(0.6)
+    (sc,) = [c for c in ax.collections if isinstance(c, PathCollection)]
+    np.testing.assert_allclose(sc.get_offsets(), pts[["D", "mu"]].to_numpy())
+    np.testing.assert_allclose(sc.get_array(), pts["p_jam"])
+    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    np.testing.assert_allclose(c.lines[0].get_xdata(), [2.0, 3.0])  # D50 per friction, sorted
+
+
+def test_dem_map_of_one_friction_draws_only_its_half_point():
+    from matplotlib.collections import QuadMesh
+
+    ax = figures.dem_map(LINES.iloc[:1])
+    assert not [c for c in ax.collections if isinstance(c, QuadMesh)]
+    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    assert c.lines[0].get_xdata().tolist() == [3.0]
+    (bars,) = c.lines[2]
+    np.testing.assert_allclose(sorted(bars.get_segments()[0][:, 0]), [2.8, 3.1])
+
+
+def test_posterior_curve_is_the_median_logistic_with_the_interval_at_one_half():
+    _, ax = plt.subplots()
+    row = {"D50": 3.0, "D50_low": 2.8, "D50_high": 3.1, "width": 0.4}
+    figures.posterior_curve(ax, row, (1.0, 5.0), label="post")
+    (curve,) = [ln for ln in ax.lines if ln.get_label() == "post"]
+    x, y = curve.get_data()
+    np.testing.assert_allclose(y, logistic(x, 3.0, 0.4))
+    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    (bars,) = c.lines[2]
+    seg = bars.get_segments()[0]
+    np.testing.assert_allclose(sorted(seg[:, 0]), [2.8, 3.1])
+    np.testing.assert_allclose(seg[:, 1], [0.5, 0.5])

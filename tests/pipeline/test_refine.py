@@ -22,10 +22,11 @@ from clog.pipeline.store import DB_NAME, Study
 CONFIG = """
 [refine]
 mu = [0.5]
-points = 3
 target_ci = 0.2
+target_d50 = 0.25
+slice_D = [3.0]
 min_runs = 4
-max_runs = 12
+max_runs = 8
 budget = "10m"
 seed = 2
 [silo]
@@ -81,7 +82,7 @@ def refined(screened, config, tmp_path_factory):
     return out, table
 
 
-def test_points_lie_in_the_ca_band_and_reach_the_target_or_the_cap(refined):
+def test_the_dem_finds_its_own_transition_on_the_lattice(refined):
     out, table = refined
     with Study.open(out) as st:
         meta = st.get_meta("refine")
@@ -90,18 +91,25 @@ def test_points_lie_in_the_ca_band_and_reach_the_target_or_the_cap(refined):
         "D": {"scale": 1.0, "offset": 0.0},
         "mu": {"scale": 1.0, "offset": 0.0},
     }
-    assert len(table) == 3 and (table["mu_dem"] == 0.5).all()
-    fit = next(f for f in meta["fits"] if f["mu"] == 0.5)
-    D = np.sort(table["D_dem"].to_numpy())
-    assert D[0] < fit["D50"] < D[-1] and D[1] == pytest.approx(fit["D50"], abs=0.01)
+    assert (table["mu_dem"] == 0.5).all() and len(table) >= 4
+    assert np.allclose(table["D_dem"] * 8, np.round(table["D_dem"] * 8))  # the 1/8 d lattice
     for row in table.itertuples():
         g = df[df["D"] == row.D_dem]
         ok = g["outcome"] != UNSTABLE
         lo, hi = wilson(int((g["outcome"] == 0).sum()), int(ok.sum()))
-        assert row.runs == len(g) and 4 <= row.runs <= 12
+        assert row.runs == len(g) and 4 <= row.runs <= 8
         assert (row.p_jam_low, row.p_jam_high) == pytest.approx((lo, hi))
-        assert (hi - lo) / 2 <= 0.2 or row.runs == 12  # target reached, or the cap
     assert (table["cpu_s"] > 0).all()
+    assert table.loc[table.role == "slice", "D_dem"].tolist() == [3.0]
+    trans = pd.read_csv(out / "transition.csv")
+    dem = trans[trans.model == "dem"].iloc[0]
+    ca = trans[trans.model == "ca"].iloc[0]
+    # the DEM's transition is its own: bracketed by measured points, inside its interval
+    assert dem.bracketed and (dem.D50_high - dem.D50_low) / 2 <= 0.25
+    jam = table[table.p_jam > 0.5].D_dem.min()
+    flow = table[table.p_jam < 0.5].D_dem.max()
+    assert jam < dem.D50 < flow and dem.D50 < ca.D50  # the 40-grain DEM clogs below the CA
+    assert dem.runs == table.runs.sum() and dem.cpu_s == pytest.approx(table.cpu_s.sum())
 
 
 def test_budget_stop_then_rerun_equals_an_uninterrupted_refine(screened, config, refined, tmp_path):

@@ -1,4 +1,5 @@
 import base64
+import dataclasses
 import html
 import json
 import math
@@ -12,11 +13,11 @@ from click.testing import CliRunner
 
 from clog import dem
 from clog.ca import CAParams
-from clog.outcomes import FLOWED, JAMMED
+from clog.outcomes import FLOWED, JAMMED, RESULT_COLUMNS, UNSTABLE
 from clog.pipeline.cli import main
 from clog.pipeline.errors import ClogError
 from clog.pipeline.executors import LocalExecutor
-from clog.pipeline.models import get_model, params_dict
+from clog.pipeline.models import MODELS, get_model, params_dict
 from clog.pipeline.report import (
     NO_DEM,
     Mapping,
@@ -41,10 +42,11 @@ HOSTILE = "<script>alert('x')</script> & radius_noise=0.1"
 SHORT = dict(n_grains=40, t_settle=2.0, t_max=10.0, jam_window=2.0, t_remaining=3.0)
 FIGURES = (
     "pjam_vs_D", "nout_vs_D", "nout_vs_mu", "pjam_vs_mu", "remaining_vs_mu", "variants",
-    "transition", "arch", "ca_vs_dem", "error_vs_cpu",
+    "transition", "dem_map", "arch", "ca_vs_dem", "error_vs_cpu",
 )  # fmt: skip
 TABLES = (
     "points", "fits", "pjam_comparison", "d50_comparison", "calibration", "cost", "convergence",
+    "d50_lines",
 )  # fmt: skip
 
 
@@ -180,6 +182,9 @@ def test_a_ca_only_study_reports_and_says_no_dem_yet(tmp_path):
     assert (tmp_path / "out" / "pjam_vs_D.png").stat().st_size > 1000
     assert (tmp_path / "out" / "arch.png").stat().st_size > 1000  # the CA's arch alone
     assert "CA: realization r = " in text
+    text = html.unescape(text)
+    assert "Left out: the study has no scene variants" in text and "[[variants]]" in text
+    assert "The DEM panel is empty (no DEM data yet): add 0.6 to [refine] mu" in text
 
 
 def test_a_study_without_a_ca_screen_is_a_clear_error(tmp_path):
@@ -516,3 +521,224 @@ def test_report_draws_and_says_no_logistic_for_a_transition_too_sharp_to_fit(tmp
     text = html.unescape(path.read_text(encoding="utf-8"))
     assert "DEM: mu = 0.1: the logistic fit is not usable (width " in text
     assert f"points only, with the interpolated D50 crossing {f['D50']:.3g}" in text
+
+
+# -- a refined study: the DEM's own transition lines (transition.csv) ---------------------------
+# The refine runs a stand-in in place of the DEM (as tests/pipeline/test_design.py does): a
+# realization at width D jams with probability 1 / (1 + exp((D - 3 - 0.2 mu) / 0.15)), drawn from
+# the realization's own state, so the study is as deterministic as a DEM one and costs seconds.
+
+
+@dataclasses.dataclass(frozen=True)
+class _StandIn:
+    name: str = "dem"
+    chunk: int = 1
+
+    def params(self, **kw):
+        return MODELS["dem"].params(**kw)
+
+    def warm(self, params):
+        pass
+
+    def run(self, params, states):
+        u = (states[:, 0] >> np.uint64(11)).astype(float) / 2.0**53
+        jam = u < 1.0 / (1.0 + np.exp((params.D - (3.0 + 0.2 * params.mu)) / 0.15))
+        n = len(states)
+        out = {k: np.full(n, np.nan) for k in RESULT_COLUMNS}
+        out.update(
+            outcome=np.where(jam, JAMMED, FLOWED), n_out=np.where(jam, 50, 200),
+            remaining=np.where(jam, 150, 0), arch_size=np.where(jam, 4, 0),
+            n_steps=np.full(n, 1000), cpu_s=0.01 + 0.001 * params.D * np.arange(1, n + 1) / n,
+        )  # fmt: skip
+        return out
+
+
+def _no_dem_rerun(original):
+    """``rerun_realization`` for the CA only: the stand-in's realizations are no DEM's."""
+
+    def rerun(study, point_id, seed, r, **kw):
+        pts = study.points()
+        if pts.loc[pts["point_id"] == point_id, "model"].iloc[0] == "dem":
+            raise ValueError("a stand-in realization")
+        return original(study, point_id, seed, r, **kw)
+
+    return rerun
+
+
+VARIANT = "radius noise <10 %>"
+
+
+@pytest.fixture(scope="module")
+def refined(tmp_path_factory):
+    """A CA screen at mu 0.3, 0.6, 0.9, the refine's adaptive design at each (slices at D = 3 and
+    3.5) and a variant run at mu = 0.6 only; then its report."""
+    from clog.pipeline import refine as rf
+    from clog.pipeline import report as rp
+    from clog.pipeline.config import from_dict
+
+    path = tmp_path_factory.mktemp("refined") / "s"
+    spec = ScreenSpec(D=tuple(np.arange(1.0, 6.01, 0.5)), mu=(0.3, 0.6, 0.9), runs=30, seed=1)
+    cfg = from_dict(
+        {"refine": {"mu": [0.3, 0.6, 0.9], "min_runs": 4, "max_runs": 40, "budget": "10m",
+                    "slice_D": [3.0, 3.5]},
+         "variants": [{"name": VARIANT, "radius_noise": 0.1, "mu": [0.6]}]}
+    )  # fmt: skip
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(rf, "get_model", lambda name: _StandIn())
+        mp.setattr(rp, "rerun_realization", _no_dem_rerun(rp.rerun_realization))
+        with LocalExecutor(2) as ex:
+            run_screen(path, spec, ex)
+            rf.run_refine(path, cfg, ex)
+        html_path = build_report(path)
+    return path, html_path
+
+
+def _read_transition(path):
+    t = pd.read_csv(path, keep_default_na=False, na_values=[""])
+    t["variant"] = t["variant"].fillna("")
+    return t
+
+
+def _ci_cell(cell):
+    v, lo, hi = re.fullmatch(r"(\S+) \[(\S+), (\S+)\]", cell).groups()
+    return float(v), float(lo), float(hi)
+
+
+def test_the_transition_table_holds_the_rows_of_transition_csv(refined):
+    study, page = refined
+    trans = _read_transition(study / "transition.csv")
+    with Study.open(study) as st:
+        meta = st.get_meta("refine")
+    assert len(meta["transition"]) == len(trans) == 3 + 3 + 1  # CA, DEM, DEM variant at 0.6
+    header, *rows = _Tables(page.read_text(encoding="utf-8")).tables["transition-lines"]
+    assert header == ["model", "variant", "mu (DEM)", "D50 [95%]", "width", "bracketed", "runs",
+                      "CPU s"]  # fmt: skip
+    assert len(rows) == len(trans)
+    for r, (_, t), m in zip(rows, trans.iterrows(), meta["transition"], strict=True):
+        assert r[0] == {"ca": "CA", "dem": "DEM"}[t["model"]]
+        assert r[1] == (t["variant"] or "base")
+        assert float(r[2]) == pytest.approx(t["mu"])
+        # the meta's numbers, rounded to 3 decimals; the CSV's (6 digits) agree within that
+        assert r[3] == f"{m['D50']:.3f} [{m['D50_low']:.3f}, {m['D50_high']:.3f}]"
+        assert _ci_cell(r[3]) == pytest.approx((t["D50"], t["D50_low"], t["D50_high"]), abs=6e-4)
+        assert float(r[4]) == pytest.approx(t["width"], abs=6e-4)
+        assert r[5] == ("yes" if t["bracketed"] else "no")
+        assert int(r[6]) == t["runs"]
+        assert float(r[7]) == pytest.approx(t["cpu_s"], rel=5e-3)
+    assert VARIANT in [r[1] for r in rows]  # the name itself, escaped in the page
+    copy = _read_transition(page.parent / "transition.csv")
+    pd.testing.assert_frame_equal(copy, trans, check_dtype=False, rtol=1e-5)
+
+
+def test_the_transition_figure_draws_the_dem_posterior_with_its_interval(refined):
+    study, page = refined
+    trans = _read_transition(study / "transition.csv")
+    dem = trans[(trans["model"] == "dem") & (trans["variant"] == "")].reset_index(drop=True)
+    lines = pd.read_csv(page.parent / "d50_lines.csv")
+    drawn = lines[lines["line"].str.startswith("DEM D50, design posterior")].reset_index(drop=True)
+    # the mapping is the identity: CA units are DEM units
+    for c in ("mu", "D50", "D50_low", "D50_high"):
+        np.testing.assert_allclose(drawn[c], dem[c], rtol=1e-5)
+    # and the comparison takes the same D50s (1 s.e. = the 95 % half-width / 1.96)
+    d50 = pd.read_csv(page.parent / "d50_comparison.csv")
+    np.testing.assert_allclose(d50["D50_dem"], dem["D50"], rtol=1e-5)
+    np.testing.assert_allclose(
+        d50["D50_dem_se"], (dem["D50_high"] - dem["D50_low"]) / (2 * 1.959964), rtol=1e-4
+    )
+    text = html.unescape(page.read_text(encoding="utf-8"))
+    assert "from the refine's sequential design: the median of its grid posterior" in text
+
+
+def test_the_dem_map_is_drawn_from_the_transition_lines(refined):
+    study, page = refined
+    out = page.parent
+    trans = _read_transition(study / "transition.csv")
+    dem = trans[(trans["model"] == "dem") & (trans["variant"] == "")].reset_index(drop=True)
+    text = page.read_text(encoding="utf-8")
+    assert 'id="dem_map"' in text and 'data-file="dem_map.png"' in text
+    assert (out / "dem_map.png").stat().st_size > 1000
+    used = _read_transition(out / "dem_map.csv")
+    pd.testing.assert_frame_equal(used, dem, check_dtype=False, rtol=1e-5)
+    assert "at each of its 3 refined frictions (mu = 0.3, 0.6, 0.9)" in html.unescape(text)
+
+
+def test_a_dem_map_of_one_friction_draws_its_d50_point_and_says_why(refined, tmp_path):
+    import shutil
+
+    from clog.pipeline import report as rp
+
+    study = shutil.copytree(refined[0], tmp_path / "s")
+    with Study.open(study) as st:
+        meta = st.get_meta("refine")
+        meta["transition"] = [r for r in meta["transition"] if r["model"] == "ca" or r["mu"] == 0.6]
+        st.set_meta("refine", meta)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(rp, "rerun_realization", _no_dem_rerun(rp.rerun_realization))
+        page = build_report(study, tmp_path / "out")
+    text = html.unescape(page.read_text(encoding="utf-8"))
+    assert "the DEM has one refined friction (mu = 0.6), so there is no surface" in text
+    assert len(pd.read_csv(tmp_path / "out" / "dem_map.csv")) == 1
+
+
+def test_the_designs_efficiency_is_the_cpu_share_at_open_points(refined):
+    study, page = refined
+    with Study.open(study) as st:
+        df = st.realizations("dem")
+    share = {}
+    inside = total = 0.0
+    for _, g in df.groupby("point_id"):
+        p = (g["outcome"] == JAMMED).sum() / (g["outcome"] != UNSTABLE).sum()
+        total += g["cpu_s"].sum()
+        inside += g["cpu_s"].sum() if 0.05 < p < 0.95 else 0.0
+    share = inside / total
+    assert 0 < share < 1
+    cost = pd.read_csv(page.parent / "cost.csv").set_index("model")
+    assert cost.loc["dem", "cpu_share_open"] == pytest.approx(share, rel=1e-5)
+    header, *rows = _Tables(page.read_text(encoding="utf-8")).tables["cost"]
+    col = header.index("CPU share at 0.05 < P_jam < 0.95")
+    (dem_row,) = [r for r in rows if r[0] == "DEM"]
+    assert dem_row[col] == f"{100 * share:.1f} %"
+    assert "For the DEM it is the design's efficiency" in html.unescape(
+        page.read_text(encoding="utf-8")
+    )
+
+
+def test_open_cpu_share_counts_every_realization_of_an_open_point():
+    from clog.pipeline.report import open_cpu_share
+
+    rows = [dict(point_id=1, outcome=o, cpu_s=1.0) for o in (JAMMED, FLOWED, UNSTABLE)]  # p = 1/2
+    rows += [dict(point_id=2, outcome=JAMMED, cpu_s=2.0) for _ in range(3)]  # p = 1: settled
+    rows += [dict(point_id=3, outcome=UNSTABLE, cpu_s=5.0)]  # no P_jam: outside
+    assert open_cpu_share(pd.DataFrame(rows)) == pytest.approx(3.0 / 14.0)
+
+
+def test_the_representative_friction_is_0_6_when_the_dem_has_it(refined, report):
+    from clog.pipeline.report import representative_mu
+
+    assert representative_mu([0.3, 0.9, 0.6]) == 0.6
+    assert representative_mu([0.25, 0.5, 0.75]) == 0.5 and representative_mu([]) is None
+    study, page = refined
+    text = html.unescape(page.read_text(encoding="utf-8"))
+    drawn = (
+        "Drawn at the seed study's representative friction: the DEM at mu = 0.6, the CA at mu = 0.6"
+    )
+    assert text.count(drawn) == 3  # Figs. 2, 3 and 8
+    assert "DEM: realization r = " in text and "at D = " in text
+    arch = re.search(r"DEM: realization r = \d+ of seed 1 at D = \S+, mu = (\S+) could", text)
+    assert arch.group(1) == "0.6"
+    assert "DEM: mu = 0.6: the refine's design posterior (transition.csv)" in text
+    # the study without DEM points at 0.6 says what was left out and how to get it
+    old = html.unescape(report.read_text(encoding="utf-8"))
+    assert "Drawn at the DEM at mu = 0.3 (its friction nearest the seed study's mu = 0.6)" in old
+    assert "Left out: the DEM at mu = 0.6, which the study lacks; to get it, add 0.6 to" in old
+
+
+def test_curves_against_mu_use_the_slice_widths_and_variants_their_friction(refined, report):
+    study, page = refined
+    text = html.unescape(page.read_text(encoding="utf-8"))
+    assert text.count("DEM widths: 3, 3.5 (its slice widths, measured at every friction)") == 3
+    assert f"DEM, mu = 0.6: variants {VARIANT} (" in text
+    assert "Left out: the base scene" not in text
+    old = html.unescape(report.read_text(encoding="utf-8"))
+    assert "Left out: the refine's transition lines" in old  # a study refined before them
+    assert "Left out: the DEM's fitted surface" in old
