@@ -109,7 +109,8 @@ def test_the_dem_finds_its_own_transition_on_the_lattice(refined):
     jam = table[table.p_jam > 0.5].D_dem.min()
     flow = table[table.p_jam < 0.5].D_dem.max()
     assert jam < dem.D50 < flow and dem.D50 < ca.D50  # the 40-grain DEM clogs below the CA
-    assert dem.runs == table.runs.sum() and dem.cpu_s == pytest.approx(table.cpu_s.sum())
+    # transition.csv is written with 6 significant digits
+    assert dem.runs == table.runs.sum() and dem.cpu_s == pytest.approx(table.cpu_s.sum(), rel=1e-5)
 
 
 def test_budget_stop_then_rerun_equals_an_uninterrupted_refine(screened, config, refined, tmp_path):
