@@ -41,7 +41,8 @@ TARGET_S = 20.0
 
 def _kernel(params, states):
     n = len(states)
-    out = [np.empty(n, t) for t in (np.int8, np.int32, np.int64, np.int32, np.int32, np.int64)]
+    kinds = (np.int8, np.int32, np.int64, np.int32, np.int32, np.int64, np.int64)  # + last exit
+    out = [np.empty(n, t) for t in kinds]
     realize_many(states, *kernel_args(params), *out)
     return out
 
