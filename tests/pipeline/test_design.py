@@ -4,21 +4,19 @@ The stand-in: a realization at width D jams with probability 1 / (1 + exp((D - D
 drawn from the realization's own xoshiro state, so it is as deterministic as the DEM.
 """
 
-import dataclasses
 import math
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from clog.outcomes import FLOWED, JAMMED, RESULT_COLUMNS
 from clog.pipeline import design as dz
 from clog.pipeline import refine as rf
 from clog.pipeline.config import from_dict
 from clog.pipeline.executors import LocalExecutor
-from clog.pipeline.models import MODELS
 from clog.pipeline.screen import ScreenSpec, run_screen
 from clog.pipeline.store import Study
+from standin import StandIn
 
 
 def simulate(seed, D50, w, prior, target=0.1, m=4, max_runs=200, max_rounds=60, check=None):
@@ -113,35 +111,6 @@ def test_points_snap_to_the_shared_lattice():
 
 
 # -- the whole refine with the stand-in in place of the DEM ------------------------------------
-
-
-@dataclasses.dataclass(frozen=True)
-class StandIn:
-    """A model with the DEM's parameters whose realizations jam with a known logistic."""
-
-    D50: float
-    w: float
-    name: str = "dem"
-    chunk: int = 1
-
-    def params(self, **kw):
-        return MODELS["dem"].params(**kw)
-
-    def warm(self, params):
-        pass
-
-    def run(self, params, states):
-        u = (states[:, 0] >> np.uint64(11)).astype(float) / 2.0**53  # the state's own draw
-        p = 1.0 / (1.0 + np.exp((params.D - (self.D50 + 0.2 * params.mu)) / self.w))
-        jam = u < p
-        n = len(states)
-        out = {k: np.full(n, np.nan) for k in RESULT_COLUMNS}
-        out.update(
-            outcome=np.where(jam, JAMMED, FLOWED), n_out=np.where(jam, 50, 200),
-            remaining=np.where(jam, 150, 0), arch_size=np.where(jam, 4, 0),
-            n_steps=np.full(n, 1000), cpu_s=np.full(n, 0.01),
-        )  # fmt: skip
-        return out
 
 
 @pytest.fixture(scope="module")

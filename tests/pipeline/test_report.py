@@ -1,5 +1,4 @@
 import base64
-import dataclasses
 import html
 import json
 import math
@@ -13,11 +12,11 @@ from click.testing import CliRunner
 
 from clog import dem
 from clog.ca import CAParams
-from clog.outcomes import FLOWED, JAMMED, RESULT_COLUMNS, UNSTABLE
+from clog.outcomes import FLOWED, JAMMED, UNSTABLE
 from clog.pipeline.cli import main
 from clog.pipeline.errors import ClogError
 from clog.pipeline.executors import LocalExecutor
-from clog.pipeline.models import MODELS, get_model, params_dict
+from clog.pipeline.models import get_model, params_dict
 from clog.pipeline.report import (
     NO_DEM,
     Mapping,
@@ -37,6 +36,7 @@ from clog.pipeline.screen import ScreenSpec, run_screen
 from clog.pipeline.stats import wilson
 from clog.pipeline.store import Study
 from clog.pipeline.sweep import execute, plan
+from standin import StandIn
 
 HOSTILE = "<script>alert('x')</script> & radius_noise=0.1"
 SHORT = dict(n_grains=40, t_settle=2.0, t_max=10.0, jam_window=2.0, t_remaining=3.0)
@@ -529,30 +529,6 @@ def test_report_draws_and_says_no_logistic_for_a_transition_too_sharp_to_fit(tmp
 # the realization's own state, so the study is as deterministic as a DEM one and costs seconds.
 
 
-@dataclasses.dataclass(frozen=True)
-class _StandIn:
-    name: str = "dem"
-    chunk: int = 1
-
-    def params(self, **kw):
-        return MODELS["dem"].params(**kw)
-
-    def warm(self, params):
-        pass
-
-    def run(self, params, states):
-        u = (states[:, 0] >> np.uint64(11)).astype(float) / 2.0**53
-        jam = u < 1.0 / (1.0 + np.exp((params.D - (3.0 + 0.2 * params.mu)) / 0.15))
-        n = len(states)
-        out = {k: np.full(n, np.nan) for k in RESULT_COLUMNS}
-        out.update(
-            outcome=np.where(jam, JAMMED, FLOWED), n_out=np.where(jam, 50, 200),
-            remaining=np.where(jam, 150, 0), arch_size=np.where(jam, 4, 0),
-            n_steps=np.full(n, 1000), cpu_s=0.01 + 0.001 * params.D * np.arange(1, n + 1) / n,
-        )  # fmt: skip
-        return out
-
-
 def _no_dem_rerun(original):
     """``rerun_realization`` for the CA only: the stand-in's realizations are no DEM's."""
 
@@ -584,7 +560,7 @@ def refined(tmp_path_factory):
          "variants": [{"name": VARIANT, "radius_noise": 0.1, "mu": [0.6]}]}
     )  # fmt: skip
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(rf, "get_model", lambda name: _StandIn())
+        mp.setattr(rf, "get_model", lambda name: StandIn())
         mp.setattr(rp, "rerun_realization", _no_dem_rerun(rp.rerun_realization))
         with LocalExecutor(2) as ex:
             run_screen(path, spec, ex)
