@@ -128,6 +128,10 @@ def test_refine_of_a_study_without_a_ca_map(tmp_path):
         (["--target-ci", "nan"], ["target-ci", "finite"]),
         (["--max-runs", "0"], ["max-runs"]),
         (["--points", "-2"], ["points"]),
+        (["--target-d50", "0"], ["target-d50", "> 0"]),
+        (["--target-d50", "nan"], ["target-d50", "finite"]),
+        (["--design", "greedy"], ["--design", "greedy"]),
+        (["--grains", "-5"], ["grains"]),
     ],
 )
 def test_refine_bad_options(small_screen, args, needles):

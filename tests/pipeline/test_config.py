@@ -102,3 +102,30 @@ def test_the_example_study_files_load():
     for p in examples:
         cfg = load(p)
         assert cfg.ca_params()["n_grains"] == cfg.dem_params()["n_grains"] == cfg.silo.n_grains
+
+
+@pytest.mark.parametrize(
+    ("data", "needle"),
+    [
+        ({"refine": {"design": "greedy"}}, "refine.design must be one of adaptive, fixed"),
+        ({"refine": {"slice_D": [3.3]}}, "refine.slice_D: 3.3 is not a positive multiple"),
+        ({"refine": {"slice_D": [-1.0]}}, "not a positive multiple"),
+        ({"refine": {"target_d50": -0.1}}, "refine.target_d50 must be > 0"),
+        ({"refine": {"batch": 0}}, "refine.batch must be in"),
+        ({"variants": [{"name": "v", "mu": [-0.5]}]}, "variants[0].mu must be >= 0"),
+        ({"silo": {"n_grains": 0}}, "silo.n_grains must be in"),
+        ({"silo": {"wall_angle_deg": 90}}, "silo.wall_angle_deg must be below 90"),
+        ({"silo": {"colour": 1}}, "unknown key silo.colour"),
+    ],
+)
+def test_bad_refine_and_silo_settings_are_one_clear_line(data, needle):
+    with pytest.raises(ClogError) as e:
+        from_dict(data)
+    assert needle in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_variant_runs_at_its_own_frictions():
+    cfg = from_dict({"variants": [{"name": "noisy", "radius_noise": 0.1, "mu": [0.6]}]})
+    v = cfg.variants[0]
+    assert v.mu == (0.6,) and v.overrides == {"radius_noise": 0.1}
+    assert cfg.dem_params(v)["radius_noise"] == 0.1
