@@ -11,6 +11,7 @@ array in place.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 
 import numpy as np
@@ -76,8 +77,6 @@ def seeding_key(model: str, params) -> tuple[int, ...]:
     ``params`` is the model's frozen parameters (:class:`clog.ca.CAParams`,
     :class:`clog.dem.Scene`) or the dict of their fields (as stored in a study).
     """
-    import dataclasses
-
     d = dataclasses.asdict(params) if dataclasses.is_dataclass(params) else dict(params)
     return point_key(model=model, **d)
 
