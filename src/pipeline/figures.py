@@ -254,13 +254,17 @@ def _interval(sub: pd.DataFrame, y: str):
     """Lower and upper ends of the 95 % interval of column ``y`` of a point table.
 
     ``p_jam`` uses its Wilson interval (``p_jam_low``, ``p_jam_high``); a mean ``q_mean`` uses
-    ``q_mean +- 1.96 q_sem`` (normal approximation).
+    ``q_mean +- 1.96 q_sem`` (normal approximation), its lower end cut at 0 for the grain counts
+    (``n_out``, ``remaining``), whose mean cannot be negative.
     """
     v = sub[y].to_numpy(float)
     if y == "p_jam":
         return sub["p_jam_low"].to_numpy(float), sub["p_jam_high"].to_numpy(float)
     sem = sub[y.removesuffix("_mean") + "_sem"].to_numpy(float)
-    return v - Z95 * sem, v + Z95 * sem
+    lo = v - Z95 * sem
+    if y in ("n_out_mean", "remaining_mean"):
+        lo = np.maximum(lo, 0.0)
+    return lo, v + Z95 * sem
 
 
 def _nonneg(err):

@@ -387,3 +387,12 @@ def test_posterior_curve_is_the_median_logistic_with_the_interval_at_one_half():
     seg = bars.get_segments()[0]
     np.testing.assert_allclose(sorted(seg[:, 0]), [2.8, 3.1])
     np.testing.assert_allclose(seg[:, 1], [0.5, 0.5])
+
+
+def test_count_intervals_never_reach_below_zero():
+    from clog.pipeline.figures import _interval
+
+    t = pd.DataFrame({"n_out_mean": [5.0, 100.0], "n_out_sem": [10.0, 10.0]})
+    lo, hi = _interval(t, "n_out_mean")
+    assert lo.tolist() == [0.0, pytest.approx(100 - 19.59964)]
+    assert hi.tolist() == pytest.approx([5 + 19.59964, 100 + 19.59964])
