@@ -234,24 +234,7 @@ class Study:
         ).fetchone()
         if row:
             return int(row[0])
-        with _transaction(self._conn):
-            self._conn.execute(
-                "INSERT OR IGNORE INTO points (model, params_hash, params, D, mu, variant,"
-                " fingerprint) VALUES (?, ?, ?, ?, ?, ?, ?)",
-                (
-                    model,
-                    h,
-                    json.dumps(_jsonable(params), sort_keys=True),
-                    float(params["D"]),
-                    float(params["mu"]),
-                    variant,
-                    fp,
-                ),
-            )
-        row = self._conn.execute(
-            "SELECT point_id FROM points WHERE params_hash = ?", (h,)
-        ).fetchone()
-        return int(row[0])
+        return self.point_ids(model, [params], variant)[0]
 
     def point_ids(self, model: str, params_list: Iterable, variant: str = "") -> list[int]:
         """:meth:`point_id` of many points, registered in one transaction."""

@@ -54,27 +54,34 @@ def band(fit: dict, p_lo: float = 0.1) -> tuple[float, float]:
     return fit["D50"] - half, fit["D50"] + half
 
 
+def _nearest_band(table: pd.DataFrame, fits: pd.DataFrame, want: float, p_lo: float):
+    """(fit, lo, hi): the fit at the CA grid friction nearest ``want`` and the D range where
+    the CA's P_jam lies in [p_lo, 1 - p_lo]: the logistic's, or, for a map too sharp to fit,
+    the data's (:func:`empirical_band`). A friction whose map shows no transition is an error
+    naming it."""
+    fit = fits.iloc[int(np.argmin(np.abs(fits["mu"].to_numpy() - want)))].to_dict()
+    if fit["ok"]:
+        return fit, *band(fit, p_lo)
+    g = table[np.isclose(table["mu"], fit["mu"])]
+    n = g["n_jammed"] + g["n_flowed"] + g["n_timeout"]
+    emp = empirical_band(g["D"], g["n_jammed"] / n.where(n > 0), p_lo)
+    if emp is None:
+        raise ClogError(
+            f"the CA map shows no jamming transition at mu = {fit['mu']:g} within"
+            f" D = {table['D'].min():g}..{table['D'].max():g}; widen the screen's D range"
+        )
+    return fit, *emp
+
+
 def ca_prior(table: pd.DataFrame, mus) -> pd.DataFrame:
     """The CA's D50 at each requested friction (nearest CA grid value): the logistic fit's, or,
-    for a map too sharp to fit, where the measured P_jam falls through 0.5. A friction whose map
-    shows no transition is an error naming it."""
+    for a map too sharp to fit, where the measured P_jam falls through 0.5 (the middle of the
+    band at p_lo = 0.5, which for a usable fit is the fit's D50 itself)."""
     fits = fit_map(table)
-    grid_mu = fits["mu"].to_numpy()
     rows = []
     for want in mus:
-        fit = fits.iloc[int(np.argmin(np.abs(grid_mu - want)))].to_dict()
-        D50 = fit["D50"]
-        if not fit["ok"]:
-            g = table[np.isclose(table["mu"], fit["mu"])]
-            n = g["n_jammed"] + g["n_flowed"] + g["n_timeout"]
-            emp = empirical_band(g["D"], g["n_jammed"] / n.where(n > 0), 0.5)
-            if emp is None:
-                raise ClogError(
-                    f"the CA map shows no jamming transition at mu = {fit['mu']:g} within"
-                    f" D = {table['D'].min():g}..{table['D'].max():g}; widen the screen's D range"
-                )
-            D50 = 0.5 * (emp[0] + emp[1])
-        rows.append({"mu_ca": float(fit["mu"]), "D50_ca": float(D50)})
+        fit, lo, hi = _nearest_band(table, fits, want, 0.5)
+        rows.append({"mu_ca": float(fit["mu"]), "D50_ca": 0.5 * (lo + hi)})
     return pd.DataFrame(rows).drop_duplicates("mu_ca").reset_index(drop=True)
 
 
@@ -86,24 +93,10 @@ def choose_points(table: pd.DataFrame, mus, n_points: int, p_lo: float = 0.1) ->
     jammed or all flowing) is an error naming it.
     """
     fits = fit_map(table)
-    grid_mu = fits["mu"].to_numpy()
     D_min, D_max = float(table["D"].min()), float(table["D"].max())
     rows = []
     for want in mus:
-        i = int(np.argmin(np.abs(grid_mu - want)))
-        fit = fits.iloc[i].to_dict()
-        if fit["ok"]:
-            lo, hi = band(fit, p_lo)
-        else:
-            g = table[np.isclose(table["mu"], fit["mu"])]
-            n = g["n_jammed"] + g["n_flowed"] + g["n_timeout"]
-            emp = empirical_band(g["D"], g["n_jammed"] / n.where(n > 0), p_lo)
-            if emp is None:
-                raise ClogError(
-                    f"the CA map shows no jamming transition at mu = {fit['mu']:g} within"
-                    f" D = {D_min:g}..{D_max:g}; widen the screen's D range"
-                )
-            lo, hi = emp
+        fit, lo, hi = _nearest_band(table, fits, want, p_lo)
         lo, hi = max(lo, D_min), min(hi, D_max)
         Ds = [0.5 * (lo + hi)] if n_points == 1 else np.linspace(lo, hi, n_points)
         for D in Ds:
