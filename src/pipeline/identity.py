@@ -65,16 +65,6 @@ def check_comparable(ca_params, dem_params, what: str = "compare") -> None:
         )
 
 
-def shared_set(model: str, params_list: Iterable) -> list[dict]:
-    """The distinct shared-physics settings among ``params_list``, in first-seen order."""
-    out: list[dict] = []
-    for p in params_list:
-        s = shared_physics(model, p)
-        if s not in out:
-            out.append(s)
-    return out
-
-
 def varying_columns(points: pd.DataFrame, exclude: Iterable[str] = ()) -> pd.DataFrame:
     """Parameter columns that vary across ``points`` (a frame with a JSON ``params`` column).
 
