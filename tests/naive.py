@@ -91,7 +91,7 @@ def fill(lat: np.ndarray, k0: int, n0: int, n_grains: int, phi_thr: int, rng: Xo
     return pos
 
 
-def step(lat, pos, held, rng: Xoshiro, thr: int, thr_orifice: int):
+def step(lat, pos, held, rng: Xoshiro, thr_row):
     """One random-sequential step (the rules of ca.rules, written out). ``held`` is a 2D array of
     per-site flags like ``lat``. Mutates lat, pos, held; returns (exits, moves)."""
     exits = moves = 0
@@ -130,8 +130,7 @@ def step(lat, pos, held, rng: Xoshiro, thr: int, thr_orifice: int):
         if wedged:
             if held[site]:
                 continue
-            threshold = thr_orifice if r == 1 else thr
-            if ((x & 0xFFFFFFFF) >> 1) < threshold:
+            if ((x & 0xFFFFFFFF) >> 1) < thr_row[r]:
                 held[site] = 1
                 continue
         if free_ll and free_lr:
@@ -178,7 +177,7 @@ def realize(args: tuple, state, record_steps: bool = False):
     """A whole realization (fill, settle closed, open, discharge, jam test) from kernel_args
     ``args`` (see ca.run.kernel_args); returns (outcome, n_out, steps, remaining, arch_size,
     grain_updates, n0, final lattice, last_exit)."""
-    (n_lo, frac, n_rows, n_cols, k0, n_grains, phi_thr, thr, thr_or, window, max_steps,
+    (n_lo, frac, n_rows, n_cols, k0, n_grains, phi_thr, thr_row, window, max_steps,
      settle_steps) = args  # fmt: skip
     rng = Xoshiro(state)
     n0 = n_lo + 1 if rng.uniform() < frac else n_lo
@@ -188,7 +187,7 @@ def realize(args: tuple, state, record_steps: bool = False):
     work = 0
     for _ in range(settle_steps):
         work += len(pos)
-        _, moves = step(lat, pos, held, rng, thr, thr_or)
+        _, moves = step(lat, pos, held, rng, thr_row)
         if moves == 0:
             break
     open_lat = funnel_lattice(n_rows, n_cols, k0, n0, closed=False)
@@ -196,7 +195,7 @@ def realize(args: tuple, state, record_steps: bool = False):
     outcome, arch_size, t, last_exit = 2, 0, 0, 0
     while t < max_steps:
         work += len(pos)
-        exits, moves = step(lat, pos, held, rng, thr, thr_or)
+        exits, moves = step(lat, pos, held, rng, thr_row)
         t += 1
         if exits:
             last_exit = t

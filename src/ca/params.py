@@ -16,10 +16,24 @@ WALL_ANGLE_DEG = 60.0
 WALL_HEIGHT = 40.0
 
 
-def hold_probability(mu: float, p_geo: float, p_rough: float, mu_c: float) -> float:
+def friction_share(mu: float, mu_c: float, mu_shape: float = 1.0) -> float:
+    """Share of frictional wedges whose required friction m is at most mu, P(m <= mu).
+
+    ``F(mu) = mu**h / (mu**h + mu_c**h)``: a log-logistic m with median ``mu_c`` and shape
+    ``h = mu_shape`` (h = 1 is the law of clog 0.1; a larger h saturates faster above mu_c).
+    """
+    if mu <= 0.0:
+        return 0.0
+    return 1.0 / (1.0 + (mu_c / mu) ** mu_shape)
+
+
+def hold_probability(
+    mu: float, p_geo: float, p_rough: float, mu_c: float, mu_shape: float = 1.0
+) -> float:
     """Probability that a wedged grain holds its place (one draw per wedged configuration).
 
-    ``p_hold(mu) = p_geo + (p_rough - p_geo) * mu / (mu + mu_c)``
+    ``p_hold(mu) = p_geo + (p_rough - p_geo) * F(mu)``, F of :func:`friction_share`; with the
+    default shape 1, ``F = mu / (mu + mu_c)``.
 
     The lattice resolves that a grain is pressed between supports on both sides, not the angles
     of its contacts, which are disorder below the lattice scale. A fraction ``p_geo`` of wedges
@@ -34,7 +48,54 @@ def hold_probability(mu: float, p_geo: float, p_rough: float, mu_c: float) -> fl
     from about 1.8 d at mu = 0 through 3.3 d at mu = 0.2 to 5.5 d at mu = 1 (2D hopper
     experiments and DEM: To et al. 2001; Janda et al. EPL 84, 44002, 2008; Arevalo 2014).
     """
-    return p_geo + (p_rough - p_geo) * mu / (mu + mu_c)
+    return p_geo + (p_rough - p_geo) * friction_share(mu, mu_c, mu_shape)
+
+
+def span_factor(S: float, params: CAParams) -> float:
+    """Share of keystone rows of continuum span S [d] that can bend into a stable arch.
+
+    ``g(S) = 1 / (1 + exp((S - S_max(mu)) / (span_width F(mu))))``, with the largest stable
+    span ``S_max(mu) = span_max0 + span_gain * F(mu)`` (F of :func:`friction_share`): without
+    friction (F = 0) a sharp limit, g = 1 below span_max0 and 0 above; g = 1 everywhere when
+    ``span_width`` is 0 (the span limit is off, as in clog 0.1).
+
+    An arch of grains across a gap S must bend upward to carry its load: each grain's contacts
+    then point up, within the friction cone. The wider the gap for its grains, the flatter the
+    arch and the larger the tangential load its contacts need. Frictionless discs bridge a
+    gap only if it is narrower than two of them (S < 2 d: a two-disc wedge; To, Lai & Pak, PRL
+    86, 71, 2001), and friction lets flatter, wider arches stand, up to a limit set by the
+    friction angle, beyond which more friction adds no wider arch (the saturation of D_50(mu)
+    above mu of about 0.5 in 2D DEM and experiments: Arevalo et al., PRE 89, 042205, 2014).
+    With friction the limit is spread by the random contact geometry of the grains: over a
+    width that grows with the frictional share F(mu), as the limit itself does. The
+    lattice resolves neither the gap nor the arch's shape, so the factor carries them: it is
+    applied to every grain of a row and makes the probability that a row holds fall steeply
+    once its span passes S_max, which sets the sharp transitions of DEM and experiments.
+    """
+    if params.span_width <= 0.0:
+        return 1.0
+    f = friction_share(params.mu, params.mu_c, params.mu_shape)
+    s_max = params.span_max0 + params.span_gain * f
+    w = params.span_width * f
+    if w <= 0.0:  # frictionless: the geometric limit is sharp
+        return 1.0 if S < s_max else 0.0
+    z = (S - s_max) / w
+    return 0.0 if z > 700.0 else 1.0 / (1.0 + math.exp(z))
+
+
+def row_hold_probabilities(params: CAParams, n_rows: int) -> list[float]:
+    """Holding probability of a wedged grain in each lattice row r = 0 .. n_rows - 1.
+
+    Row r >= 1 spans the continuum width ``S_r = D + (r - 1)`` d (the funnel widens by 1 d per
+    row at 60 degrees), so ``p_r = p_hold(mu) * g(S_r)`` (:func:`span_factor`). A grain wedged
+    in the orifice row of a sub-grain orifice (D < 1) always holds: it cannot pass. Row 0 is the
+    exit row, where no grain stays.
+    """
+    p = params.p_hold
+    out = [p * span_factor(params.D + (r - 1), params) for r in range(n_rows)]
+    if params.D < 1.0 and n_rows > 1:
+        out[1] = 1.0
+    return out
 
 
 def _finite(name: str, v, lo: float | None = None, lo_open: bool = False, hi: float | None = None):
@@ -80,6 +141,16 @@ class CAParams:
     mu_c:
         median friction coefficient that a wedge needs to stand, > 0 (see
         :func:`hold_probability`).
+    mu_shape:
+        shape h of the log-logistic friction law, > 0 (:func:`friction_share`); 1 by default.
+    span_width:
+        width [d] of the span limit of arches, >= 0; 0 (the default) turns it off
+        (:func:`span_factor`).
+    span_max0:
+        largest stable span of a keystone row without friction [d], > 0 (2 d: two discs).
+    span_gain:
+        how much friction widens the largest stable span [d], >= 0: S_max(mu) = span_max0 +
+        span_gain * F(mu).
     jam_window:
         steps without a discharged grain after which the arch test runs (a run is jammed when no
         grain left for this many steps and a blocking arch spans the orifice).
@@ -97,6 +168,10 @@ class CAParams:
     p_geo: float = 0.06
     p_rough: float = 0.57
     mu_c: float = 0.53
+    mu_shape: float = 1.0
+    span_width: float = 0.0
+    span_max0: float = 2.0
+    span_gain: float = 2.0
     jam_window: int = 10
     max_steps: int = 20000
     settle_steps: int = 2000
@@ -109,6 +184,10 @@ class CAParams:
         _finite("p_geo", self.p_geo, lo=0.0, hi=1.0)
         _finite("p_rough", self.p_rough, lo=self.p_geo, hi=1.0)
         _finite("mu_c", self.mu_c, lo=0.0, lo_open=True)
+        _finite("mu_shape", self.mu_shape, lo=0.0, lo_open=True, hi=20.0)
+        _finite("span_width", self.span_width, lo=0.0)
+        _finite("span_max0", self.span_max0, lo=0.0, lo_open=True)
+        _finite("span_gain", self.span_gain, lo=0.0)
         _integer("jam_window", self.jam_window, 2)
         _integer("max_steps", self.max_steps, 1)
         _integer("settle_steps", self.settle_steps, 1)
@@ -120,5 +199,9 @@ class CAParams:
     def p_hold(self) -> float:
         """Holding probability of a wedged grain, :func:`hold_probability` at this mu."""
         return hold_probability(
-            float(self.mu), float(self.p_geo), float(self.p_rough), float(self.mu_c)
+            float(self.mu),
+            float(self.p_geo),
+            float(self.p_rough),
+            float(self.mu_c),
+            float(self.mu_shape),
         )

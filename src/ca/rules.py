@@ -18,14 +18,15 @@ at site s, with lower-left a, lower-right b, left neighbour L and right neighbou
    A grain that rests on a single lower contact (a grain or the wall) with nothing pressing from
    the other side is not wedged: the contact is inclined 60 degrees, steeper than the friction
    angle arctan(mu) < 60 degrees for every mu <= tan 60 = 1.73, so it slides or rolls on.
-3. Holding. A wedged grain holds its place with probability ``p_hold(mu)``
-   (:func:`ca.params.hold_probability`). The draw is made once per wedged configuration: a grain
-   that holds sets a ``held`` flag on its site and stays, without new draws, for as long as the
-   configuration lasts. The flag clears at once when a lateral neighbour (left or right) leaves
-   its site, since the wedge has lost a support, and when the grain is visited resting on a grain
-   below; a later wedging draws afresh. A held keystone row is therefore permanent, as a real
-   arch is, while a grain that slips out of a row releases its neighbours, so a row becomes an
-   arch only if all its grains hold together.
+3. Holding. A wedged grain in row r holds its place with probability ``p_hold(mu) g(S_r)``
+   (:func:`ca.params.row_hold_probabilities`: the friction law times the span factor of the row's
+   continuum width S_r; g = 1 unless the span limit is on). The draw is made once per wedged
+   configuration: a grain that holds sets a ``held`` flag on its site and stays, without new
+   draws, for as long as the configuration lasts. The flag clears at once when a lateral
+   neighbour (left or right) leaves its site, since the wedge has lost a support, and when the
+   grain is visited resting on a grain below; a later wedging draws afresh. A held keystone row
+   is therefore permanent, as a real arch is, while a grain that slips out of a row releases its
+   neighbours, so a row becomes an arch only if all its grains hold together.
    A grain wedged in the orifice row of a sub-grain orifice (D < 1) always holds.
 4. Surface roll. A resting grain (a and b occupied) whose left neighbour L is empty and whose
    L has an empty lower-left site (the site left of a) stands on the edge of a step of a
@@ -70,17 +71,22 @@ def hold_threshold(p: float) -> int:
     return int(min(max(p, 0.0), 1.0) * HOLD_SCALE)
 
 
+def row_thresholds(p_rows) -> np.ndarray:
+    """int64 thresholds of :func:`hold_threshold` for an array of per-row probabilities."""
+    return np.array([hold_threshold(float(p)) for p in p_rows], dtype=np.int64)
+
+
 @jit
-def sweep(lat, n_cols, pos, held, n, s, thr, thr_orifice):
+def sweep(lat, n_cols, pos, held, n, s, thr_row):
     """One random-sequential step over the grains ``pos[:n]`` (flat indices into ``lat``).
 
     ``held`` (uint8, one per lattice cell) carries the holding flags; ``s`` is the xoshiro
-    state; ``thr`` and ``thr_orifice`` are the holding thresholds in the bulk and in the orifice
-    row. Grains that leave are removed from the list in place. Returns (n, exits, moves).
+    state; ``thr_row[r]`` is the holding threshold of a wedged grain in lattice row r (row 1 is
+    the orifice row; see :func:`ca.params.row_hold_probabilities`). Grains that leave are removed
+    from the list in place. Returns (n, exits, moves).
     """
     exits = 0
     moves = 0
-    orifice_end = 2 * n_cols
     i = n - 1
     while i >= 0:
         x = next_u64(s)
@@ -122,8 +128,7 @@ def sweep(lat, n_cols, pos, held, n, s, thr, thr_orifice):
         if wedged:
             if held[p] != 0:
                 continue
-            t = thr_orifice if p < orifice_end else thr
-            if np.int64((x & np.uint64(0xFFFFFFFF)) >> np.uint64(1)) < t:
+            if np.int64((x & np.uint64(0xFFFFFFFF)) >> np.uint64(1)) < thr_row[p // n_cols]:
                 held[p] = 1
                 continue
         if fa and fb:

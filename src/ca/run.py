@@ -44,8 +44,8 @@ from clog.ca.lattice import (
     orifice_sites,
     set_exit,
 )
-from clog.ca.params import CAParams
-from clog.ca.rules import HOLD_SCALE, hold_threshold, sweep
+from clog.ca.params import CAParams, row_hold_probabilities
+from clog.ca.rules import hold_threshold, row_thresholds, sweep
 from clog.outcomes import Outcome
 from clog.rng import uniform
 
@@ -56,7 +56,7 @@ TIMEOUT = int(Outcome.TIMEOUT)
 
 @jit
 def realize(
-    s, n_lo, frac, n_rows, n_cols, k0, n_grains, phi_thr, thr, thr_orifice, window,
+    s, n_lo, frac, n_rows, n_cols, k0, n_grains, phi_thr, thr_row, window,
     max_steps, settle_steps, lat, pos, held, buf, stack, arch_out, frames, frame_steps, rec,
 ):  # fmt: skip
     """Run one realization from xoshiro state ``s`` (advanced in place) in the given buffers.
@@ -73,7 +73,7 @@ def realize(
     work = np.int64(0)
     for _ in range(settle_steps):
         work += n
-        n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr, thr_orifice)
+        n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr_row)
         if mv == 0:
             break
     set_exit(lat, n_cols, k0, n0, False)
@@ -90,7 +90,7 @@ def realize(
     last_exit = 0
     while step < max_steps:
         work += n
-        n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr, thr_orifice)
+        n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr_row)
         step += 1
         if ex > 0:
             last_exit = step
@@ -125,7 +125,7 @@ def realize(
         # for the pictures only: let the grains still falling onto the arch come to rest (the
         # arch is held, so nothing leaves); the recorded observables are those above
         for _ in range(settle_steps):
-            n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr, thr_orifice)
+            n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr_row)
             if mv == 0:
                 break
             if n_frames < cap:
@@ -137,7 +137,7 @@ def realize(
 
 @jit
 def realize_many(
-    states, n_lo, frac, n_rows, n_cols, k0, n_grains, phi_thr, thr, thr_orifice, window,
+    states, n_lo, frac, n_rows, n_cols, k0, n_grains, phi_thr, thr_row, window,
     max_steps, settle_steps, outcome, n_out, steps, remaining, arch_size, work, last_exit,
 ):  # fmt: skip
     """Run ``realize`` for every row of ``states``, writing the result arrays; buffers are
@@ -155,7 +155,7 @@ def realize_many(
     for i in range(states.shape[0]):
         s[:] = states[i]
         o, no, st, rem, ar, w, _, _, le = realize(
-            s, n_lo, frac, n_rows, n_cols, k0, n_grains, phi_thr, thr, thr_orifice, window,
+            s, n_lo, frac, n_rows, n_cols, k0, n_grains, phi_thr, thr_row, window,
             max_steps, settle_steps, lat, pos, held, buf, stack, arch_out, frames, frame_steps,
             False,
         )  # fmt: skip
@@ -169,15 +169,15 @@ def realize_many(
 
 
 def kernel_args(params: CAParams) -> tuple:
-    """Scalars the kernels take for ``params``: (n_lo, frac, n_rows, n_cols, k0, n_grains,
-    phi_thr, thr, thr_orifice, window, max_steps, settle_steps)."""
+    """Arguments the kernels take for ``params``: (n_lo, frac, n_rows, n_cols, k0, n_grains,
+    phi_thr, thr_row, window, max_steps, settle_steps); ``thr_row[r]`` (int64 array) is the
+    holding threshold of lattice row r (:func:`ca.params.row_hold_probabilities`)."""
     n_lo, _, frac = orifice_sites(params.D)
     g = geometry_for(params)
-    thr = hold_threshold(params.p_hold)
-    thr_orifice = HOLD_SCALE if params.D < 1.0 else thr
+    thr_row = row_thresholds(row_hold_probabilities(params, g.n_rows))
     return (
         n_lo, float(frac), g.n_rows, g.n_cols, g.k0, params.n_grains,
-        hold_threshold(params.fill_fraction), thr, thr_orifice, params.jam_window,
+        hold_threshold(params.fill_fraction), thr_row, params.jam_window,
         params.max_steps, params.settle_steps,
     )  # fmt: skip
 

@@ -12,12 +12,12 @@ The distribution ``clog`` is one import package:
 The version below is the only place it is written (pyproject.toml reads it).
 
 The commands are functions too (:mod:`clog.pipeline.api`): ``clog.screen``, ``clog.refine``,
-``clog.report`` and ``clog.export``, imported on first use.
+``clog.calibrate``, ``clog.report`` and ``clog.export``, imported on first use.
 """
 
 __version__ = "0.2.0"
 
-_API = ("screen", "refine", "report", "export")
+_API = ("screen", "refine", "calibrate", "report", "export")
 
 
 def __getattr__(name):

@@ -122,18 +122,56 @@ def screen(
     executor=None,
     progress=None,
     confirm=None,
+    calibration=None,
 ) -> pd.DataFrame:
     """``clog screen``: the CA over the (D, mu) grid into the study ``out``; returns its table
     (one row per point: P_jam with its Wilson 95 % interval, mean N_out, remaining, CPU s) and
     writes ``screen.csv``, ``screen.parquet`` and ``screen_pjam.png``. ``D`` and ``mu`` are
-    ranges ``"start:stop:step"`` (stop included), lists, or numbers."""
-    from clog.pipeline.screen import ScreenSpec, run_screen
+    ranges ``"start:stop:step"`` (stop included), lists, or numbers. With ``calibration`` (a
+    study folder with a calibration, ``out`` itself for instance) it runs the calibrated CA
+    instead and writes ``screen_calibrated.*`` beside the raw screen."""
+    from clog.pipeline.screen import run_screen
 
     cfg = with_grains(load_config(config), grains)
-    s = screen_config(cfg, D, mu, runs, seed)
-    spec = ScreenSpec(D=s.D, mu=s.mu, runs=s.runs, seed=s.seed, ca=s.ca)
+    spec, kind = screen_spec(screen_config(cfg, D, mu, runs, seed), calibration)
     with _local(executor, workers) as ex:
-        return run_screen(Path(out), spec, ex, progress=progress, confirm=confirm)
+        return run_screen(Path(out), spec, ex, progress=progress, confirm=confirm, kind=kind)
+
+
+def screen_spec(s, calibration=None):
+    """The ScreenSpec of screen settings ``s`` and its kind: the raw CA, or the calibrated CA
+    of the study ``calibration`` (its fitted fields replace the screen's)."""
+    from clog.pipeline.calibrate import calibrated_ca
+    from clog.pipeline.screen import ScreenSpec
+
+    if calibration is None:
+        return ScreenSpec(D=s.D, mu=s.mu, runs=s.runs, seed=s.seed, ca=s.ca), "screen"
+    cal = calibrated_ca(Path(calibration))
+    if int(cal.get("n_grains", 200)) != int(s.ca.get("n_grains", 200)):
+        raise ClogError(
+            f"the calibration of {str(calibration)!r} is for {cal.get('n_grains', 200)} grains,"
+            f" this screen has {s.ca.get('n_grains', 200)}"
+        )
+    ca = {**s.ca, **cal}
+    return ScreenSpec(D=s.D, mu=s.mu, runs=s.runs, seed=s.seed, ca=ca), "screen_calibrated"
+
+
+def calibrate(study, runs=None, seed=None, workers=None, cv=True, evaluations=None, progress=None):
+    """``clog calibrate``: fit the CA's free parameters to the study's DEM realizations by
+    maximum likelihood (:mod:`clog.pipeline.calibrate`), validate by leave-one-friction-out,
+    and write ``calibration.csv`` (parameter, value, low, high) and ``calibration_cv.csv``.
+    Returns (Calibration, cross-validation table or None)."""
+    from clog.pipeline import calibrate as cb
+
+    i = _config._int
+    return cb.calibrate_study(
+        Path(study),
+        runs=i("runs", runs, 20, 100_000) if runs is not None else cb.DEFAULT_RUNS,
+        seed=i("seed", seed, 0, MAX_SEED) if seed is not None else cb.DEFAULT_SEED,
+        workers=workers, cv=cv,
+        max_evaluations=i("evaluations", evaluations, 1, 100_000) if evaluations else 220,
+        progress=progress,
+    )  # fmt: skip
 
 
 def refine(

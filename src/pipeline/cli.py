@@ -164,14 +164,16 @@ def _workers_opt(f):
     return wrapper
 
 
-def _do_screen(out, scfg, ex, yes=False):
-    from clog.pipeline.screen import ScreenSpec, run_screen
+def _do_screen(out, scfg, ex, yes=False, calibration=None):
+    from clog.pipeline.screen import run_screen
 
-    spec = ScreenSpec(D=scfg.D, mu=scfg.mu, runs=scfg.runs, seed=scfg.seed, ca=scfg.ca)
+    spec, kind = _api().screen_spec(scfg, calibration)
+    label = "screen" if kind == "screen" else "calibrated screen"
     with _executor(ex) as executor:
         table = run_screen(
-            out, spec, executor, progress=_progress("screen"), confirm=_confirm(yes, "screen")
-        )
+            out, spec, executor, progress=_progress(label), confirm=_confirm(yes, label),
+            kind=kind,
+        )  # fmt: skip
     for fp, n in table.attrs.get("other_fingerprints", {}).items():
         click.echo(
             f"screen: {n} stored realizations of these points were made by other CA code ({fp});"
@@ -179,10 +181,46 @@ def _do_screen(out, scfg, ex, yes=False):
             err=True,
         )
     click.echo(
-        f"screen: {len(table)} points x {scfg.runs} runs, {table['cpu_s'].sum():.1f} CPU s;"
-        f" wrote {out}/screen.csv and {out}/screen_pjam.png"
+        f"{label}: {len(table)} points x {scfg.runs} runs, {table['cpu_s'].sum():.1f} CPU s;"
+        f" wrote {out}/{kind}.csv and {out}/{kind}_pjam.png"
     )
     return table
+
+
+def _do_calibrate(study, ex, runs=None, seed=None, cv=True, evaluations=None):
+    workers = ex.get("workers") if isinstance(ex, dict) else None
+    cal, cv_table = _api().calibrate(
+        study, runs=runs, seed=seed, workers=workers, cv=cv, evaluations=evaluations,
+        progress=lambda msg: click.echo(f"calibrate: {msg}", err=True),
+    )  # fmt: skip
+    click.echo(_format_calibration(cal, cv_table))
+    click.echo(
+        f"calibrate: wrote {study}/calibration.csv"
+        + (f" and {study}/calibration_cv.csv" if cv_table is not None else "")
+    )
+    return cal, cv_table
+
+
+def _format_calibration(cal, cv_table) -> str:
+    lines = [
+        f"calibration: {cal.n_points} DEM points ({cal.n_realizations} realizations) at"
+        f" mu = {', '.join(f'{m:g}' for m in cal.frictions)}; -log L {cal.nll_start:.1f}"
+        f" -> {cal.nll:.1f} in {cal.evaluations} evaluations, {cal.cpu_s:.0f} CPU s"
+    ]
+    for r in cal.table().itertuples():
+        ci = f"[{r.low:.4g}, {r.high:.4g}]" if r.parameter in cal.free else "(fixed)"
+        lines.append(f"  {r.parameter:11s} {r.value:8.4g}  {ci}")
+    if cv_table is not None and len(cv_table):
+        lines.append(
+            "leave-one-friction-out: mu, D50 DEM, error raw / calibrated CA (d),"
+            " mean |dP_jam| raw / calibrated"
+        )
+        for r in cv_table.itertuples():
+            lines.append(
+                f"  {r.mu:5g}  {r.D50_dem:6.3f}  {r.err_D50_raw:+6.2f} /"
+                f" {r.err_D50_cal:+6.2f}   {r.mae_pjam_raw:.3f} / {r.mae_pjam_cal:.3f}"
+            )
+    return "\n".join(lines)
 
 
 def _do_refine(study, cfg, ex):
@@ -225,14 +263,45 @@ def _do_report(study, out):
     type=click.Path(path_type=Path),
     help="study folder (created, or resumed if it is a study)",
 )
+@click.option(
+    "--calibration",
+    default=None,
+    type=click.Path(path_type=Path),
+    help="run the calibrated CA of this study (see clog calibrate) into screen_calibrated.*",
+)
 @_grains_opt
 @_yes_opt
 @_workers_opt
 @_config_opt
-def screen(D, mu, runs, seed, out, grains, yes, ex, config_path):
+def screen(D, mu, runs, seed, out, calibration, grains, yes, ex, config_path):
     """Sweep the lattice CA over a (D, mu) grid and draw the P_jam map."""
     scfg = _api().screen_config(_api().with_grains(_config(config_path), grains), D, mu, runs, seed)
-    _do_screen(out, scfg, ex, yes)
+    _do_screen(out, scfg, ex, yes, calibration)
+
+
+@main.command()
+@click.option(
+    "--study",
+    default="study",
+    show_default=True,
+    type=click.Path(path_type=Path),
+    help="study folder with a CA screen and DEM realizations",
+)
+@click.option(
+    "--runs",
+    default=None,
+    type=int,
+    help="CA realizations per DEM point and likelihood evaluation  [300]",
+)
+@click.option("--seed", default=None, type=int, help="seed of the CA's common random numbers")
+@click.option("--evaluations", default=None, type=int, help="most likelihood evaluations [220]")
+@click.option(
+    "--cv/--no-cv", default=True, show_default=True, help="leave-one-friction-out cross-validation"
+)
+@click.option("--workers", default=None, type=int, help="local threads [all cores]")
+def calibrate(study, runs, seed, evaluations, cv, workers):
+    """Fit the CA to the study's DEM results (maximum likelihood) and cross-validate it."""
+    _do_calibrate(study, {"workers": workers}, runs, seed, cv, evaluations)
 
 
 _refine_opts = [
@@ -341,9 +410,7 @@ def show(model, D, mu, seed, r, out):
 @click.option("--runs", default=None, type=int, help="CA realizations per point  [200]")
 @_apply(
     [
-        click.option(
-            "--mu", default=None, help="frictions  [default: 0,0.25,0.5,0.6,0.75,1]"
-        ),
+        click.option("--mu", default=None, help="frictions  [default: 0,0.25,0.5,0.6,0.75,1]"),
         click.option("--target-d50", default=None, type=float, help="D50 half-width  [0.1]"),
         click.option("--target-ci", default=None, type=float, help="slice half-width  [0.2]"),
         click.option("--budget", default=None, help="refine wall-clock budget  [6m]"),
@@ -355,7 +422,8 @@ def show(model, D, mu, seed, r, out):
 @_workers_opt
 @_config_opt
 def run(out, runs, mu, target_d50, target_ci, budget, max_runs, grains, yes, ex, config_path):
-    """The main job on a small default study: screen, refine, report (about 10 min on 2 cores).
+    """The main job on a small default study: screen, refine, calibrate, the calibrated screen,
+    report (under 10 min on 2 cores).
 
     Without --config: the DEM's transition at mu = 0, 0.25, 0.5, 0.6, 0.75 and 1, slices at
     D = 3, 3.5 and 4 for the friction figures, and a 10 % radius-noise variant at mu = 0.6.
@@ -370,6 +438,8 @@ def run(out, runs, mu, target_d50, target_ci, budget, max_runs, grains, yes, ex,
     )
     _do_screen(out, scfg, ex, yes)
     _do_refine(out, cfg, ex)
+    _do_calibrate(out, ex)
+    _do_screen(out, scfg, ex, yes, calibration=out)
     _do_report(out, None)
 
 

@@ -32,6 +32,7 @@ import pandas as pd
 
 from clog.fingerprint import fingerprint
 from clog.outcomes import JAMMED, UNSTABLE
+from clog.pipeline import calibrate
 from clog.pipeline import design as dz
 from clog.pipeline.config import Silo, StudyConfig
 from clog.pipeline.errors import ClogError
@@ -63,11 +64,10 @@ class Line:
     mu_dem: float
     prior_D50: float
     kw: dict
+    prior: str = "CA"  # "CA" (the screen's map) or "calibrated CA" (calibrate.calibrated_prior)
 
 
-def next_target(
-    n: int, k: int, n_ok: int, target: float, max_runs: int, step: int = 4
-) -> int:
+def next_target(n: int, k: int, n_ok: int, target: float, max_runs: int, step: int = 4) -> int:
     """Realizations a point should have after the next round (see module docstring)."""
     lo, hi = wilson(k, n_ok)
     h = (hi - lo) / 2
@@ -244,6 +244,9 @@ def run_refine(
     with Study.open(path) as study:
         table = ca_table(study, cfg.silo)
         lines = lines_of(table, cfg)
+        calibration = calibrate.load(study)
+        if calibration is not None:
+            lines = calibrate.calibrated_priors(lines, calibration, study)
         fits = fit_map(table)
         points = _Points(study, rc.mapping)
         targets = _initial(lines, points, table, cfg)
@@ -314,9 +317,7 @@ def run_refine(
                 "transition": trans.to_dict("records"),
                 "rounds": rounds,
                 "budget_hit": budget_hit,
-                "config": {
-                    k: v for k, v in dataclasses.asdict(rc).items() if k != "mapping"
-                },
+                "config": {k: v for k, v in dataclasses.asdict(rc).items() if k != "mapping"},
                 "dem": cfg.dem,
                 "silo": dataclasses.asdict(cfg.silo),
                 "fingerprint": fingerprint("dem"),
@@ -330,7 +331,21 @@ def run_refine(
     write_atomic(out / "refine.parquet", lambda tmp: result.to_parquet(tmp, index=False))
     result.attrs["budget_hit"] = budget_hit
     result.attrs["transition"] = trans
+    if calibration is not None and calibration.get("ca_fingerprint") == fingerprint("ca"):
+        # the DEM results changed: refresh the calibration (from its last values)
+        result.attrs["calibration"] = calibrate.calibrate_study(
+            path,
+            runs=int(calibration.get("runs", calibrate.DEFAULT_RUNS)),
+            seed=int(calibration.get("seed", calibrate.DEFAULT_SEED)),
+            workers=executor_workers(executor),
+        )
     return result
+
+
+def executor_workers(executor) -> int | None:
+    """Local threads for CA work beside an executor (its worker count, if it has one)."""
+    w = getattr(executor, "workers", None)
+    return w if isinstance(w, int) and w > 0 else None
 
 
 TRANSITION_COLUMNS = (

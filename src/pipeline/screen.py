@@ -57,7 +57,6 @@ class ScreenSpec:
         each CAParams field is checked on its own, so the edges find any bad value."""
         self.params([(D, self.mu[0]) for D in self.D] + [(self.D[0], mu) for mu in self.mu])
 
-
     def as_meta(self) -> dict:
         return {
             "D": list(self.D),
@@ -101,8 +100,13 @@ def run_screen(
     executor,
     progress: Callable[[int, int], Callable[[int], None]] | None = None,
     confirm: Callable[[SweepSize], None] | None = None,
+    kind: str = "screen",
 ) -> pd.DataFrame:
     """Run (or resume) the screen into the study ``out``; write its table and map; return the table.
+
+    ``kind`` names the screen: "screen" (the raw CA: ``screen.csv``, the map the refine starts
+    from) or "screen_calibrated" (the calibrated CA of ``clog screen --calibration``: its own
+    ``screen_calibrated.csv`` and map, beside the raw screen in the same study).
 
     ``progress(total, already_done)`` may return a callback that is told how many realizations
     each finished chunk held. Points this code has not run yet, but that the study holds from
@@ -130,9 +134,9 @@ def run_screen(
         meta = spec.as_meta()
         screens = [m for m in study.get_meta("screens", []) if m != meta]
         study.set_meta("screens", [*screens, meta])
-        study.set_meta("screen", meta)
+        study.set_meta(kind, meta)
     table.attrs["other_fingerprints"] = others
-    write_outputs(Path(out), table)
+    write_outputs(Path(out), table, kind)
     return table
 
 
@@ -150,12 +154,15 @@ def screen_table(study: Study, point_ids: Sequence[int], spec: ScreenSpec) -> pd
     return table.drop(columns=["point_id", "variant"]).reset_index(drop=True)
 
 
-def write_outputs(out: Path, table: pd.DataFrame) -> dict[str, Path]:
-    paths = {"csv": out / "screen.csv", "png": out / "screen_pjam.png"}
+KINDS = {"screen": "CA screen", "screen_calibrated": "calibrated CA screen"}
+
+
+def write_outputs(out: Path, table: pd.DataFrame, kind: str = "screen") -> dict[str, Path]:
+    paths = {"csv": out / f"{kind}.csv", "png": out / f"{kind}_pjam.png"}
     write_atomic(paths["csv"], lambda tmp: table.to_csv(tmp, index=False, float_format="%.6g"))
-    paths["parquet"] = out / "screen.parquet"
+    paths["parquet"] = out / f"{kind}.parquet"
     write_atomic(paths["parquet"], lambda tmp: table.to_parquet(tmp, index=False))
     if len(table):
-        ax = figures.pjam_heatmap(table, title=r"CA screen: $P_\mathrm{jam}(D, \mu)$")
+        ax = figures.pjam_heatmap(table, title=KINDS[kind] + r": $P_\mathrm{jam}(D, \mu)$")
         figures.save(ax, paths["png"])
     return paths

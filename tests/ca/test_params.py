@@ -3,6 +3,7 @@ import math
 import pytest
 
 from clog.ca import CAParams, hold_probability
+from clog.ca.params import friction_share, row_hold_probabilities, span_factor
 
 
 def test_defaults_and_hold_law():
@@ -32,6 +33,11 @@ def test_defaults_and_hold_law():
         ({"p_geo": 1.5}, "p_geo"),
         ({"p_rough": 0.01}, "p_rough"),
         ({"mu_c": 0.0}, "mu_c"),
+        ({"mu_shape": 0.0}, "mu_shape"),
+        ({"span_width": -0.1}, "span_width"),
+        ({"span_width": math.nan}, "span_width"),
+        ({"span_max0": 0.0}, "span_max0"),
+        ({"span_gain": -1.0}, "span_gain"),
         ({"jam_window": 1}, "jam_window"),
         ({"max_steps": 0}, "max_steps"),
         ({"settle_steps": True}, "settle_steps"),
@@ -49,3 +55,32 @@ def test_frozen():
     p = CAParams(D=3.0, mu=0.5)
     with pytest.raises(AttributeError):
         p.D = 4.0
+
+
+def test_friction_law_shape():
+    assert friction_share(0.0, 0.3, 2.0) == 0.0
+    assert friction_share(0.3, 0.3, 5.0) == pytest.approx(0.5)  # median mu_c whatever h
+    assert friction_share(0.6, 0.3, 2.0) == pytest.approx(4 / 5)
+    assert friction_share(0.6, 0.3) == pytest.approx(0.6 / 0.9)  # h = 1: clog 0.1's law
+    p = CAParams(D=3.0, mu=0.6, mu_shape=2.0, mu_c=0.3)
+    assert p.p_hold == pytest.approx(0.06 + 0.51 * 0.8)
+
+
+def test_span_factor_and_row_probabilities():
+    raw = CAParams(D=3.3, mu=0.5)
+    assert row_hold_probabilities(raw, 6) == [raw.p_hold] * 6  # span limit off: clog 0.1
+    kw = {"span_width": 0.2, "span_max0": 2.0, "span_gain": 1.5, "mu_c": 0.5}
+    p = CAParams(D=3.3, mu=0.5, **kw)
+    f = 0.5  # F(mu_c) = 1/2
+    s_max, w = 2.0 + 1.5 * f, 0.2 * f
+    rows = row_hold_probabilities(p, 5)
+    for r in range(1, 5):
+        S = 3.3 + (r - 1)
+        assert rows[r] == pytest.approx(p.p_hold / (1 + math.exp((S - s_max) / w)))
+    assert span_factor(s_max, p) == pytest.approx(0.5)
+    # frictionless: a sharp geometric limit at span_max0
+    z = CAParams(D=1.9, mu=0.0, **kw)
+    assert (span_factor(1.99, z), span_factor(2.01, z)) == (1.0, 0.0)
+    assert row_hold_probabilities(z, 3)[1:] == [z.p_geo, 0.0]
+    # an orifice narrower than a grain: the orifice row always holds
+    assert row_hold_probabilities(CAParams(D=0.8, mu=0.0, **kw), 3)[1] == 1.0

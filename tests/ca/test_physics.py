@@ -90,3 +90,20 @@ def test_arches_come_from_the_holding_rule_alone():
     for D, expect in [(1.0, 0), (2.0, 0), (0.8, 200)]:
         res = run_batch(CAParams(D=D, mu=0.7, p_geo=0.0, p_rough=0.0), states)
         assert int((res["outcome"] == JAMMED).sum()) == expect
+
+
+def test_span_limit_makes_the_transition_sharp_and_not_linear_between_integers():
+    """The raw CA's P_jam(D) is linear between integers (registry mixing) and its transition
+    wide; with the span limit on, frictionless grains jam below span_max0 and flow above it,
+    within a tenth of a grain diameter, as in the DEM (P_jam = 1 at D = 1.875, 0 at D = 2)."""
+    kw = {"span_width": 0.2, "span_max0": 1.94, "span_gain": 2.0, "p_geo": 0.5, "p_rough": 0.65}
+
+    def pj(D, mu, **k):
+        states = np.random.default_rng(int(D * 1000)).integers(1, 2**63, (400, 4), dtype=np.uint64)
+        res = run_batch(CAParams(D=D, mu=mu, **k), states, n_threads=2)
+        jam = int((res["outcome"] == JAMMED).sum())
+        return naive.wilson(jam, 400)
+
+    assert pj(1.89, 0.0, **kw)[0] > 0.95 and pj(1.99, 0.0, **kw)[1] < 0.05
+    raw_lo, raw_hi = pj(1.89, 0.0), pj(1.99, 0.0)
+    assert raw_lo[1] < 0.95 and raw_hi[0] > 0.05  # the raw CA cannot do it

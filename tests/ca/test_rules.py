@@ -26,11 +26,21 @@ def _empty_funnel(n0, D=None, closed=False):
     return g, lat
 
 
+def _rows(thr):
+    """The same holding threshold in every lattice row (up to 200 rows)."""
+    return np.full(200, thr, np.int64)
+
+
+SPAN = {"span_width": 0.15, "span_max0": 1.9, "span_gain": 2.0, "mu_shape": 2.0, "mu_c": 0.2}
+
+
 @pytest.mark.parametrize(
-    "D, mu", [(0.7, 0.5), (1.5, 0.0), (2.5, 0.3), (3.0, 0.1), (4.2, 0.0), (6.0, 1.0)]
-)
-def test_kernel_realization_matches_naive_bit_for_bit(D, mu):
-    p = CAParams(D=D, mu=mu)
+    "D, mu, extra",
+    [(0.7, 0.5, {}), (1.5, 0.0, {}), (2.5, 0.3, {}), (3.0, 0.1, {}), (4.2, 0.0, {}),
+     (6.0, 1.0, {}), (1.9, 0.0, SPAN), (3.6, 0.5, SPAN), (4.1, 1.0, SPAN)],
+)  # fmt: skip
+def test_kernel_realization_matches_naive_bit_for_bit(D, mu, extra):
+    p = CAParams(D=D, mu=mu, **extra)
     args = kernel_args(p)
     g = geometry_for(p)
     n_cells = g.n_rows * g.n_cols
@@ -51,7 +61,7 @@ def test_kernel_realization_matches_naive_bit_for_bit(D, mu):
 
 def test_sweep_matches_naive_step_by_step_with_conservation_and_no_wall_overlap():
     p = CAParams(D=3.4, mu=0.2)
-    (n_lo, frac, n_rows, n_cols, k0, N, phi_thr, thr, thr_or, *_rest) = kernel_args(p)
+    (n_lo, frac, n_rows, n_cols, k0, N, phi_thr, thr_row, *_rest) = kernel_args(p)
     g = geometry_for(p, n0=3)
     rng = np.random.default_rng(7)
     for _ in range(4):
@@ -69,8 +79,8 @@ def test_sweep_matches_naive_step_by_step_with_conservation_and_no_wall_overlap(
             if t == 30:
                 set_exit(lat, n_cols, k0, 3, False)
                 ref_lat[0] = lat[:n_cols]
-            n, exits, moves = sweep(lat, n_cols, pos, held, n, s, thr, thr_or)
-            assert (exits, moves) == naive.step(ref_lat, ref_pos, ref_held, ref_rng, thr, thr_or)
+            n, exits, moves = sweep(lat, n_cols, pos, held, n, s, thr_row)
+            assert (exits, moves) == naive.step(ref_lat, ref_pos, ref_held, ref_rng, thr_row)
             n_out += exits
             assert np.array_equal(lat, ref_lat.ravel())
             assert [divmod(int(c), n_cols) for c in pos[:n]] == ref_pos
@@ -101,7 +111,7 @@ def test_lone_grain_on_the_wall_slides_to_the_orifice_for_every_mu(side):
         s = np.array([1, 2, 3, 4], np.uint64)
         n = 1
         for t in range(1, start_row + 1):
-            n, exits, moves = sweep(lat, g.n_cols, pos, held, n, s, thr, thr)
+            n, exits, moves = sweep(lat, g.n_cols, pos, held, n, s, _rows(thr))
             assert moves == 1
             if t < start_row:
                 r, kk = divmod(int(pos[0]), g.n_cols)
@@ -123,7 +133,7 @@ def test_friction_holds_only_wedged_grains():
         s = np.array([5, 6, 7, 8], np.uint64)
         n = pos.size
         for _ in range(40):
-            n, _, _ = sweep(lat, g.n_cols, pos, held, n, s, thr, thr)
+            n, _, _ = sweep(lat, g.n_cols, pos, held, n, s, _rows(thr))
         # a keystone row spanning wall to wall stands when wedges hold; otherwise it drains
         assert n == (row.size if survives else 0)
         if survives:
@@ -146,7 +156,7 @@ def test_update_order_and_coin_have_no_left_right_bias():
         pos = np.array([a, b], np.int64)
         held = np.zeros_like(lat)
         s = rng.integers(1, 2**63, size=4, dtype=np.uint64)
-        n, _, moves = sweep(lat, n_cols, pos, held, 2, s, 0, 0)
+        n, _, moves = sweep(lat, n_cols, pos, held, 2, s, _rows(0))
         assert moves == 1 and lat[v] == GRAIN
         from_left += lat[a] == EMPTY
     lo, hi = naive.wilson(int(from_left), trials)
@@ -160,7 +170,7 @@ def test_update_order_and_coin_have_no_left_right_bias():
         lat[c] = GRAIN
         pos = np.array([c], np.int64)
         s = rng.integers(1, 2**63, size=4, dtype=np.uint64)
-        sweep(lat, g.n_cols, pos, np.zeros_like(lat), 1, s, 0, 0)
+        sweep(lat, g.n_cols, pos, np.zeros_like(lat), 1, s, _rows(0))
         left += pos[0] == c - g.n_cols - 1
     lo, hi = naive.wilson(int(left), trials)
     assert lo < 0.5 < hi
@@ -193,15 +203,15 @@ def test_grain_on_a_60_degree_step_rolls_down_it_and_on_a_30_degree_step_stays(s
     s = np.array([3, 1, 4, 1], np.uint64)
     # the top grain stands on the edge of a 60 degree step on one side only: it rolls over its
     # support into the empty lateral site, then falls to the foot of the step
-    n, _, moves = sweep(lat, g.n_cols, pos, held, 4, s, HOLD_SCALE, HOLD_SCALE)
+    n, _, moves = sweep(lat, g.n_cols, pos, held, 4, s, _rows(HOLD_SCALE))
     lateral = top - 2 if side == "left" else top + 2
     assert moves == 1 and lat[top] == EMPTY and lat[lateral] == GRAIN
-    n, _, moves = sweep(lat, g.n_cols, pos, held, n, s, HOLD_SCALE, HOLD_SCALE)
+    n, _, moves = sweep(lat, g.n_cols, pos, held, n, s, _rows(HOLD_SCALE))
     foot = _site(g, 1, mirror(1))
     assert moves == 1 and lat[foot] == GRAIN and (lat == GRAIN).sum() == 4
     # now a flat row of four: its ends are 30 degree steps and nothing moves, whatever mu
     for _ in range(5):
-        n, _, moves = sweep(lat, g.n_cols, pos, held, n, s, 0, 0)
+        n, _, moves = sweep(lat, g.n_cols, pos, held, n, s, _rows(0))
         assert moves == 0
     # a grain on the middle of a 4-grain row sits between two 30 degree steps: it stays
     lat = base.copy()
@@ -210,7 +220,7 @@ def test_grain_on_a_60_degree_step_rolls_down_it_and_on_a_30_degree_step_stays(s
     lat[_site(g, 2, 4)] = GRAIN
     pos = np.array([_site(g, 1, m) for m in (2, 3, 4, 5)] + [_site(g, 2, 4)], np.int64)
     before = lat.copy()
-    n, _, moves = sweep(lat, g.n_cols, pos, held, 5, s, 0, 0)
+    n, _, moves = sweep(lat, g.n_cols, pos, held, 5, s, _rows(0))
     assert moves == 0 and np.array_equal(lat, before)
 
 
@@ -225,7 +235,7 @@ def test_roll_side_is_a_fair_coin_and_grains_never_roll_into_walls():
         lat[_site(g, 1, 3)] = lat[_site(g, 1, 4)] = lat[top] = GRAIN
         pos = np.array([_site(g, 1, 3), _site(g, 1, 4), top], np.int64)
         s = rng.integers(1, 2**63, size=4, dtype=np.uint64)
-        _, _, moves = sweep(lat, g.n_cols, pos, np.zeros_like(lat), 3, s, 0, 0)
+        _, _, moves = sweep(lat, g.n_cols, pos, np.zeros_like(lat), 3, s, _rows(0))
         assert moves == 1
         left += lat[top - 2] == GRAIN
     lo, hi = naive.wilson(int(left), trials)
@@ -237,7 +247,7 @@ def test_roll_side_is_a_fair_coin_and_grains_never_roll_into_walls():
     lat[_site(g, 1, 0)] = lat[wall_grain] = GRAIN
     pos = np.array([_site(g, 1, 0), wall_grain], np.int64)
     walls = lat == WALL
-    sweep(lat, g.n_cols, pos, np.zeros_like(lat), 2, np.array([7, 7, 7, 7], np.uint64), 0, 0)
+    sweep(lat, g.n_cols, pos, np.zeros_like(lat), 2, np.array([7, 7, 7, 7], np.uint64), _rows(0))
     assert lat[wall_grain + 2] == GRAIN and lat[wall_grain] == EMPTY
     assert not (walls & (lat == GRAIN)).any()
 
@@ -270,7 +280,7 @@ def test_heap_poured_on_the_closed_orifice_has_a_slope_near_30_not_60_degrees():
             lat[source] = GRAIN
             pos[n] = source
             n += 1
-        n, _, moves = sweep(lat, g.n_cols, pos, held, n, s, thr, thr)
+        n, _, moves = sweep(lat, g.n_cols, pos, held, n, s, _rows(thr))
         if n == n_pour and moves == 0:
             break
     assert n == n_pour and moves == 0 and (lat == GRAIN).sum() == n_pour

@@ -1,0 +1,635 @@
+"""Calibration of the CA on the DEM: maximum likelihood over the CA's free parameters.
+
+Data: per DEM point (mu, D), k jammed realizations out of n (unstable ones left out). Model:
+the CA's P_jam at that point, estimated from ``runs`` CA realizations with common random
+numbers (the same seeds, those of the raw CA point, for every parameter trial), so the
+objective changes smoothly with the parameters (a realization's outcome flips only where a
+holding threshold crosses its draw) and an optimiser can follow it. The likelihood is binomial:
+
+    -log L(theta) = -sum_i [k_i log P_i(theta) + (n_i - k_i) log(1 - P_i(theta))],
+
+with P_i = (j_i + 1/2) / (runs + 1) for j_i CA jams (a CA estimate of 0 or 1 from finitely many
+runs is not a certainty). It is minimised by Nelder-Mead (scipy.optimize) in unbounded
+coordinates (logit of the probabilities, log of the positive parameters), and each parameter's
+95 % interval is the quadratic approximation of its profile likelihood: theta_j +- 1.96 s_j
+with s_j from the inverse of the observed information (the Hessian of -log L by central
+differences), computed in the unbounded coordinates and mapped back, so it respects the bounds.
+
+Which parameters are free follows the data: the frictionless ones (``p_geo``, ``span_max0``)
+only when the DEM has frictionless points (mu = 0), since no other friction constrains them;
+the shape of the friction law (``mu_shape``) only with four or more frictions above 0; the rest
+(``p_rough``, ``mu_c``, ``span_gain``, ``span_width``) always. A fixed parameter keeps
+its start value (the raw CA's, or a previous calibration's) and has no interval.
+
+Validation (:func:`cross_validate`): leave one DEM friction out, fit on the others, predict the
+held-out friction's D50 and its per-point P_jam, for the raw and the calibrated CA.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import warnings
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import pandas as pd
+from scipy import optimize
+
+from clog.ca import CAParams, run_batch
+from clog.outcomes import Outcome
+from clog.pipeline.errors import ClogError
+from clog.pipeline.stats import fit_transition, interpolated_transition
+from clog.rng import seeds
+
+#: Every CA parameter the calibration may fit, with its transform to an unbounded coordinate.
+PARAMETERS = {
+    "p_geo": "logit",
+    "p_rough": "logit",
+    "mu_c": "log",
+    "mu_shape": "log",
+    "span_width": "log",
+    "span_max0": "log",
+    "span_gain": "log",
+}
+FRICTIONLESS = ("p_geo", "span_max0")
+ALWAYS = ("p_rough", "mu_c", "span_gain", "span_width")
+#: Start of a first calibration: the raw CA's friction law, with the span limit switched on at
+#: a width of 0.25 d and the frictionless limit of two discs (S_max(0) = 2 d).
+START = {"span_width": 0.25, "span_max0": 2.0, "span_gain": 2.0}
+Z95 = 1.959963984540054
+DEFAULT_RUNS = 300
+DEFAULT_SEED = 11
+COLUMNS = ("parameter", "value", "low", "high")
+
+
+def _to_x(name: str, v: float) -> float:
+    v = float(v)
+    if PARAMETERS[name] == "logit":
+        v = min(max(v, 1e-9), 1 - 1e-9)
+        return math.log(v / (1 - v))
+    return math.log(max(v, 1e-12))
+
+
+def _from_x(name: str, x: float) -> float:
+    x = float(np.clip(x, -700, 700))
+    return 1 / (1 + math.exp(-x)) if PARAMETERS[name] == "logit" else math.exp(x)
+
+
+def dem_counts(real: pd.DataFrame) -> pd.DataFrame:
+    """Per (mu, D) DEM counts from realization rows with columns mu, D, outcome (codes or
+    names): k jammed out of n non-unstable realizations."""
+    out = real["outcome"]
+    if out.dtype == object:
+        out = out.map(lambda s: int(Outcome[s]))
+    ok = out != int(Outcome.UNSTABLE)
+    df = pd.DataFrame(
+        {
+            "mu": real["mu"].astype(float),
+            "D": real["D"].astype(float),
+            "k": (out == int(Outcome.JAMMED)).astype(int),
+            "n": ok.astype(int),
+        }
+    )
+    g = df.groupby(["mu", "D"], as_index=False)[["k", "n"]].sum()
+    return g[g["n"] > 0].reset_index(drop=True)
+
+
+def check_counts(counts: pd.DataFrame) -> None:
+    """One clear error for data a calibration cannot use."""
+    if counts is None or len(counts) == 0:
+        raise ClogError(
+            "the calibration needs DEM realizations; the study has none (run clog refine)"
+        )
+    per = counts.groupby("mu")["D"].nunique()
+    thin = per[per < 2]
+    if len(thin):
+        mus = ", ".join(f"{m:g}" for m in thin.index)
+        raise ClogError(
+            f"the calibration needs at least two DEM points (orifice widths) per friction;"
+            f" mu = {mus} has one"
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class Calibration:
+    """Fitted CA parameters: ``values`` (all calibratable fields), ``low``/``high`` (95 %
+    intervals of the free ones), the negative log-likelihood at the optimum and its data."""
+
+    values: dict
+    free: tuple
+    low: dict
+    high: dict
+    nll: float
+    nll_start: float
+    n_points: int
+    n_realizations: int
+    frictions: tuple
+    runs: int
+    seed: int
+    evaluations: int
+    cpu_s: float
+
+    def ca(self) -> dict:
+        """The CAParams fields of the calibrated CA."""
+        return {k: float(v) for k, v in self.values.items()}
+
+    def table(self) -> pd.DataFrame:
+        rows = [
+            (k, v, self.low.get(k, math.nan), self.high.get(k, math.nan))
+            for k, v in self.values.items()
+        ]
+        return pd.DataFrame(rows, columns=list(COLUMNS))
+
+    def as_meta(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["free"] = list(self.free)
+        d["frictions"] = list(self.frictions)
+        return d
+
+    @classmethod
+    def from_meta(cls, meta: dict) -> Calibration:
+        m = dict(meta)
+        m["free"] = tuple(m["free"])
+        m["frictions"] = tuple(m["frictions"])
+        return cls(**{f.name: m[f.name] for f in dataclasses.fields(cls)})
+
+
+class Emulator:
+    """The CA's P_jam at fixed points with common random numbers.
+
+    ``base``: the CAParams fields shared by every point (the silo: n_grains). The seeds of a
+    point are those of its raw CA point, ``clog.rng.seeds("ca", CAParams(D, mu, **base), seed,
+    0, runs)``, whatever the parameters tried.
+    """
+
+    def __init__(
+        self,
+        mu,
+        D,
+        base: dict | None = None,
+        runs: int = DEFAULT_RUNS,
+        seed: int = DEFAULT_SEED,
+        workers: int | None = None,
+    ):
+        self.mu = np.asarray(mu, float)
+        self.D = np.asarray(D, float)
+        self.base = dict(base or {})
+        self.runs, self.seed, self.workers = int(runs), int(seed), workers
+        self.states = [
+            seeds("ca", CAParams(D=float(d), mu=float(m), **self.base), self.seed, 0, self.runs)
+            for m, d in zip(self.mu, self.D, strict=True)
+        ]
+        self.evaluations = 0
+
+    def jams(self, values: dict) -> np.ndarray:
+        """Jammed CA realizations out of ``runs`` at every point, for CA parameters ``values``."""
+        self.evaluations += 1
+        out = np.empty(self.mu.size, dtype=np.int64)
+        for i, (m, d) in enumerate(zip(self.mu, self.D, strict=True)):
+            p = CAParams(D=float(d), mu=float(m), **self.base, **values)
+            res = run_batch(p, self.states[i], n_threads=self.workers)
+            out[i] = int(np.count_nonzero(res["outcome"] == int(Outcome.JAMMED)))
+        return out
+
+    def p_jam(self, values: dict) -> np.ndarray:
+        """The smoothed estimate (j + 1/2) / (runs + 1) used by the likelihood."""
+        return (self.jams(values) + 0.5) / (self.runs + 1)
+
+
+def neg_log_likelihood(p: np.ndarray, k: np.ndarray, n: np.ndarray) -> float:
+    """Binomial -log L of counts (k of n) given model probabilities p (constants dropped)."""
+    p = np.clip(np.asarray(p, float), 1e-12, 1 - 1e-12)
+    return float(-np.sum(k * np.log(p) + (n - k) * np.log(1 - p)))
+
+
+def free_parameters(counts: pd.DataFrame) -> tuple[str, ...]:
+    """The parameters these DEM data constrain (module docstring)."""
+    frictionless = bool((counts["mu"] == 0).any())
+    shape = ("mu_shape",) if counts.loc[counts["mu"] > 0, "mu"].nunique() >= 4 else ()
+    return (FRICTIONLESS if frictionless else ()) + ALWAYS + shape
+
+
+def start_values(previous: dict | None = None, base: dict | None = None) -> dict:
+    """Every calibratable field's start: the raw CA defaults with :data:`START`, or a previous
+    calibration's values."""
+    raw = CAParams(D=3.0, mu=0.5, **(base or {}))
+    vals = {k: float(getattr(raw, k)) for k in PARAMETERS}
+    vals.update(START)
+    if previous:
+        vals.update({k: float(v) for k, v in previous.items() if k in PARAMETERS})
+    return vals
+
+
+def _valid(values: dict) -> bool:
+    return values["p_rough"] >= values["p_geo"] and 0 < values["mu_shape"] <= 20
+
+
+def fit(
+    counts: pd.DataFrame,
+    predict: Callable[[dict], np.ndarray] | None = None,
+    start: dict | None = None,
+    free: Sequence[str] | None = None,
+    base: dict | None = None,
+    runs: int = DEFAULT_RUNS,
+    seed: int = DEFAULT_SEED,
+    workers: int | None = None,
+    max_evaluations: int = 220,
+    intervals: bool = True,
+    step: float = 0.3,
+) -> Calibration:
+    """Maximum-likelihood CA parameters for the DEM ``counts`` (columns mu, D, k, n).
+
+    ``predict(values)`` gives the model's P_jam at the rows of ``counts`` (default: an
+    :class:`Emulator` of the CA with ``runs`` realizations per point and ``seed``); ``start``
+    the start values (default :func:`start_values`); ``free`` the fitted names (default
+    :func:`free_parameters`). Intervals: module docstring.
+    """
+    check_counts(counts)
+    t0 = time.process_time()
+    emu = None
+    if predict is None:
+        emu = Emulator(counts["mu"], counts["D"], base, runs, seed, workers)
+        predict = emu.p_jam
+    values0 = (
+        start_values(start, base)
+        if start is None or set(PARAMETERS) - set(start)
+        else {k: float(start[k]) for k in PARAMETERS}
+    )
+    free = tuple(free) if free is not None else free_parameters(counts)
+    unknown = set(free) - set(PARAMETERS)
+    if unknown:
+        raise ClogError(
+            f"cannot calibrate {', '.join(sorted(unknown))}: the CA's calibratable"
+            f" parameters are {', '.join(PARAMETERS)}"
+        )
+    k = counts["k"].to_numpy(float)
+    n = counts["n"].to_numpy(float)
+    evals = [0]
+
+    def values_of(x) -> dict:
+        v = dict(values0)
+        v.update({name: _from_x(name, xi) for name, xi in zip(free, x, strict=True)})
+        return v
+
+    def objective(x) -> float:
+        v = values_of(x)
+        if not _valid(v):
+            return 1e12
+        evals[0] += 1
+        return neg_log_likelihood(predict(v), k, n)
+
+    x0 = np.array([_to_x(name, values0[name]) for name in free])
+    nll_start = objective(x0)
+    simplex = np.vstack([x0] + [x0 + step * np.eye(len(free))[i] for i in range(len(free))])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = optimize.minimize(
+            objective, x0, method="Nelder-Mead",
+            options={"maxfev": max_evaluations, "initial_simplex": simplex, "xatol": 0.01,
+                     "fatol": 0.05},
+        )  # fmt: skip
+    x = res.x if res.fun <= nll_start else x0
+    best = values_of(x)
+    low, high = {}, {}
+    if intervals:
+        se = _standard_errors(objective, x, h=0.1)
+        for name, xi, s in zip(free, x, se, strict=True):
+            if math.isfinite(s):
+                low[name] = _from_x(name, xi - Z95 * s)
+                high[name] = _from_x(name, xi + Z95 * s)
+            else:
+                low[name] = high[name] = math.nan
+    return Calibration(
+        values=best,
+        free=free,
+        low=low,
+        high=high,
+        nll=float(min(res.fun, nll_start)),
+        nll_start=float(nll_start),
+        n_points=len(counts),
+        n_realizations=int(n.sum()),
+        frictions=tuple(float(m) for m in sorted(counts["mu"].unique())),
+        runs=int(runs),
+        seed=int(seed),
+        evaluations=evals[0],
+        cpu_s=float(time.process_time() - t0),
+    )
+
+
+def _standard_errors(f: Callable, x: np.ndarray, h: float) -> np.ndarray:
+    """sqrt(diag(H^-1)) of f at x, H by central differences of step h; NaN where H is not
+    positive definite (a parameter the data do not pin down)."""
+    m = x.size
+    f0 = f(x)
+    H = np.zeros((m, m))
+    E = np.eye(m) * h
+    fp = np.array([f(x + E[i]) for i in range(m)])
+    fm = np.array([f(x - E[i]) for i in range(m)])
+    for i in range(m):
+        H[i, i] = (fp[i] - 2 * f0 + fm[i]) / h**2
+        for j in range(i + 1, m):
+            fpp = f(x + E[i] + E[j])
+            fmm = f(x - E[i] - E[j])
+            # f(x+ei+ej) + f(x-ei-ej) - f(x+ei) - f(x-ei) - f(x+ej) - f(x-ej) + 2 f(x)
+            H[i, j] = H[j, i] = (fpp + fmm - fp[i] - fm[i] - fp[j] - fm[j] + 2 * f0) / (2 * h**2)
+    try:
+        w = np.linalg.eigvalsh(H)
+        if w.min() <= 0:
+            d = np.diag(H)
+            return np.where(d > 0, 1 / np.sqrt(np.where(d > 0, d, 1)), math.nan)
+        return np.sqrt(np.diag(np.linalg.inv(H)))
+    except np.linalg.LinAlgError:
+        return np.full(m, math.nan)
+
+
+# -- prediction and validation ------------------------------------------------------------------
+
+
+def d50(D, k, n) -> float:
+    """D50 of counts against D: the logistic MLE when it fits, else where the measured curve
+    falls through 1/2 (a transition sharper than the D grid)."""
+    f = fit_transition(D, k, n)
+    if f["ok"]:
+        return float(f["D50"])
+    return float(interpolated_transition(D, k, n)["D50"])
+
+
+def ca_d50(
+    values: dict,
+    mu: float,
+    base: dict | None = None,
+    runs: int = 200,
+    seed: int = DEFAULT_SEED,
+    workers: int | None = None,
+    grid: Sequence[float] | None = None,
+) -> float:
+    """The CA's D50 at friction ``mu`` for parameters ``values`` ({} is the raw CA): ``runs``
+    realizations per D on ``grid`` (default 1 to 7 d in steps of d/8), then :func:`d50`."""
+    Ds = np.arange(1.0, 7.01, 0.125) if grid is None else np.asarray(grid, float)
+    emu = Emulator(np.full(Ds.size, mu), Ds, base, runs, seed, workers)
+    j = emu.jams(values)
+    return d50(Ds, j, np.full(Ds.size, runs))
+
+
+CV_COLUMNS = (
+    "mu", "points", "D50_dem", "D50_raw", "D50_cal", "err_D50_raw", "err_D50_cal",
+    "points_inside", "mae_pjam_raw", "mae_pjam_cal", "within_015_raw", "within_015_cal",
+)  # fmt: skip
+
+
+def cross_validate(
+    counts: pd.DataFrame,
+    full: Calibration,
+    base: dict | None = None,
+    runs: int = DEFAULT_RUNS,
+    seed: int = DEFAULT_SEED,
+    workers: int | None = None,
+    max_evaluations: int = 120,
+    held_out: Sequence[float] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> pd.DataFrame:
+    """Leave-one-friction-out validation: for each DEM friction, fit on the others (from the
+    full fit's values, same free parameters less those the remaining data no longer
+    constrain), then predict the held-out friction with the raw and the calibrated CA.
+
+    Per friction: the DEM's D50 (:func:`d50` of its counts), the raw and calibrated CA's
+    (:func:`ca_d50`), their errors (CA - DEM, d), and over the held-out points whose DEM P_jam
+    lies in (0.05, 0.95) ("inside"): the mean |P_CA - P_DEM| and the share within 0.15.
+    """
+    mus = sorted(counts["mu"].unique()) if held_out is None else list(held_out)
+    rows = []
+    for mu in mus:
+        if progress:
+            progress(f"cross-validation: mu = {mu:g} held out")
+        train = counts[counts["mu"] != mu]
+        test = counts[counts["mu"] == mu]
+        if train["mu"].nunique() < 1 or test.empty:
+            continue
+        free = tuple(f for f in full.free if f in free_parameters(train))
+        cal = fit(
+            train,
+            start=full.values,
+            free=free,
+            base=base,
+            runs=runs,
+            seed=seed,
+            workers=workers,
+            max_evaluations=max_evaluations,
+            intervals=False,
+            step=0.15,
+        )
+        rows.append(_predict_row(mu, test, cal.values, base, runs, seed, workers))
+    return pd.DataFrame(rows, columns=list(CV_COLUMNS))
+
+
+def _predict_row(mu, test, values, base, runs, seed, workers) -> dict:
+    D, k, n = (test[c].to_numpy(float) for c in ("D", "k", "n"))
+    p_dem = k / n
+    emu = Emulator(np.full(D.size, mu), D, base, runs, seed, workers)
+    p_raw = emu.jams({}) / runs
+    p_cal = emu.jams(values) / runs
+    inside = (p_dem > 0.05) & (p_dem < 0.95)
+    d_dem = d50(D, k, n)
+    d_raw = ca_d50({}, mu, base, workers=workers, seed=seed)
+    d_cal = ca_d50(values, mu, base, workers=workers, seed=seed)
+
+    def mae(p):
+        return float(np.abs(p - p_dem)[inside].mean()) if inside.any() else math.nan
+
+    def within(p):
+        return float((np.abs(p - p_dem)[inside] <= 0.15).mean()) if inside.any() else math.nan
+
+    return {
+        "mu": float(mu), "points": int(D.size), "D50_dem": d_dem, "D50_raw": d_raw,
+        "D50_cal": d_cal, "err_D50_raw": d_raw - d_dem, "err_D50_cal": d_cal - d_dem,
+        "points_inside": int(inside.sum()), "mae_pjam_raw": mae(p_raw),
+        "mae_pjam_cal": mae(p_cal), "within_015_raw": within(p_raw),
+        "within_015_cal": within(p_cal),
+    }  # fmt: skip
+
+
+def predict_held_out(
+    train: pd.DataFrame,
+    test: pd.DataFrame,
+    base: dict | None = None,
+    runs: int = DEFAULT_RUNS,
+    seed: int = DEFAULT_SEED,
+    workers: int | None = None,
+    max_evaluations: int = 220,
+) -> tuple[Calibration, pd.DataFrame]:
+    """Fit on ``train`` and predict every friction of ``test`` (the bench's split): the
+    calibration and a table of :data:`CV_COLUMNS` rows."""
+    cal = fit(
+        train, base=base, runs=runs, seed=seed, workers=workers, max_evaluations=max_evaluations
+    )
+    rows = [
+        _predict_row(mu, g, cal.values, base, runs, seed, workers) for mu, g in test.groupby("mu")
+    ]
+    return cal, pd.DataFrame(rows, columns=list(CV_COLUMNS))
+
+
+# -- a study's calibration ----------------------------------------------------------------------
+
+META = "calibration"
+
+
+def study_dem_counts(study) -> tuple[pd.DataFrame, dict]:
+    """The DEM counts a study's calibration uses, and the DEM parameters they share.
+
+    Realizations of the current DEM code (physics fingerprint) at the study's base physics (no
+    variant, such as radius noise) only; DEM points whose other parameters differ from one
+    another are refused, since one CA cannot be fitted to two physics at once.
+    """
+    import json
+
+    from clog.fingerprint import fingerprint
+
+    real = study.realizations("dem")
+    if len(real):
+        real = real[
+            (real["variant"].fillna("") == "") & (real["fingerprint"] == fingerprint("dem"))
+        ]
+    if len(real) == 0:
+        raise ClogError(
+            f"study {str(study.path)!r} has no DEM realizations of this DEM code to calibrate on;"
+            " run clog refine first"
+        )
+    pts = study.points("dem").set_index("point_id").loc[real["point_id"].unique()]
+    others = {json.dumps({k: v for k, v in json.loads(p).items() if k not in ("D", "mu")},
+                         sort_keys=True) for p in pts["params"]}  # fmt: skip
+    if len(others) > 1:
+        raise ClogError(
+            f"the DEM points of {str(study.path)!r} differ in more than D and mu; the calibration"
+            " fits one DEM physics at a time"
+        )
+    return dem_counts(real), json.loads(others.pop())
+
+
+def _ca_base(study) -> tuple[dict, dict]:
+    """(base, start) of the study's screen: the CAParams fields that stay as screened, and the
+    screened values of the calibratable ones."""
+    meta = study.get_meta("screen")
+    if meta is None:
+        raise ClogError(f"study {str(study.path)!r} has no CA screen; run clog screen first")
+    ca = dict(meta.get("ca", {}))
+    base = {k: v for k, v in ca.items() if k not in PARAMETERS}
+    return base, {k: v for k, v in ca.items() if k in PARAMETERS}
+
+
+def calibrate_study(
+    path,
+    runs: int = DEFAULT_RUNS,
+    seed: int = DEFAULT_SEED,
+    workers: int | None = None,
+    cv: bool = True,
+    max_evaluations: int = 220,
+    cv_evaluations: int = 80,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[Calibration, pd.DataFrame | None]:
+    """``clog calibrate``: fit the study's CA to its DEM realizations, validate by
+    leave-one-friction-out, store both in the study and write ``calibration.csv`` and
+    ``calibration_cv.csv``. Starts from the study's previous calibration when it has one."""
+    from pathlib import Path
+
+    from clog.fingerprint import fingerprint
+    from clog.pipeline.identity import check_comparable
+    from clog.pipeline.store import Study, write_atomic
+
+    path = Path(path)
+    with Study.open(path) as study:
+        counts, dem_params = study_dem_counts(study)
+        check_counts(counts)
+        base, screened = _ca_base(study)
+        check_comparable(
+            dataclasses.asdict(CAParams(D=3.0, mu=0.5, **base)), dem_params, "calibrate"
+        )
+        previous = study.get_meta(META)
+    start = start_values({**screened, **(previous or {}).get("values", {})}, base)
+    if progress:
+        progress(f"fitting {len(counts)} DEM points at {counts['mu'].nunique()} frictions")
+    cal = fit(
+        counts,
+        start=start,
+        base=base,
+        runs=runs,
+        seed=seed,
+        workers=workers,
+        max_evaluations=max_evaluations,
+    )
+    table = None
+    if cv and counts["mu"].nunique() >= 2:
+        table = cross_validate(
+            counts, cal, base, runs, seed, workers, cv_evaluations, progress=progress
+        )
+    meta = {
+        **cal.as_meta(), "base": base, "ca_fingerprint": fingerprint("ca"),
+        "dem_fingerprint": fingerprint("dem"),
+        "dem_points": counts.to_dict(orient="list"),
+        "cv": None if table is None else table.to_dict(orient="list"),
+    }  # fmt: skip
+    with Study.open(path) as study:
+        study.set_meta(META, meta)
+    write_atomic(
+        path / "calibration.csv",
+        lambda tmp: cal.table().to_csv(tmp, index=False, float_format="%.6g"),
+    )
+    if table is not None:
+        write_atomic(
+            path / "calibration_cv.csv",
+            lambda tmp: table.to_csv(tmp, index=False, float_format="%.6g"),
+        )
+    return cal, table
+
+
+def load(study) -> dict | None:
+    """The study's stored calibration (its meta), or None."""
+    return study.get_meta(META)
+
+
+def calibrated_ca(path) -> dict:
+    """The CAParams fields of the calibrated CA of the study at ``path`` (one clear error if it
+    has none, or if it was fitted for another CA code)."""
+    from pathlib import Path
+
+    from clog.fingerprint import fingerprint
+    from clog.pipeline.store import Study
+
+    with Study.open(Path(path)) as study:
+        meta = load(study)
+    if meta is None:
+        raise ClogError(f"study {str(path)!r} has no calibration; run clog calibrate first")
+    if meta.get("ca_fingerprint") != fingerprint("ca"):
+        raise ClogError(
+            f"the calibration of {str(path)!r} was fitted for other CA code; rerun clog calibrate"
+        )
+    return {**meta["base"], **{k: float(v) for k, v in meta["values"].items()}}
+
+
+def calibrated_priors(lines, meta: dict, study) -> list:
+    """The refine's lines with the calibrated CA's D50 as prior where the DEM has not run yet.
+
+    Only lines of the base physics (no variant) at frictions without DEM realizations in the
+    study take it: elsewhere the calibration was fitted to the very data the line's posterior
+    uses, and using it as the prior would count them twice. A calibration of other CA code is
+    not used.
+    """
+    from clog.fingerprint import fingerprint
+
+    if meta.get("ca_fingerprint") != fingerprint("ca"):
+        return list(lines)
+    sums = study.summaries("dem")
+    measured = {
+        round(float(m), 9)
+        for m, v in zip(sums["mu"], sums["variant"].fillna(""), strict=True)
+        if v == ""
+    }
+    out = []
+    for ln in lines:
+        if ln.variant == "" and round(ln.mu_dem, 9) not in measured:
+            d = ca_d50(meta["values"], ln.mu_dem, meta.get("base", {}))
+            if math.isfinite(d):
+                ln = dataclasses.replace(ln, prior_D50=d, prior="calibrated CA")
+        out.append(ln)
+    return out

@@ -1,0 +1,272 @@
+"""clog calibrate: the maximum-likelihood fit, its intervals, the study round trip, bad input."""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from cli_helpers import invoke, one_line_error
+from clog.ca import CAParams, run_batch
+from clog.ca.params import friction_share
+from clog.outcomes import Outcome
+from clog.pipeline import calibrate as cb
+from clog.pipeline.errors import ClogError
+from clog.pipeline.executors import LocalExecutor
+from clog.pipeline.screen import ScreenSpec, run_screen
+from clog.rng import seeds
+from standin import StandIn
+
+TRUTH = {"mu_c": 0.3, "span_gain": 1.5, "span_width": 0.2}
+
+
+def _standin_p(values, mu, D):
+    """A CA stand-in with known parameters: P_jam logistic in D, D50 = 2 + gain F(mu), width
+    span_width (the calibration's transforms and intervals see the same parameter names)."""
+    f = np.array([friction_share(float(m), values["mu_c"]) for m in mu])
+    d50 = 2.0 + values["span_gain"] * f
+    return 1.0 / (1.0 + np.exp((D - d50) / values["span_width"]))
+
+
+def _synthetic(rng, n=40):
+    mu = np.repeat([0.2, 0.5, 0.9], 7)
+    D = np.concatenate(
+        [np.linspace(2.1, 3.4, 7), np.linspace(2.4, 3.9, 7), np.linspace(2.6, 4.1, 7)]
+    )
+    k = rng.binomial(n, _standin_p(TRUTH, mu, D))
+    return pd.DataFrame({"mu": mu, "D": D, "k": k, "n": n})
+
+
+def test_the_fit_recovers_known_parameters_within_their_intervals():
+    covered = {k: 0 for k in TRUTH}
+    trials = 20
+    for seed in range(trials):
+        counts = _synthetic(np.random.default_rng(seed))
+        start = cb.start_values({"mu_c": 0.6, "span_gain": 1.0, "span_width": 0.4})
+        cal = cb.fit(
+            counts,
+            predict=lambda v, c=counts: _standin_p(v, c["mu"], c["D"]),
+            start=start,
+            free=tuple(TRUTH),
+            max_evaluations=400,
+        )
+        assert cal.nll < cal.nll_start
+        for k, v in TRUTH.items():
+            assert cal.low[k] < cal.values[k] < cal.high[k]
+            covered[k] += cal.low[k] <= v <= cal.high[k]
+    # 95 % intervals: at 20 trials, 16 or fewer covering has probability < 2 % per parameter
+    assert all(c >= 17 for c in covered.values()), covered
+
+
+def test_the_fit_recovers_the_cas_own_parameters_from_ca_data():
+    """The CA itself as the 'DEM' at known span parameters: the fit on other seeds finds them."""
+    truth = {"span_width": 0.3, "span_gain": 2.0, "span_max0": 2.0, "mu_c": 0.3, "p_rough": 0.6}
+    base = {"n_grains": 60}
+    D = np.arange(2.0, 4.01, 0.25)
+    mu = np.full(D.size, 0.5)
+    k = []
+    for d in D:
+        p = CAParams(D=float(d), mu=0.5, **base, **truth)
+        res = run_batch(p, seeds("ca", p, 99, 0, 200), n_threads=2)
+        k.append(int(np.count_nonzero(res["outcome"] == int(Outcome.JAMMED))))
+    counts = pd.DataFrame({"mu": mu, "D": D, "k": k, "n": 200})
+    start = cb.start_values({**truth, "span_gain": 1.5, "span_width": 0.5}, base)
+    cal = cb.fit(
+        counts,
+        start=start,
+        free=("span_gain", "span_width"),
+        base=base,
+        runs=200,
+        workers=2,
+        max_evaluations=60,
+    )
+    for name in ("span_gain", "span_width"):
+        assert cal.low[name] <= truth[name] <= cal.high[name], (name, cal.table())
+    assert cal.values["p_rough"] == truth["p_rough"]  # fixed parameters keep their start
+
+
+def test_the_free_parameters_follow_the_data():
+    two = pd.DataFrame({"mu": [0.25, 0.25, 0.75, 0.75], "D": [3, 3.5, 3, 3.5], "k": 1, "n": 2})
+    assert cb.free_parameters(two) == cb.ALWAYS
+    with_zero = pd.concat([two, two.assign(mu=0.0)])
+    assert cb.free_parameters(with_zero) == cb.FRICTIONLESS + cb.ALWAYS
+    many = pd.concat([two.assign(mu=m) for m in (0.2, 0.4, 0.6, 0.8)])
+    assert cb.free_parameters(many)[-1] == "mu_shape"
+
+
+def test_emulator_uses_common_random_numbers():
+    emu = cb.Emulator([0.5, 0.5], [3.0, 4.0], {"n_grains": 60}, runs=50)
+    a = emu.jams({})
+    assert np.array_equal(a, emu.jams({}))  # same seeds whatever the trial
+    strong = emu.jams({"p_geo": 0.9, "p_rough": 0.95})
+    assert (strong >= a).all() and strong.sum() > a.sum()  # stronger holding: more jams
+
+
+def test_neg_log_likelihood_is_the_binomial_one():
+    p = np.array([0.2, 0.7])
+    k, n = np.array([1, 3]), np.array([4, 5])
+    want = -(1 * math.log(0.2) + 3 * math.log(0.8) + 3 * math.log(0.7) + 2 * math.log(0.3))
+    assert cb.neg_log_likelihood(p, k, n) == pytest.approx(want)
+
+
+@pytest.mark.parametrize(
+    "counts, message",
+    [
+        (pd.DataFrame(columns=["mu", "D", "k", "n"]), "needs DEM realizations"),
+        (pd.DataFrame({"mu": [0.5, 0.5, 0.75], "D": [3.0, 3.5, 3.0], "k": 1, "n": 2}),
+         "mu = 0.75 has one"),
+    ],
+)  # fmt: skip
+def test_unusable_counts_give_one_clear_error(counts, message):
+    with pytest.raises(ClogError, match=message):
+        cb.check_counts(counts)
+
+
+# -- a study: screen, stand-in DEM, calibrate, calibrated screen, through the CLI ---------------
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    """A CA screen (40 grains) and stand-in DEM points at three frictions."""
+    from clog.pipeline import models
+    from clog.pipeline.store import Study
+    from clog.pipeline.sweep import execute, plan
+
+    path = tmp_path_factory.mktemp("cal") / "s"
+    spec = ScreenSpec(
+        D=tuple(np.arange(1.0, 5.01, 0.5)),
+        mu=(0.25, 0.5, 0.75),
+        runs=20,
+        seed=1,
+        ca={"n_grains": 40},
+    )
+    with LocalExecutor(2) as ex:
+        run_screen(path, spec, ex)
+        sd = StandIn(D50=2.0, w=0.2, slope=1.2)
+        scenes = [
+            models.MODELS["dem"].params(D=float(D), mu=mu, n_grains=40)
+            for mu in (0.25, 0.5, 0.75)
+            for D in np.arange(2.0, 3.51, 0.25)
+        ]
+        with Study.open(path) as st:
+            execute(st, plan(st, sd, scenes, runs=12, seed=1), ex)
+    return path
+
+
+@pytest.fixture(scope="module")
+def calibrated(study):
+    result = invoke(*["calibrate", "--study", str(study), "--runs", "40", "--evaluations", "25"])
+    return study, result
+
+
+def test_calibrate_writes_the_table_and_the_cross_validation(calibrated):
+    study, result = calibrated
+    assert result.exit_code == 0, result.output
+    table = pd.read_csv(study / "calibration.csv")
+    assert list(table.columns) == list(cb.COLUMNS)
+    assert set(table["parameter"]) == set(cb.PARAMETERS)
+    free = table[table["parameter"].isin(cb.ALWAYS)]
+    assert free[["low", "high"]].notna().all().all()
+    assert (free["low"] <= free["value"]).all() and (free["value"] <= free["high"]).all()
+    fixed = table[~table["parameter"].isin(cb.ALWAYS)]
+    assert fixed[["low", "high"]].isna().all().all()  # not fitted: no interval
+    cv = pd.read_csv(study / "calibration_cv.csv")
+    assert list(cv["mu"]) == [0.25, 0.5, 0.75] and list(cv.columns) == list(cb.CV_COLUMNS)
+    assert "leave-one-friction-out" in result.output
+
+
+def test_calibrated_screen_sits_beside_the_raw_one(calibrated):
+    study, _ = calibrated
+    raw = pd.read_csv(study / "screen.csv")
+    res = invoke(
+        *[
+            "screen",
+            "--out",
+            str(study),
+            "--calibration",
+            str(study),
+            "--D",
+            "1:5:0.5",
+            "--mu",
+            "0.25,0.5,0.75",
+            "--runs",
+            "20",
+            "--grains",
+            "40",
+        ]
+    )
+    assert res.exit_code == 0, res.output
+    cal = pd.read_csv(study / "screen_calibrated.csv")
+    assert len(cal) == len(raw) and (study / "screen_calibrated_pjam.png").is_file()
+    assert pd.read_csv(study / "screen.csv").equals(raw)  # the raw screen is untouched
+    assert not np.allclose(cal["p_jam"], raw["p_jam"])
+
+
+def test_calibrated_ca_gives_the_refine_its_prior_where_the_dem_has_not_run(calibrated):
+    from clog.pipeline.refine import Line
+    from clog.pipeline.store import Study
+
+    study, _ = calibrated
+    lines = [Line("", 0.5, 0.5, 9.0, {}), Line("", 0.9, 0.9, 9.0, {}), Line("v", 0.9, 0.9, 9.0, {})]
+    with Study.open(study) as st:
+        out = cb.calibrated_priors(lines, cb.load(st), st)
+    assert out[0] == lines[0]  # measured by the DEM: the raw CA prior stays
+    assert out[1].prior == "calibrated CA" and 1.0 < out[1].prior_D50 < 6.0
+    assert out[2] == lines[2]  # a variant's physics differs from the calibrated one
+
+
+def test_bad_calibration_input_gives_one_line(tmp_path, study):
+    missing = invoke(*["calibrate", "--study", str(tmp_path / "nope")])
+    one_line_error(missing, "no clog study")
+    spec = ScreenSpec(D=(2.0, 3.0), mu=(0.5,), runs=5, seed=1, ca={"n_grains": 40})
+    with LocalExecutor(1) as ex:
+        run_screen(tmp_path / "screen_only", spec, ex)
+    one_line_error(
+        invoke(*["calibrate", "--study", str(tmp_path / "screen_only")]), "no DEM realizations"
+    )
+    one_line_error(
+        invoke(
+            *[
+                "screen",
+                "--out",
+                str(tmp_path / "x"),
+                "--calibration",
+                str(tmp_path / "screen_only"),
+            ]
+        ),
+        "has no calibration",
+    )
+    one_line_error(invoke(*["calibrate", "--study", str(study), "--runs", "0"]), "runs")
+
+
+# -- validation on the DEM reference data (tests/data/dem_reference.csv) ---------------------------
+
+DATA = __import__("pathlib").Path(__file__).resolve().parents[1] / "data" / "dem_reference.csv"
+
+
+@pytest.mark.validate
+def test_calibrated_ca_predicts_held_out_dem_frictions_better_than_the_raw_ca():
+    """Fitted on the DEM at mu = 0.25 and 0.75 only (reference scene, 40 runs per point), the
+    calibrated CA predicts mu = 0, 0.5 and 1 better than the raw CA, and within 0.4 d in D50
+    and 0.25 in P_jam at 80 % of the held-out points with DEM P_jam in (0.05, 0.95)
+    (bench/bench_calibration.py checks the issue's tighter goals with more CA runs)."""
+    counts = cb.dem_counts(pd.read_csv(DATA))
+    train = counts[counts["mu"].isin([0.25, 0.75])]
+    test = counts[counts["mu"].isin([0.0, 0.5, 1.0])]
+    cal, table = cb.predict_held_out(train, test, runs=200, workers=2, max_evaluations=120)
+    assert list(table["mu"]) == [0.0, 0.5, 1.0]
+    err_cal, err_raw = table["err_D50_cal"].abs(), table["err_D50_raw"].abs()
+    assert (err_cal <= 0.4).all(), table
+    assert err_cal.mean() < err_raw.mean(), table
+    inside = table["points_inside"]
+    assert inside.sum() >= 6
+    pooled = {
+        k: (table[f"mae_pjam_{k}"].fillna(0) * inside).sum() / inside.sum() for k in ("raw", "cal")
+    }
+    assert pooled["cal"] < pooled["raw"], table
+    # the share of held-out points within 0.25 (recomputed per point from the emulator)
+    emu = cb.Emulator(test["mu"], test["D"], runs=200)
+    p_cal = emu.jams(cal.values) / 200
+    p_dem = (test["k"] / test["n"]).to_numpy()
+    m = (p_dem > 0.05) & (p_dem < 0.95)
+    assert (np.abs(p_cal - p_dem)[m] <= 0.25).mean() >= 0.8
