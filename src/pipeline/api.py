@@ -156,7 +156,16 @@ def screen_spec(s, calibration=None):
     return ScreenSpec(D=s.D, mu=s.mu, runs=s.runs, seed=s.seed, ca=ca), "screen_calibrated"
 
 
-def calibrate(study, runs=None, seed=None, workers=None, cv=True, evaluations=None, progress=None):
+def calibrate(
+    study,
+    runs=None,
+    seed=None,
+    workers=None,
+    cv=True,
+    evaluations=None,
+    cv_evaluations=None,
+    progress=None,
+):
     """``clog calibrate``: fit the CA's free parameters to the study's DEM realizations by
     maximum likelihood (:mod:`clog.pipeline.calibrate`), validate by leave-one-friction-out,
     and write ``calibration.csv`` (parameter, value, low, high) and ``calibration_cv.csv``.
@@ -170,6 +179,7 @@ def calibrate(study, runs=None, seed=None, workers=None, cv=True, evaluations=No
         seed=i("seed", seed, 0, MAX_SEED) if seed is not None else cb.DEFAULT_SEED,
         workers=workers, cv=cv,
         max_evaluations=i("evaluations", evaluations, 1, 100_000) if evaluations else 220,
+        cv_evaluations=i("cv-evaluations", cv_evaluations, 1, 100_000) if cv_evaluations else 80,
         progress=progress,
     )  # fmt: skip
 

@@ -238,13 +238,15 @@ def fit(
     max_evaluations: int = 220,
     intervals: bool = True,
     step: float = 0.3,
+    on_evaluation: Callable[[int], None] | None = None,
 ) -> Calibration:
     """Maximum-likelihood CA parameters for the DEM ``counts`` (columns mu, D, k, n).
 
     ``predict(values)`` gives the model's P_jam at the rows of ``counts`` (default: an
     :class:`Emulator` of the CA with ``runs`` realizations per point and ``seed``); ``start``
     the start values (default :func:`start_values`); ``free`` the fitted names (default
-    :func:`free_parameters`). Intervals: module docstring.
+    :func:`free_parameters`). Intervals: module docstring. ``on_evaluation(1)`` is called after
+    each likelihood evaluation (at most ``max_evaluations`` + :func:`hessian_evaluations`).
     """
     check_counts(counts)
     t0 = time.process_time()
@@ -278,7 +280,10 @@ def fit(
         if not _valid(v):
             return 1e12
         evals[0] += 1
-        return neg_log_likelihood(predict(v), k, n)
+        out = neg_log_likelihood(predict(v), k, n)
+        if on_evaluation is not None:
+            on_evaluation(1)
+        return out
 
     x0 = np.array([_to_x(name, values0[name]) for name in free])
     nll_start = objective(x0)
@@ -316,6 +321,11 @@ def fit(
         evaluations=evals[0],
         cpu_s=float(time.process_time() - t0),
     )
+
+
+def hessian_evaluations(m: int) -> int:
+    """Likelihood evaluations of the intervals of m free parameters."""
+    return 1 + 2 * m + m * (m - 1)
 
 
 def _standard_errors(f: Callable, x: np.ndarray, h: float) -> np.ndarray:
@@ -388,7 +398,7 @@ def cross_validate(
     workers: int | None = None,
     max_evaluations: int = 120,
     held_out: Sequence[float] | None = None,
-    progress: Callable[[str], None] | None = None,
+    on_evaluation: Callable[[int], None] | None = None,
 ) -> pd.DataFrame:
     """Leave-one-friction-out validation: for each DEM friction, fit on the others (from the
     full fit's values, same free parameters less those the remaining data no longer
@@ -401,8 +411,6 @@ def cross_validate(
     mus = sorted(counts["mu"].unique()) if held_out is None else list(held_out)
     rows = []
     for mu in mus:
-        if progress:
-            progress(f"cross-validation: mu = {mu:g} held out")
         train = counts[counts["mu"] != mu]
         test = counts[counts["mu"] == mu]
         if train["mu"].nunique() < 1 or test.empty:
@@ -419,7 +427,10 @@ def cross_validate(
             max_evaluations=max_evaluations,
             intervals=False,
             step=0.15,
+            on_evaluation=on_evaluation,
         )
+        if on_evaluation is not None:
+            on_evaluation(max_evaluations + 1 - cal.evaluations)
         rows.append(_predict_row(mu, test, cal.values, base, runs, seed, workers))
     return pd.DataFrame(rows, columns=list(CV_COLUMNS))
 
@@ -526,11 +537,14 @@ def calibrate_study(
     cv: bool = True,
     max_evaluations: int = 220,
     cv_evaluations: int = 80,
-    progress: Callable[[str], None] | None = None,
+    progress: Callable[[str, int], Callable[[int], None]] | None = None,
 ) -> tuple[Calibration, pd.DataFrame | None]:
     """``clog calibrate``: fit the study's CA to its DEM realizations, validate by
     leave-one-friction-out, store both in the study and write ``calibration.csv`` and
-    ``calibration_cv.csv``. Starts from the study's previous calibration when it has one."""
+    ``calibration_cv.csv``. Starts from the study's previous calibration when it has one.
+
+    ``progress(label, total)`` may return a callback told of each likelihood evaluation (the
+    fit, then the cross-validation; totals are upper bounds, reached at the end of each)."""
     from pathlib import Path
 
     from clog.fingerprint import fingerprint
@@ -547,8 +561,9 @@ def calibrate_study(
         )
         previous = study.get_meta(META)
     start = start_values({**screened, **(previous or {}).get("values", {})}, base)
-    if progress:
-        progress(f"fitting {len(counts)} DEM points at {counts['mu'].nunique()} frictions")
+    n_free = len(free_parameters(counts))
+    total = max_evaluations + hessian_evaluations(n_free) + 1
+    bar = progress(f"fit ({len(counts)} DEM points)", total) if progress else None
     cal = fit(
         counts,
         start=start,
@@ -557,14 +572,20 @@ def calibrate_study(
         seed=seed,
         workers=workers,
         max_evaluations=max_evaluations,
+        on_evaluation=bar,
     )
+    if bar is not None:
+        bar(total - cal.evaluations)
     table = None
-    if cv and counts["mu"].nunique() >= 2:
+    n_mu = counts["mu"].nunique()
+    if cv and n_mu >= 2:
+        bar = progress("leave-one-friction-out", n_mu * (cv_evaluations + 1)) if progress else None
         table = cross_validate(
-            counts, cal, base, runs, seed, workers, cv_evaluations, progress=progress
+            counts, cal, base, runs, seed, workers, cv_evaluations, on_evaluation=bar
         )
     meta = {
         **cal.as_meta(), "base": base, "ca_fingerprint": fingerprint("ca"),
+        "max_evaluations": max_evaluations, "cv_evaluations": cv_evaluations if cv else None,
         "dem_fingerprint": fingerprint("dem"),
         "dem_points": counts.to_dict(orient="list"),
         "cv": None if table is None else table.to_dict(orient="list"),

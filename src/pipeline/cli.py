@@ -187,11 +187,12 @@ def _do_screen(out, scfg, ex, yes=False, calibration=None):
     return table
 
 
-def _do_calibrate(study, ex, runs=None, seed=None, cv=True, evaluations=None):
+def _do_calibrate(study, ex, runs=None, seed=None, cv=True, evaluations=None, cv_evaluations=None):
     workers = ex.get("workers") if isinstance(ex, dict) else None
     cal, cv_table = _api().calibrate(
         study, runs=runs, seed=seed, workers=workers, cv=cv, evaluations=evaluations,
-        progress=lambda msg: click.echo(f"calibrate: {msg}", err=True),
+        cv_evaluations=cv_evaluations,
+        progress=lambda label, total: _progress(f"calibrate: {label}")(total, 0),
     )  # fmt: skip
     click.echo(_format_calibration(cal, cv_table))
     click.echo(
@@ -298,10 +299,16 @@ def screen(D, mu, runs, seed, out, calibration, grains, yes, ex, config_path):
 @click.option(
     "--cv/--no-cv", default=True, show_default=True, help="leave-one-friction-out cross-validation"
 )
+@click.option(
+    "--cv-evaluations",
+    default=None,
+    type=int,
+    help="most likelihood evaluations per held-out friction [80]",
+)
 @click.option("--workers", default=None, type=int, help="local threads [all cores]")
-def calibrate(study, runs, seed, evaluations, cv, workers):
+def calibrate(study, runs, seed, evaluations, cv, cv_evaluations, workers):
     """Fit the CA to the study's DEM results (maximum likelihood) and cross-validate it."""
-    _do_calibrate(study, {"workers": workers}, runs, seed, cv, evaluations)
+    _do_calibrate(study, {"workers": workers}, runs, seed, cv, evaluations, cv_evaluations)
 
 
 _refine_opts = [
@@ -437,10 +444,16 @@ def run(out, runs, mu, target_d50, target_ci, budget, max_runs, grains, yes, ex,
         cfg, mu, None, target_ci, budget, None, max_runs, None, target_d50, None
     )
     _do_screen(out, scfg, ex, yes)
-    _do_refine(out, cfg, ex)
-    _do_calibrate(out, ex)
+    refined = _do_refine(out, cfg, ex)
+    if "calibration" not in refined.attrs:  # a resumed study's refine has refreshed it
+        _do_calibrate(out, ex, **MAIN_JOB_CALIBRATION)
     _do_screen(out, scfg, ex, yes, calibration=out)
     _do_report(out, None)
+
+
+MAIN_JOB_CALIBRATION = {"runs": 100, "evaluations": 120, "cv_evaluations": 40}
+"""The main job's calibration: fewer CA runs and evaluations than clog calibrate's defaults
+(300, 220 and 80), so that the whole job stays within 10 minutes on 2 cores."""
 
 
 def _main_job():

@@ -559,16 +559,20 @@ def d50_calibration(cal: pd.DataFrame, fit: dict | None = None, ax=None, title=N
     ax.set_ylabel(r"DEM $D_{50}$ [grain diameters]")
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
-    ax.set_title(title or "calibration of the CA width onto the DEM")
+    ax.set_title(title or r"$D_{50}$ line: DEM against CA (a check of the mapping)")
     return ax
 
 
 def error_vs_cpu(convergence: dict, ax=None, title=None):
-    """Wilson half-width of P_jam against the CPU seconds spent, per model (log-log).
+    """Error of P_jam against the CPU seconds spent, per model (log-log).
 
-    ``convergence`` maps a label to a DataFrame with columns cpu_s (cumulative) and halfwidth;
-    a dotted line of slope -1/2 through each curve's last point (from its tenth realization on)
-    shows the 1/sqrt(n) fall.
+    ``convergence`` maps a label to a DataFrame with columns cpu_s (cumulative) and halfwidth
+    (the 95 % Wilson half-width, the statistical error); a dotted line of slope -1/2 through each
+    curve's last point (from its tenth realization on) shows the 1/sqrt(n) fall. A frame with a
+    ``total`` column (the total error, e.g. the half-width combined with the model's bias against
+    a reference) also draws it, dashed in the curve's colour, with ``bias`` (if given) as a thin
+    horizontal line: the floor the total error cannot go below however long the model runs. A
+    frame whose bias is 0 (the reference) draws no total: it is the half-width itself.
     """
     ax = _axes(ax)
     for i, (label, c) in enumerate(convergence.items()):
@@ -577,17 +581,95 @@ def error_vs_cpu(convergence: dict, ax=None, title=None):
         ok = (cpu > 0) & np.isfinite(hw) & (hw > 0)
         if not ok.any():
             continue
-        ax.loglog(cpu[ok], hw[ok], "-", color=f"C{i % 10}", lw=1.2, label=label)
+        color = f"C{i % 10}"
+        ax.loglog(cpu[ok], hw[ok], "-", color=color, lw=1.2, label=label)
         x1, y1 = cpu[ok][-1], hw[ok][-1]
         n = c["n"].to_numpy(float)[ok] if "n" in c else np.arange(1, ok.sum() + 1)
         first = int(np.argmax(n >= min(10, n[-1])))  # below ~10 runs Wilson is not 1/sqrt(n)
         g = np.geomspace(cpu[ok][first], x1, 20)
-        ax.loglog(g, y1 * np.sqrt(x1 / g), ":", color=f"C{i % 10}", lw=1)
+        ax.loglog(g, y1 * np.sqrt(x1 / g), ":", color=color, lw=1)
+        bias = c["bias"].to_numpy(float) if "bias" in c else np.array([np.nan])
+        if "total" in c and not (bias.size and bias[0] == 0):  # bias 0: total = half-width
+            tot = c["total"].to_numpy(float)
+            t_ok = ok & np.isfinite(tot)
+            if t_ok.any():
+                ax.loglog(cpu[t_ok], tot[t_ok], "--", color=color, lw=1.6,
+                          label=f"{label}: total")  # fmt: skip
+            if bias.size and np.isfinite(bias[0]) and bias[0] > 0:
+                ax.hlines(bias[0], cpu[ok][0], cpu[ok][-1], colors=color, lw=0.6)
     ax.set_xlabel("CPU seconds spent at the point (cumulative over realizations)")
-    ax.set_ylabel(r"95 % Wilson half-width of $P_\mathrm{jam}$")
+    ax.set_ylabel(r"error of $P_\mathrm{jam}$ (solid: 95 % Wilson half-width)")
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7)
-    ax.set_title(title or r"error against run time (dotted: $\propto 1/\sqrt{n}$)")
+    ax.set_title(title or r"error against run time (dotted: $\propto 1/\sqrt{n}$; dashed: total)")
+    return ax
+
+
+def pjam_models_vs_D(dem: pd.DataFrame, curves: dict | None = None, ax=None, title=None):
+    """P_jam against D at one friction: the DEM's points and the CA's curves.
+
+    ``dem`` has columns D, p_jam, p_jam_low, p_jam_high (95 % Wilson): markers with error bars.
+    ``curves`` maps a label to a DataFrame with columns D, p_jam and optionally p_jam_low,
+    p_jam_high (a CA's measured P_jam at its grid widths, e.g. a screen's rows at this friction):
+    a line through its points (a dot at each) and its interval as a band. Returns the axes.
+    """
+    ax = _axes(ax)
+    for i, (label, c) in enumerate((curves or {}).items()):
+        if c is None or c.empty:
+            continue
+        c = c.sort_values("D")
+        x, y = c["D"].to_numpy(float), c["p_jam"].to_numpy(float)
+        color = f"C{(i + 1) % 10}"
+        ax.plot(x, y, "-", marker=".", ms=4, color=color, lw=1.2, label=label)
+        if {"p_jam_low", "p_jam_high"} <= set(c.columns):
+            ax.fill_between(x, c["p_jam_low"].to_numpy(float), c["p_jam_high"].to_numpy(float),
+                            color=color, alpha=0.2, lw=0)  # fmt: skip
+    if dem is not None and len(dem):
+        d = dem.sort_values("D")
+        p = d["p_jam"].to_numpy(float)
+        err = np.vstack([p - d["p_jam_low"].to_numpy(float), d["p_jam_high"].to_numpy(float) - p])
+        ax.errorbar(d["D"].to_numpy(float), p, yerr=_nonneg(err), fmt="s", ms=5, capsize=2,
+                    color="k", label="DEM (95 % Wilson)", zorder=3)  # fmt: skip
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_xlabel("orifice width D [grain diameters]")
+    ax.set_ylabel(r"$P_\mathrm{jam}$")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    ax.set_title(title or r"$P_\mathrm{jam}$ against D")
+    return ax
+
+
+def pjam_residuals(residuals: dict, ax=None, title=None, band=None):
+    """P_DEM - P_CA at the DEM points, one marker set per CA (e.g. raw and calibrated).
+
+    ``residuals`` maps a label to a DataFrame with columns D, dp and optionally dp_low, dp_high
+    (its 95 % interval, e.g. Newcombe's; ``pipeline.report.pjam_comparison``). Points of the
+    different labels are offset slightly in D so that their bars do not overlap. ``band``
+    (optional) is drawn as a grey band +- band about 0. Returns the axes.
+    """
+    ax = _axes(ax)
+    ax.axhline(0.0, color="0.5", lw=0.8)
+    if band is not None and np.isfinite(band) and band > 0:
+        ax.axhspan(-band, band, color="0.85", lw=0, zorder=0)
+    items = [(k, v) for k, v in residuals.items() if v is not None and len(v)]
+    Ds = np.concatenate([v["D"].to_numpy(float) for _, v in items]) if items else np.array([])
+    step = float(np.median(np.diff(np.unique(Ds)))) if np.unique(Ds).size > 1 else 0.25
+    for i, (label, r) in enumerate(items):
+        r = r[np.isfinite(r["dp"].to_numpy(float))].sort_values("D")
+        dp = r["dp"].to_numpy(float)
+        x = r["D"].to_numpy(float) + (i - (len(items) - 1) / 2) * 0.12 * step
+        yerr = None
+        if {"dp_low", "dp_high"} <= set(r.columns):
+            yerr = _nonneg(np.vstack([dp - r["dp_low"].to_numpy(float),
+                                      r["dp_high"].to_numpy(float) - dp]))  # fmt: skip
+        ax.errorbar(x, dp, yerr=yerr, fmt=MARKERS[i % len(MARKERS)], ms=4, capsize=2,
+                    color=f"C{(i + 1) % 10}", label=label)  # fmt: skip
+    ax.set_ylim(-1.05, 1.05)
+    ax.set_xlabel("DEM orifice width D [grain diameters]")
+    ax.set_ylabel(r"$P_\mathrm{jam}^\mathrm{DEM} - P_\mathrm{jam}^\mathrm{CA}$")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    ax.set_title(title or r"residuals at the DEM points")
     return ax
 
 

@@ -338,6 +338,9 @@ def run_refine(
             runs=int(calibration.get("runs", calibrate.DEFAULT_RUNS)),
             seed=int(calibration.get("seed", calibrate.DEFAULT_SEED)),
             workers=executor_workers(executor),
+            max_evaluations=int(calibration.get("max_evaluations") or 220),
+            cv=calibration.get("cv_evaluations") is not None,
+            cv_evaluations=int(calibration.get("cv_evaluations") or 80),
         )
     return result
 

@@ -22,10 +22,18 @@ the study's CA -> DEM mapping (meta key ``refine``): ``D_dem = a D_ca + b``,
   the CA grid (its Wilson ends likewise), and the difference DEM - CA with Newcombe's hybrid score
   interval (Newcombe, Stat. Med. 17, 873, 1998, method 10).
 * D50 per DEM friction: the CA's D50 at the mapped friction (linear in mu between the CA's fitted
-  rows) and the DEM's; the calibration is the weighted least-squares line
+  rows) and the DEM's; the D50 line (a check of the mapping, not a calibration of the CA) is
+  the weighted least-squares line
   ``D50_dem = slope D50_ca + intercept`` with effective variance ``s_dem^2 + slope^2 s_ca^2``
   (iterated), standard errors from the covariance with absolute sigma, and chi^2 / dof, given only
   with at least three frictions (dof >= 1); a faithful mapping gives slope = a, intercept = b.
+
+* The calibrated CA (meta ``calibration`` of ``clog calibrate``, meta ``screen_calibrated`` of
+  ``clog screen --calibration``): the raw CA, the calibrated CA and the DEM at the same (D, mu),
+  no mapping (:class:`CalibrationView`; a calibration of other CA or DEM code is shown stale and
+  used nowhere). The error-vs-CPU figure adds each CA's total error sqrt(halfwidth^2 + bias^2),
+  the bias its held-out mean |P_CA - P_DEM| at DEM points inside :data:`OPEN_BAND`
+  (:func:`cv_bias`); the DEM is the reference, bias 0.
 
 The refine's own transition lines (meta ``refine["transition"]``, the rows of
 ``STUDY/transition.csv``: per model, variant and friction D50 with its 95 % interval, width,
@@ -70,6 +78,7 @@ from clog.pipeline.refine import TRANSITION_COLUMNS
 from clog.pipeline.stats import (
     Z95,
     fit_transition,
+    from_sums,
     interpolated_transition,
     logistic,
     point_table,
@@ -236,19 +245,25 @@ class Pairing:
     shared: dict | None  # the shared silo physics of the compared pair
 
 
-def choose_sets(pts: pd.DataFrame) -> Pairing:
+def choose_sets(pts: pd.DataFrame, prefer=None) -> Pairing:
     """The CA and DEM base sets to draw and compare.
 
     Without DEM points: the CA set with the most realizations. With them: the DEM set with the
     most realizations that has a CA set of equal shared physics, paired with the matching CA set
-    with the most realizations. No such pair is a :class:`ClogError` (one line, from
+    with the most realizations. ``prefer`` (CA point ids: the raw screen's) puts the CA set
+    holding them first, so that a calibrated screen or a screen of older code, as large as the
+    raw one, is never drawn in its place. No such pair is a :class:`ClogError` (one line, from
     :func:`identity.check_comparable`).
     """
     base = pts[pts["variant"] == ""]
+    preferred = set()
+    if prefer is not None:
+        preferred = set(base.loc[base["point_id"].isin(list(prefer)), "set"].astype(int))
 
     def ordered(model):
         g = base[base["model"] == model].groupby("set")["runs"].sum()
-        return tuple(int(s) for s in sorted(g.index, key=lambda s: (-g[s], s)))
+        first = preferred if model == "ca" else set()
+        return tuple(int(s) for s in sorted(g.index, key=lambda s: (s not in first, -g[s], s)))
 
     ca_sets, dem_sets = ordered("ca"), ordered("dem")
     if not ca_sets:
@@ -791,17 +806,20 @@ class _Section:
     paragraphs: list[str] = dataclasses.field(default_factory=list)  # plain text
     figure: Path | None = None
     tables: list[dict] = dataclasses.field(default_factory=list)
+    more: list[tuple[str, Path]] = dataclasses.field(default_factory=list)
+    """Further (caption, figure) pairs, drawn after the first figure and before the tables."""
 
     def record(self) -> dict:
-        fig = None
-        if self.figure is not None:
-            data = base64.b64encode(Path(self.figure).read_bytes()).decode("ascii")
-            fig = {"file": Path(self.figure).name, "data": data}
+        def embed(path):
+            data = base64.b64encode(Path(path).read_bytes()).decode("ascii")
+            return {"file": Path(path).name, "data": data}
+
         return {
             "title": self.title,
             "id": self.id,
             "paragraphs": [p for p in self.paragraphs if p],
-            "figure": fig,
+            "figure": embed(self.figure) if self.figure is not None else None,
+            "more": [{"caption": c, "figure": embed(f)} for c, f in self.more],
             "tables": self.tables,
         }
 
@@ -850,6 +868,215 @@ def render(context: dict) -> str:
     return _environment().get_template("report.html").render(**context)
 
 
+def _cell_3(v) -> str:
+    return f"{float(v):.3f}" if v is not None and math.isfinite(float(v)) else ""
+
+
+def ca_rows_at(table: pd.DataFrame, mu: float) -> pd.DataFrame | None:
+    """A CA screen's P_jam (with its Wilson ends) at friction ``mu`` at each grid width: the
+    grid's rows there (``attrs["exact"]`` True), else linear in mu between the two nearest grid
+    frictions; None outside the grid's friction range."""
+    mus = np.unique(table["mu"].to_numpy(float))
+    hit = np.isclose(table["mu"].to_numpy(float), mu, rtol=0, atol=1e-9)
+    cols = ["D", "mu", "p_jam", "p_jam_low", "p_jam_high"]
+    if hit.any():
+        out = table.loc[hit, cols].sort_values("D").reset_index(drop=True)
+        out.attrs["exact"] = True
+        return out
+    if mus.size < 2 or mu < mus[0] or mu > mus[-1]:
+        return None
+    Ds = np.unique(table["D"].to_numpy(float))
+    out = pd.DataFrame({"D": Ds, "mu": mu})
+    for c in cols[2:]:
+        out[c] = [interpolate_grid(table, c, float(d), float(mu)) for d in Ds]
+    out = out[np.isfinite(out["p_jam"])].reset_index(drop=True)
+    out.attrs["exact"] = False
+    return out if len(out) else None
+
+
+# -- the calibrated CA ---------------------------------------------------------------------------
+SCREEN_KINDS = {"screen": "raw CA", "screen_calibrated": "calibrated CA"}
+"""The study's screens (meta keys) the calibrated section compares, and their names."""
+
+
+def screen_rows(study: Study, pts: pd.DataFrame, kind: str) -> tuple[pd.DataFrame | None, str]:
+    """The rows of the study's screen ``kind`` (meta "screen" or "screen_calibrated") run by this
+    CA code: per grid point its point_id, D, mu, runs, P_jam with its Wilson interval and CPU s
+    (:func:`stats.from_sums` of the screen's seed and r < runs, as ``screen.screen_table``).
+
+    Returns (rows, "") or (None, why): "none" (no such screen), "unreadable", or "other code"
+    (its points were run by another CA code). Read only: the points are found by their hash
+    among ``pts`` (:func:`points_table` with params and fingerprint), nothing is registered.
+    """
+    from clog.fingerprint import fingerprint
+    from clog.pipeline.models import params_dict
+    from clog.pipeline.screen import ScreenSpec
+    from clog.pipeline.store import params_hash
+
+    meta = study.get_meta(kind)
+    if not isinstance(meta, dict):
+        return None, "none"
+    try:
+        spec = ScreenSpec.from_meta(meta)
+        params = spec.params()
+    except (ClogError, KeyError, TypeError, ValueError):
+        return None, "unreadable"
+    if "params" not in pts or "fingerprint" not in pts:
+        return None, "unreadable"
+    fp = fingerprint("ca")
+    ca = pts[(pts["model"] == "ca") & (pts["fingerprint"] == fp)]
+    known = {
+        params_hash("ca", json.loads(prm), fp): int(pid)
+        for pid, prm in zip(ca["point_id"], ca["params"], strict=True)
+        if isinstance(prm, str)
+    }
+    ids = [known.get(params_hash("ca", params_dict(q), fp)) for q in params]
+    ids = [i for i in ids if i is not None]
+    if not ids:
+        return None, "other code"
+    t = from_sums(study.summaries("ca", seed=spec.seed, r_max=spec.runs, point_ids=ids))
+    return (t.reset_index(drop=True), "") if len(t) else (None, "other code")
+
+
+def dem_points_frame(counts: pd.DataFrame) -> pd.DataFrame:
+    """DEM counts (mu, D, k, n) as points: D, mu, runs, P_jam = k/n with its Wilson interval."""
+    k, n = counts["k"].to_numpy(float), counts["n"].to_numpy(float)
+    lo, hi = wilson(k, n)
+    return pd.DataFrame(
+        {
+            "D": counts["D"].to_numpy(float), "mu": counts["mu"].to_numpy(float),
+            "runs": n.astype(int), "k": k.astype(int), "p_jam": k / n,
+            "p_jam_low": np.asarray(lo, float), "p_jam_high": np.asarray(hi, float),
+            "cpu_s": counts["cpu_s"].to_numpy(float) if "cpu_s" in counts else math.nan,
+        }
+    ).sort_values(["mu", "D"]).reset_index(drop=True)  # fmt: skip
+
+
+def inside_open(p) -> np.ndarray:
+    """Whether each P_jam lies strictly inside :data:`OPEN_BAND`."""
+    p = np.asarray(p, float)
+    return (p > OPEN_BAND[0]) & (p < OPEN_BAND[1])
+
+
+def cv_bias(cv: pd.DataFrame, which: str) -> float:
+    """The CA's held-out bias against the DEM from a leave-one-friction-out table
+    (``calibrate.CV_COLUMNS``): the mean of |P_CA - P_DEM| over every held-out DEM point with
+    0.05 < P_DEM < 0.95, pooled over the frictions (``mae_pjam_<which>`` weighted by
+    ``points_inside``); ``which`` is "raw" or "cal". NaN without such points."""
+    if cv is None or cv.empty:
+        return math.nan
+    n = cv["points_inside"].to_numpy(float)
+    m = cv[f"mae_pjam_{which}"].to_numpy(float)
+    ok = np.isfinite(m) & (n > 0)
+    return float(np.sum(m[ok] * n[ok]) / np.sum(n[ok])) if ok.any() else math.nan
+
+
+def total_error(halfwidth, bias: float) -> np.ndarray:
+    """The total error of a P_jam: sqrt(halfwidth^2 + bias^2) (statistical and systematic)."""
+    return np.hypot(np.asarray(halfwidth, float), float(bias))
+
+
+def runs_for_total(total: float, bias: float) -> float:
+    """Realizations at P_jam = 0.5 for a total error ``total`` with systematic part ``bias``:
+    the runs for a Wilson half-width sqrt(total^2 - bias^2); inf when bias >= total."""
+    if not math.isfinite(bias) or bias >= total:
+        return math.inf
+    h = math.sqrt(total**2 - bias**2)
+    n = runs_for_halfwidth(h)
+    return float(n) if n > 1 or h >= 0.5 else math.inf
+
+
+@dataclasses.dataclass
+class CalibrationView:
+    """What the report knows of the study's calibration (meta "calibration",
+    :mod:`clog.pipeline.calibrate`) and of its two screens.
+
+    ``state``: "none" (no calibration), "stale" (fitted for other CA or DEM code: ``why`` says
+    which; shown, never used) or "ok". ``screens``: kind -> (rows, why) of
+    :func:`screen_rows`; ``cal_screen_note`` says why the calibrated screen is not drawn ("" when
+    it is). ``dem``: the DEM points the calibration was fitted to (:func:`dem_points_frame`).
+    """
+
+    meta: dict | None
+    state: str
+    why: str
+    screens: dict
+    cal_screen_note: str
+    dem: pd.DataFrame
+    cv: pd.DataFrame | None
+
+    @classmethod
+    def of(cls, study: Study, screens: dict, dem_tab: pd.DataFrame) -> CalibrationView:
+        from clog.fingerprint import fingerprint
+        from clog.pipeline import calibrate
+
+        meta = calibrate.load(study)
+        meta = meta if isinstance(meta, dict) and isinstance(meta.get("values"), dict) else None
+        state, why = ("none", "") if meta is None else ("ok", "")
+        if meta is not None and meta.get("ca_fingerprint") != fingerprint("ca"):
+            state, why = (
+                "stale",
+                (
+                    f"it was fitted for other CA code (CA fingerprint {meta.get('ca_fingerprint')};"
+                    f" this code is {fingerprint('ca')})"
+                ),
+            )
+        elif meta is not None and meta.get("dem_fingerprint") != fingerprint("dem"):
+            state, why = (
+                "stale",
+                (
+                    f"it was fitted to DEM realizations of other DEM code (DEM fingerprint"
+                    f" {meta.get('dem_fingerprint')}; this code is {fingerprint('dem')})"
+                ),
+            )
+        dem = dem_tab
+        if meta is not None and isinstance(meta.get("dem_points"), dict):
+            try:
+                dem = dem_points_frame(pd.DataFrame(meta["dem_points"]))
+            except (KeyError, ValueError, TypeError):
+                dem = dem_tab
+        cv = None
+        if meta is not None and isinstance(meta.get("cv"), dict):
+            cv = pd.DataFrame(meta["cv"])
+            cv = cv if set(calibrate.CV_COLUMNS) <= set(cv.columns) else None
+        note = ""
+        rows, reason = screens.get("screen_calibrated", (None, "none"))
+        if state == "ok":
+            if rows is None:
+                note = {
+                    "none": "the study has no calibrated screen",
+                    "other code": "the study's calibrated screen was run by other CA code",
+                }.get(reason, "the study's calibrated screen cannot be read")
+            else:
+                ca = (study.get_meta("screen_calibrated") or {}).get("ca", {})
+                differ = [
+                    k for k, v in meta["values"].items()
+                    if k in ca and not math.isclose(float(ca[k]), float(v), rel_tol=1e-9)
+                ]  # fmt: skip
+                if differ:
+                    note = (
+                        "the study's calibrated screen was run with other values of "
+                        + ", ".join(differ)
+                        + " than the calibration's (an earlier calibration)"
+                    )
+        return cls(meta, state, why, screens, note, dem, cv)
+
+    @property
+    def ok(self) -> bool:
+        return self.state == "ok"
+
+    def rows(self, kind: str) -> pd.DataFrame | None:
+        """A screen's rows (None when absent; the calibrated one only for a current calibration
+        and a calibrated screen of its values)."""
+        if kind == "screen_calibrated" and (not self.ok or self.cal_screen_note):
+            return None
+        return self.screens.get(kind, (None, "none"))[0]
+
+    def bias(self, which: str) -> float:
+        """:func:`cv_bias` of the current calibration's cross-validation (NaN otherwise)."""
+        return cv_bias(self.cv, which) if self.ok else math.nan
+
+
 # -- the report -----------------------------------------------------------------------------------
 def build_report(study_path, out_dir=None) -> Path:
     """Build the report of the study at ``study_path``; returns the path of ``report.html``.
@@ -867,13 +1094,15 @@ def build_report(study_path, out_dir=None) -> Path:
         if df[(df["model"] == "ca") & (df["variant"] == "")].empty:
             raise ClogError(f"study {str(study_path)!r} has no CA screen; run clog screen first")
         pts = points_table(df, study.points())
-        pairing = choose_sets(pts)
+        screens = {kind: screen_rows(study, pts, kind) for kind in SCREEN_KINDS}
+        raw = screens["screen"][0]
+        pairing = choose_sets(pts, None if raw is None else raw["point_id"])
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise ClogError(f"cannot create report folder {str(out)!r}: {exc.strerror}") from None
         fits = transition_fits(pts)
-        sections = _Report(study, df, pts, fits, mapping, pairing, out).sections()
+        sections = _Report(study, df, pts, fits, mapping, pairing, out, screens).sections()
         records = [s.record() for s in sections]
     context = _page(study_path, meta, mapping, records, time.perf_counter() - t0)
     html_path = out / "report.html"
@@ -911,7 +1140,17 @@ def _page(study_path: Path, meta: dict, mapping: Mapping, sections, build_s: flo
 class _Report:
     """The sections of one report: figures written to ``out``, text and table records."""
 
-    def __init__(self, study, df, pts, fits, mapping: Mapping, pairing: Pairing, out: Path):
+    def __init__(
+        self,
+        study,
+        df,
+        pts,
+        fits,
+        mapping: Mapping,
+        pairing: Pairing,
+        out: Path,
+        screens: dict | None = None,
+    ):
         self.study, self.df, self.pts, self.fits = study, df, pts, fits
         self.mapping, self.pairing, self.out = mapping, pairing, out
         self.labels = set_labels(pts)
@@ -934,6 +1173,8 @@ class _Report:
         self.trans_dem, self.trans_note = self._dem_lines()
         self.rep = self._representative()
         self.widths, self.widths_note = self._fixed_widths()
+        self.screens = screens or {k: screen_rows(study, pts, k) for k in SCREEN_KINDS}
+        self.cal = CalibrationView.of(study, self.screens, self.tab["dem"])
 
     # -- what the refine measured
     def _dem_lines(self) -> tuple[pd.DataFrame | None, str]:
@@ -1165,6 +1406,7 @@ class _Report:
             self.dem_map(),
             self.snapshots(),
             self.comparison(),
+            self.calibrated(),
             self.cost(),
             self.tables(),
         ]
@@ -1667,7 +1909,7 @@ class _Report:
         )
 
     def comparison(self) -> _Section:
-        title = "How well the CA predicts the DEM"
+        title = "How well the raw CA predicts the DEM (through the study's mapping)"
         if not self.has_dem:
             return _Section(title, "ca_vs_dem", [f"{NO_DEM}."])
         mapping, out = self.mapping, self.out
@@ -1741,7 +1983,7 @@ class _Report:
                 _write_csv(out / "d50_comparison.csv", d50),
                 "d50-comparison",
             ),
-            _table("", pd.DataFrame(), _write_csv(out / "calibration.csv", fit_t)),
+            _table("", pd.DataFrame(), _write_csv(out / "d50_line.csv", fit_t)),
         ]
         n_close = int(((comp["dp_low"] <= 0) & (comp["dp_high"] >= 0)).sum()) if len(comp) else 0
         n = fit["n"]
@@ -1763,7 +2005,7 @@ class _Report:
             )
         else:
             fit_text = (
-                "The calibration line needs at least two frictions where both models have a D50"
+                "The D50 line needs at least two frictions where both models have a D50"
                 f" with an error (and three for an error on its parameters); this study has {n}."
             )
         pair = ""
@@ -1788,7 +2030,11 @@ class _Report:
             " DEM units (a D50_ca + b), 1 s.e. Right: D50 of the DEM against the CA's D50 at the"
             f" friction mapped by {mapping.source}. {fit_text} The friction scale itself is taken"
             " from the mapping, not fitted: for a D50_ca(mu) line that is linear (or a power law)"
-            " in mu, a D50_ca(c mu) + b cannot separate a from c."
+            " in mu, a D50_ca(c mu) + b cannot separate a from c. The line is a check of the"
+            " refine's CA -> DEM mapping (which places the DEM points), not a calibration of the"
+            " CA: a faithful mapping gives slope = a and intercept = b. The CA itself is"
+            " calibrated on the DEM in the section 'Calibrated CA' below, which compares both"
+            " models at the same (D, mu)."
         )
         if self.trans_dem is not None:
             text += (
@@ -1797,6 +2043,322 @@ class _Report:
                 " bracket (an unbracketed one leans on the CA prior and is not compared)."
             )
         return _Section(title, "ca_vs_dem", [pair, text], path, tables)
+
+    # -- the calibrated CA
+    def calibration_todo(self) -> str:
+        st = str(self.study.path)
+        return (
+            f"To calibrate, run clog calibrate --study {st} (a maximum-likelihood fit of the CA's"
+            " free parameters to the study's DEM realizations, validated by leaving one DEM"
+            f" friction out), then clog screen --out {st} --calibration {st} (the calibrated"
+            " CA's map) and rerun clog report."
+        )
+
+    def calibrated(self) -> _Section:
+        """The raw CA, the calibrated CA and the DEM side by side (meta "calibration")."""
+        title = "Calibrated CA: the raw CA, the calibrated CA and the DEM"
+        sid = "calibrated"
+        c = self.cal
+        if c.state == "none":
+            need = "" if self.has_dem else (
+                f" The calibration needs DEM realizations ({NO_DEM}): run clog refine first."
+            )  # fmt: skip
+            return _Section(title, sid, [
+                f"Left out: this study has no calibration of the CA on the DEM.{need}",
+                self.calibration_todo(),
+            ])  # fmt: skip
+        tables = [self.calibration_parameters()]
+        if c.state == "stale":
+            text = (
+                f"STALE: the study's calibration is not used in this report, since {c.why}; its"
+                " values are listed for reference only. Rerun clog calibrate --study"
+                f" {self.study.path}, then clog screen --out {self.study.path} --calibration"
+                f" {self.study.path}, and rerun clog report."
+            )
+            tables[0]["caption"] += " (STALE: fitted for other code, not used)"
+            return _Section(title, sid, [text], None, tables)
+        m = c.meta
+        cv_text, cv_table = self.cross_validation()
+        if cv_table is not None:
+            tables.append(cv_table)
+        raw, cal = c.rows("screen"), c.rows("screen_calibrated")
+        comp = {
+            name: pjam_comparison(rows, c.dem, Mapping())
+            for name, rows in (("raw CA", raw), ("calibrated CA", cal))
+            if rows is not None
+        }
+        free = ", ".join(m["free"])
+        intro = (
+            f"The CA's free parameters ({free}) fitted by maximum likelihood to {m['n_points']}"
+            f" DEM points ({m['n_realizations']} realizations at mu ="
+            f" {', '.join(f'{f:g}' for f in m['frictions'])}): each DEM point's jam count is"
+            " binomial with the CA's P_jam there, estimated from"
+            f" {m['runs']} CA realizations per point (seed {m['seed']}); -log L fell from"
+            f" {m['nll_start']:.4g} at the start to {m['nll']:.4g} ({m['evaluations']}"
+            f" evaluations, {_cpu(m['cpu_s'])} CPU s; clog.pipeline.calibrate). The calibration"
+            " compares the CA and the DEM at the same (D, mu), without the refine's CA -> DEM"
+            " mapping, and so does this section. Every other section draws the raw CA (the"
+            " study's screen); the calibrated screen's points are a CA parameter set of their"
+            " own (in the points table, and with a map of their own in the transition section)."
+        )
+        todo = ""
+        if cal is None:
+            todo = (
+                f"Left out: the calibrated CA's map and curves, since {c.cal_screen_note}; to get"
+                f" them, run clog screen --out {self.study.path} --calibration"
+                f" {self.study.path} and rerun clog report."
+            )
+        maps = self.calibrated_maps(raw, cal)
+        curves, curves_text = self.calibrated_curves(raw, cal, comp)
+        comp_all = pd.concat(
+            [v.assign(ca=k) for k, v in comp.items()], ignore_index=True
+        ) if comp else pd.DataFrame()  # fmt: skip
+        if len(comp_all):
+            tables.append(
+                _table("", pd.DataFrame(), _write_csv(self.out / "calibrated_residuals.csv",
+                                                      comp_all))
+            )  # fmt: skip
+        maps_text = (
+            "Left: the raw CA's P_jam map (the study's screen); middle: the calibrated CA's"
+            " (the calibrated screen, clog screen --calibration); right: the DEM (as in the DEM"
+            " map section: its fitted surface where the refine has transition lines, with its"
+            " measured points as squares). Same colour scale; white line: P_jam = 0.5. D in grain"
+            " diameters, mu the friction coefficient, both models at the same (D, mu)."
+        )
+        more = [(curves_text, curves)] if curves is not None else []
+        return _Section(title, sid, [intro, cv_text, todo, maps_text], maps, tables, more)
+
+    def calibration_parameters(self) -> dict:
+        """The table of every calibratable CA parameter: raw value, calibrated value, interval."""
+        from clog.ca import CAParams
+
+        m = self.cal.meta
+        base = m.get("base", {}) or {}
+        try:
+            raw = CAParams(D=3.0, mu=0.5, **base)
+        except (TypeError, ValueError):
+            raw = None
+        screened = (self.study.get_meta("screen") or {}).get("ca", {})
+        free = set(m.get("free", []))
+        rows = []
+        for k, v in m["values"].items():
+            r0 = screened.get(k, getattr(raw, k, math.nan) if raw is not None else math.nan)
+            lo, hi = m.get("low", {}).get(k, math.nan), m.get("high", {}).get(k, math.nan)
+            if k not in free:
+                interval = "fixed (not fitted)"
+            elif lo is None or hi is None or not (math.isfinite(lo) and math.isfinite(hi)):
+                interval = "free, not pinned down by the data (no interval)"
+            else:
+                interval = f"[{lo:.3g}, {hi:.3g}]"
+            rows.append({"parameter": k, "raw CA": _cell(float(r0)) if r0 is not None else "",
+                         "calibrated": f"{float(v):.4g}", "95 % interval": interval})  # fmt: skip
+        csv = _write_csv(self.out / "calibration.csv", pd.DataFrame([
+            {"parameter": k, "value": float(v), "low": m.get("low", {}).get(k, math.nan),
+             "high": m.get("high", {}).get(k, math.nan), "free": k in free}
+            for k, v in m["values"].items()
+        ]))  # fmt: skip
+        caption = (
+            "Calibrated CA parameters (maximum likelihood; 95 % interval: the quadratic"
+            " approximation of the profile likelihood, from the observed information, mapped back"
+            " from the fit's unbounded coordinates; fixed: kept at its start value)"
+        )
+        return _table(caption, pd.DataFrame(rows), csv, "calibration")
+
+    def noise_floor(self) -> float:
+        """The mean |P_CA - P_DEM| that sampling alone gives at the DEM points inside the open
+        band: the mean over them of sqrt(2/pi) sqrt(p (1 - p) (1/n + 1/runs)), p the DEM's P_jam,
+        n its realizations, runs the calibration's CA realizations per point (normal approx.)."""
+        d = self.cal.dem
+        if d is None or d.empty:
+            return math.nan
+        p, n = d["p_jam"].to_numpy(float), d["runs"].to_numpy(float)
+        ins = inside_open(p)
+        if not ins.any():
+            return math.nan
+        runs = float(self.cal.meta.get("runs", math.inf))
+        sd = np.sqrt(p * (1 - p) * (1 / n + 1 / runs))[ins]
+        return float(np.sqrt(2 / np.pi) * sd.mean())
+
+    def cross_validation(self) -> tuple[str, dict | None]:
+        """The leave-one-friction-out table and the sentence that says how it went."""
+        cv = self.cal.cv
+        if cv is None or cv.empty:
+            return (
+                "Left out: the cross-validation, which needs DEM points at two or more frictions"
+                " (the calibration has none stored); with them, clog calibrate runs it.",
+                None,
+            )
+        cv = cv.sort_values("mu").reset_index(drop=True)
+
+        def pct(v):
+            return _percent(v) if math.isfinite(v) else ""
+
+        disp = pd.DataFrame({
+            "held-out mu": cv["mu"].map("{:g}".format),
+            "DEM points (inside)": [f"{int(a)} ({int(b)})" for a, b in
+                                    zip(cv["points"], cv["points_inside"], strict=True)],
+            "DEM D50": cv["D50_dem"].map("{:.3f}".format),
+            "raw CA D50 (error)": [f"{a:.3f} ({e:+.3f})" for a, e in
+                                   zip(cv["D50_raw"], cv["err_D50_raw"], strict=True)],
+            "calibrated CA D50 (error)": [f"{a:.3f} ({e:+.3f})" for a, e in
+                                          zip(cv["D50_cal"], cv["err_D50_cal"], strict=True)],
+            "mean |dP| raw": cv["mae_pjam_raw"].map(_cell_3),
+            "mean |dP| calibrated": cv["mae_pjam_cal"].map(_cell_3),
+            "within 0.15 raw": cv["within_015_raw"].map(pct),
+            "within 0.15 calibrated": cv["within_015_cal"].map(pct),
+        })  # fmt: skip
+        csv = _write_csv(self.out / "calibration_cv.csv", cv)
+        caption = (
+            "Leave-one-friction-out cross-validation: each row's friction held out, the CA fitted"
+            " to the other frictions, then its predictions at the held-out friction. D50 in grain"
+            " diameters, error = CA - DEM; |dP| = |P_CA - P_DEM| at the held-out DEM points whose"
+            f" DEM P_jam lies in ({OPEN_BAND[0]:g}, {OPEN_BAND[1]:g}) ('inside'); within 0.15:"
+            " the share of those points with |dP| <= 0.15"
+        )
+        table = _table(caption, disp, csv, "calibration-cv")
+
+        def rms(x):
+            x = np.asarray(x, float)
+            x = x[np.isfinite(x)]
+            return float(np.sqrt(np.mean(x**2))) if x.size else math.nan
+
+        e_raw, e_cal = rms(cv["err_D50_raw"]), rms(cv["err_D50_cal"])
+        closer = int((cv["err_D50_cal"].abs() < cv["err_D50_raw"].abs()).sum())
+        b_raw, b_cal = cv_bias(cv, "raw"), cv_bias(cv, "cal")
+        n_in = int(cv["points_inside"].sum())
+        w = cv["points_inside"].to_numpy(float)
+        ok = w > 0
+        w_raw = (
+            float(np.sum(cv["within_015_raw"].to_numpy(float)[ok] * w[ok]) / w[ok].sum())
+            if ok.any()
+            else math.nan
+        )
+        w_cal = (
+            float(np.sum(cv["within_015_cal"].to_numpy(float)[ok] * w[ok]) / w[ok].sum())
+            if ok.any()
+            else math.nan
+        )
+        if math.isfinite(e_cal) and math.isfinite(e_raw):
+            verdict = ("better than" if e_cal < 0.8 * e_raw and (not math.isfinite(b_cal)
+                       or b_cal <= b_raw) else "worse than" if e_cal > 1.25 * e_raw
+                       else "about as good as")  # fmt: skip
+        else:
+            verdict = "not comparable with"
+        floor = self.noise_floor()
+        text = (
+            f"Held out, the calibrated CA did {verdict} the raw CA. Over the {len(cv)} frictions"
+            f" left out in turn, its D50 was off the DEM's by {e_cal:.3f} grain diameters RMS (raw"
+            f" CA: {e_raw:.3f}), closer than the raw CA's at {closer} of {len(cv)}; at the"
+            f" {n_in} held-out DEM points inside ({OPEN_BAND[0]:g}, {OPEN_BAND[1]:g}) its P_jam"
+            f" was off by {_cell_3(b_cal)} on average (raw CA: {_cell_3(b_raw)}), within 0.15 at"
+            f" {_percent(w_cal) if math.isfinite(w_cal) else 'n/a'} of them (raw CA:"
+            f" {_percent(w_raw) if math.isfinite(w_raw) else 'n/a'})."
+        )
+        if math.isfinite(floor):
+            text += (
+                f" Sampling alone would give a mean |dP| of about {floor:.3f} there (the DEM's few"
+                " realizations per point and the CA's runs; sqrt(2/pi) x the binomial standard"
+                " deviation, averaged over those points), so a mean |dP| near that is as close as"
+                " these DEM data can tell."
+            )
+        if len(cv) < 3:
+            text += f" With {len(cv)} frictions this validation is thin."
+        return text, table
+
+    def calibrated_maps(self, raw, cal) -> Path:
+        """Three maps on one colour scale: the raw CA, the calibrated CA, the DEM."""
+        dem = self.tab["dem"]
+        lines = self.trans_dem
+        frames = [t for t in (raw, cal) if t is not None]
+        xs = np.concatenate([t["D"].to_numpy(float) for t in frames] + [dem["D"].to_numpy(float)])
+        ys = np.concatenate([t["mu"].to_numpy(float) for t in frames] + [dem["mu"].to_numpy(float)])
+        ref = frames[0] if frames else dem
+        pad_x, pad_y = 0.5 * _step(ref["D"], 0.25), 0.5 * _step(ref["mu"], 0.05)
+        D_range = (float(np.nanmin(xs) - pad_x), float(np.nanmax(xs) + pad_x))
+        mu_range = (float(np.nanmin(ys) - pad_y), float(np.nanmax(ys) + pad_y))
+        fig, axes = _panels(3, figsize=(17, 4.8))
+        for ax, t, name in ((axes[0], raw, "raw CA"), (axes[1], cal, "calibrated CA")):
+            if t is None:
+                what = "screen --calibration" if name == "calibrated CA" else "screen"
+                _no_data(ax, f"no {name} screen of this code:\nrun clog {what}")
+                ax.set_title(name)
+            else:
+                figures.pjam_heatmap(t, ax=ax, title=f"{name}: P_jam(D, mu), {int(t['runs'].sum())}"
+                                     " realizations")  # fmt: skip
+        if dem.empty:
+            _no_data(axes[2])
+        else:
+            figures.dem_map(
+                lines if lines is not None else pd.DataFrame(columns=list(TRANSITION_COLUMNS)),
+                dem, D_range, mu_range, ax=axes[2],
+                title="DEM: measured points" if lines is None else "DEM: fitted P_jam(D, mu)",
+            )  # fmt: skip
+        for ax in axes:
+            if ax.has_data():
+                ax.set_xlim(*D_range)
+                ax.set_ylim(*mu_range)
+        return _save_fig(fig, self.out / "calibrated_maps.png")
+
+    def calibrated_curves(self, raw, cal, comp) -> tuple[Path | None, str]:
+        """P_jam against D per DEM friction (top) and the residuals at the DEM points (bottom)."""
+        dem = self.cal.dem
+        if dem is None or dem.empty:
+            return None, ""
+        mus = sorted(dem["mu"].unique())
+        fig, axes = figures.plt.subplots(2, len(mus), figsize=(max(3.6 * len(mus), 7), 7.2),
+                                         constrained_layout=True, squeeze=False,
+                                         sharey="row")  # fmt: skip
+        screens = (("raw CA", raw), ("calibrated CA", cal))
+        absent = {}
+        for j, mu in enumerate(mus):
+            d = dem[np.isclose(dem["mu"], mu, rtol=0, atol=1e-9)]
+            curves = {}
+            for name, t in screens:
+                if t is None:
+                    continue
+                at = ca_rows_at(t, mu)
+                if at is None:
+                    absent.setdefault(name, []).append(mu)
+                    continue
+                curves[f"{name}{'' if at.attrs.get('exact') else ' (interpolated in mu)'}"] = at
+            figures.pjam_models_vs_D(d, curves, ax=axes[0, j], title=f"mu = {mu:g}")
+            res = {k: v[np.isclose(v["mu"], mu, rtol=0, atol=1e-9)] for k, v in comp.items()}
+            figures.pjam_residuals(res, ax=axes[1, j], title=f"DEM - CA, mu = {mu:g}")
+            lo, hi = d["D"].min(), d["D"].max()
+            pad = max(0.5, 0.15 * (hi - lo))
+            axes[0, j].set_xlim(lo - pad, hi + pad)
+            axes[1, j].set_xlim(lo - pad, hi + pad)
+        path = _save_fig(fig, self.out / "calibrated_pjam.png")
+        stats = []
+        for name, v in comp.items():
+            ins = inside_open(v["p_dem"])
+            dp = v["dp"].to_numpy(float)[ins]
+            dp = dp[np.isfinite(dp)]
+            if dp.size:
+                stats.append(f"{name} {float(np.sqrt(np.mean(dp**2))):.3f}")
+        text = (
+            "Top, one panel per DEM friction: the DEM's P_jam at its points (black squares, 95 %"
+            " Wilson interval; the counts the calibration was fitted to) and the CA's measured"
+            " P_jam at its screen's grid widths (lines through its points, band: 95 % Wilson),"
+            " raw and calibrated, from the screens' rows at that friction (interpolated linearly"
+            " between the two nearest grid frictions where the grid lacks it, and marked so)."
+            " Bottom: the residual P_DEM - P_CA at each DEM point, the CA's P_jam interpolated"
+            " bilinearly in its screen grid, with Newcombe's 95 % interval (pjam_comparison;"
+            " calibrated_residuals.csv); the two CAs are offset slightly in D."
+        )
+        if stats:
+            text += (
+                f" RMS residual at the DEM points with {OPEN_BAND[0]:g} < P_DEM < {OPEN_BAND[1]:g}:"
+                f" {'; '.join(stats)}. These are in-sample for the calibrated CA (it was fitted to"
+                " these very points); the cross-validation above is the out-of-sample test."
+            )
+        for name, ms in absent.items():
+            text += (
+                f" Left out: the {name} at mu = {', '.join(f'{m:g}' for m in ms)}, outside its"
+                " screen's friction range; to get it, widen the screen's mu range and rerun clog"
+                " screen."
+            )
+        return path, text
 
     def dem_d50s(self) -> pd.DataFrame:
         """The DEM's D50 per friction for the comparison: the refine's design posterior where the
@@ -1826,9 +2388,97 @@ class _Report:
             return None
         return float(dem.loc[dem["point_id"].isin(ids), "cpu_s"].sum()) / total
 
+    def cost_curves(self) -> tuple[dict[str, pd.DataFrame], dict]:
+        """The error-vs-CPU curves: per CA (raw screen; calibrated screen, when current) its
+        points with the most realizations, their Wilson half-width and, where its held-out bias
+        is known, the total error (:func:`total_error`); the DEM's with bias 0 (the reference).
+        Also the bias of each CA ("raw", "cal") and where it came from."""
+        df = self.df
+        c = self.cal
+        bias = {"raw": c.bias("raw"), "cal": c.bias("cal")}
+        source = {"raw": "cv" if math.isfinite(bias["raw"]) else "", "cal": "cv"}
+        if not math.isfinite(bias["raw"]) and self.has_dem:
+            rows = c.rows("screen")
+            if rows is not None:
+                comp = pjam_comparison(rows, c.dem, Mapping())
+                ins = inside_open(comp["p_dem"]) & np.isfinite(comp["dp"].to_numpy(float))
+                if ins.any():
+                    bias["raw"] = float(np.abs(comp["dp"].to_numpy(float)[ins]).mean())
+                    source["raw"] = "screen"
+        out = {}
+        ca = df[df["model"] == "ca"]
+        groups = []
+        for kind, key in (("screen", "raw"), ("screen_calibrated", "cal")):
+            rows = c.rows(kind)
+            if rows is not None:
+                groups.append((SCREEN_KINDS[kind], key, ca[ca["point_id"].isin(rows["point_id"])]))
+        if not groups:  # no screen of this code: whatever CA points the study has
+            groups.append(("CA", "raw", ca))
+        for name, key, sub in groups:
+            for label, curve in convergence(sub, max_points=1).items():
+                label = name + label[len("CA") :]
+                if math.isfinite(bias[key]):
+                    curve = curve.assign(
+                        bias=bias[key], total=total_error(curve["halfwidth"], bias[key])
+                    )
+                out[label] = curve
+        for label, curve in convergence(df[df["model"] == "dem"]).items():
+            out[label] = curve.assign(bias=0.0, total=curve["halfwidth"])
+        return out, {"bias": bias, "source": source}
+
+    def cheapness(self, cost: pd.DataFrame, info: dict) -> str:
+        """The cost headline: what a CA answer costs against the DEM at equal total error."""
+        if "dem_over_ca" not in cost:
+            return f" DEM: {NO_DEM}."
+        r, r_se = cost["dem_over_ca"].iloc[0], cost["dem_over_ca_se"].iloc[0]
+        text = (
+            f" Per realization a DEM run costs {pm(r, r_se)} times a CA run (CPU s per"
+            " realization, 1 s.e.), but that ratio is the price of equal statistical error only:"
+        )
+        bias, E = info["bias"], TARGET_HALFWIDTH
+        known = {k: b for k, b in bias.items() if math.isfinite(b)}
+        if not known:
+            return text + (
+                " the CA's bias against the DEM is unknown here (no DEM points inside the open band"
+                " to measure it), so this report claims no saving at equal total error."
+            )
+        cpu = cost.set_index("model")["cpu_per_run"]
+        n_dem = runs_for_halfwidth(E)
+        dem_cpu = n_dem * float(cpu["dem"])
+        parts = []
+        names = {"raw": "the raw CA", "cal": "the calibrated CA"}
+        for key, b in known.items():
+            n_ca = runs_for_total(E, b)
+            if math.isinf(n_ca):
+                parts.append(
+                    f"{names[key]} cannot reach a total error of ±{E:g} at any cost (its bias is"
+                    f" {b:.3f})"
+                )
+            else:
+                ratio = dem_cpu / (n_ca * float(cpu["ca"]))
+                parts.append(
+                    f"{names[key]} needs {int(n_ca)} realizations for a total error of ±{E:g} at"
+                    f" P_jam = 0.5 (bias {b:.3f}) against the DEM's {n_dem}, so it is about"
+                    f" {ratio:.3g} times cheaper there"
+                )
+        text += " " + "; ".join(parts) + "."
+        worth = ", ".join(f"{names[k]} ±{b:.3f}" for k, b in known.items())
+        text += (
+            f" A CA answer is worth its P_jam to within its bias at best ({worth}): cheap (one CA"
+            f" point of {n_dem} realizations costs about {_cpu(n_dem * float(cpu['ca']))} CPU s),"
+            " but no finer than that."
+        )
+        floors = ", ".join(f"{names[k]} {b:.3f}" for k, b in known.items())
+        text += (
+            f" Below its bias no number of CA realizations helps (floors: {floors}); any answer"
+            f" more precise needs the DEM: at ±{E:g}, {n_dem} DEM realizations, about"
+            f" {_cpu(dem_cpu)} CPU s per point."
+        )
+        return text
+
     def cost(self) -> _Section:
         df, out = self.df, self.out
-        conv = convergence(df)
+        conv, info = self.cost_curves()
         cost = cost_table(df)
         ax = figures.error_vs_cpu(conv)
         path = out / "error_vs_cpu.png"
@@ -1857,20 +2507,41 @@ class _Report:
                 ].map(_percent),
             }
         )
+        bias, source = info["bias"], info["source"]
         text = (
-            "The 95 % Wilson half-width of P_jam at the points with the most realizations, against"
-            " the CPU seconds spent on them (cumulative, in realization order); dotted lines fall"
-            f" as 1/sqrt(n). One point at P_jam = 0.5 needs {n_star} realizations for a half-width"
-            f" of {TARGET_HALFWIDTH}."
+            "Solid: the statistical error, the 95 % Wilson half-width of P_jam at the points with"
+            " the most realizations (per CA screen and for the DEM), against the CPU seconds"
+            " spent on them (cumulative, in realization order); dotted lines fall as 1/sqrt(n)."
+            " Dashed: the total error sqrt(halfwidth^2 + bias^2), where a CA's bias is its"
+            " systematic error against the DEM: the mean |P_CA - P_DEM| over the DEM points with"
+            f" {OPEN_BAND[0]:g} < P_DEM < {OPEN_BAND[1]:g}, each predicted without its own data"
+            " (leave-one-friction-out cross-validation of clog calibrate, pooled over the held-out"
+            " frictions; the raw CA is fitted to nothing, so its prediction there is simply the"
+            " raw CA's), drawn as a thin horizontal line: the floor a CA's total error cannot"
+            " go below however many realizations it runs. The DEM is the reference: bias 0, its"
+            " total error is its half-width. The bias includes the DEM's own sampling noise at"
+            " those points (see the calibrated CA section), so it is an upper estimate of the"
+            f" CA's systematic error. One point at P_jam = 0.5 needs {n_star} realizations for a"
+            f" half-width of {TARGET_HALFWIDTH}."
         )
-        if "dem_over_ca" in cost:
-            r = cost["dem_over_ca"].iloc[0]
+        shown = {"raw": "raw CA", "cal": "calibrated CA"}
+        for k, b in bias.items():
+            if not math.isfinite(b):
+                continue
+            where = ("the cross-validation" if source[k] == "cv" else
+                     "the raw screen at the DEM points (no calibration yet)")  # fmt: skip
+            text += f" Bias of the {shown[k]}: {b:.3f} (from {where})."
+        if not math.isfinite(bias["cal"]):
+            why = (
+                "the study has no calibration" if self.cal.state == "none"
+                else "the study's calibration is stale (fitted for other code)"
+                if self.cal.state == "stale" else "the calibration has no cross-validation"
+            )  # fmt: skip
             text += (
-                f" A DEM realization costs {pm(r, cost['dem_over_ca_se'].iloc[0])} times a CA"
-                " realization (CPU s per realization, 1 s.e.)."
+                f" Left out: the calibrated CA's curves, since {why}; to get them, run clog"
+                " calibrate and clog screen --calibration."
             )
-        else:
-            text += f" DEM: {NO_DEM}."
+        text += self.cheapness(cost, info)
         text += (
             f" CPU share at {OPEN_BAND[0]:g} < P_jam < {OPEN_BAND[1]:g}: the share of a model's CPU"
             " seconds spent at points whose measured P_jam lies strictly inside that band, where"

@@ -127,7 +127,7 @@ def test_unusable_counts_give_one_clear_error(counts, message):
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
-    """A CA screen (40 grains) and stand-in DEM points at three frictions."""
+    """A CA screen (40 grains) at three frictions, stand-in DEM points at two of them."""
     from clog.pipeline import models
     from clog.pipeline.store import Study
     from clog.pipeline.sweep import execute, plan
@@ -145,7 +145,7 @@ def study(tmp_path_factory):
         sd = StandIn(D50=2.0, w=0.2, slope=1.2)
         scenes = [
             models.MODELS["dem"].params(D=float(D), mu=mu, n_grains=40)
-            for mu in (0.25, 0.5, 0.75)
+            for mu in (0.25, 0.5)
             for D in np.arange(2.0, 3.51, 0.25)
         ]
         with Study.open(path) as st:
@@ -155,7 +155,10 @@ def study(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def calibrated(study):
-    result = invoke(*["calibrate", "--study", str(study), "--runs", "40", "--evaluations", "25"])
+    result = invoke(
+        *["calibrate", "--study", str(study), "--runs", "40", "--evaluations", "25",
+          "--cv-evaluations", "10"]
+    )  # fmt: skip
     return study, result
 
 
@@ -171,7 +174,7 @@ def test_calibrate_writes_the_table_and_the_cross_validation(calibrated):
     fixed = table[~table["parameter"].isin(cb.ALWAYS)]
     assert fixed[["low", "high"]].isna().all().all()  # not fitted: no interval
     cv = pd.read_csv(study / "calibration_cv.csv")
-    assert list(cv["mu"]) == [0.25, 0.5, 0.75] and list(cv.columns) == list(cb.CV_COLUMNS)
+    assert list(cv["mu"]) == [0.25, 0.5] and list(cv.columns) == list(cb.CV_COLUMNS)
     assert "leave-one-friction-out" in result.output
 
 
@@ -213,6 +216,33 @@ def test_calibrated_ca_gives_the_refine_its_prior_where_the_dem_has_not_run(cali
     assert out[0] == lines[0]  # measured by the DEM: the raw CA prior stays
     assert out[1].prior == "calibrated CA" and 1.0 < out[1].prior_D50 < 6.0
     assert out[2] == lines[2]  # a variant's physics differs from the calibrated one
+
+
+def test_refine_uses_and_then_refreshes_the_calibration(calibrated, tmp_path, monkeypatch):
+    import shutil
+
+    from clog.pipeline import refine as rf
+    from clog.pipeline.config import from_dict
+    from clog.pipeline.store import Study
+
+    study = tmp_path / "s"
+    shutil.copytree(calibrated[0], study)
+    with Study.open(study) as st:
+        before = cb.load(st)
+    cfg = from_dict(
+        {"silo": {"n_grains": 40},
+         "refine": {"mu": [0.75], "min_runs": 4, "max_runs": 8, "budget": "2m"}}
+    )  # fmt: skip
+    monkeypatch.setattr(rf, "get_model", lambda name: StandIn(D50=2.0, w=0.2, slope=1.2))
+    with LocalExecutor(2) as ex:
+        table = rf.run_refine(study, cfg, ex)
+    with Study.open(study) as st:
+        lines = st.get_meta("refine")["lines"]
+        after = cb.load(st)
+    assert [ln["prior"] for ln in lines] == ["calibrated CA"]  # mu = 0.75: no DEM data before
+    assert 0.75 not in before["dem_points"]["mu"] and 0.75 in after["dem_points"]["mu"]
+    assert after["n_points"] > before["n_points"] and "calibration" in table.attrs
+    assert (after["runs"], after["max_evaluations"]) == (before["runs"], before["max_evaluations"])
 
 
 def test_bad_calibration_input_gives_one_line(tmp_path, study):

@@ -263,6 +263,61 @@ def test_error_vs_cpu_reference_falls_as_one_over_sqrt_n():
     assert y[-1] == pytest.approx((hi[-1] - lo[-1]) / 2)
 
 
+def test_error_vs_cpu_draws_the_total_error_at_or_above_the_statistical_one():
+    n = np.arange(1, 201)
+    lo, hi = wilson(n // 2, n)
+    hw = (hi - lo) / 2
+    conv = {
+        "CA": pd.DataFrame({"n": n, "cpu_s": 0.01 * n, "halfwidth": hw, "bias": 0.08,
+                            "total": np.hypot(hw, 0.08)}),
+        "DEM": pd.DataFrame({"n": n, "cpu_s": 10.0 * n, "halfwidth": hw}),
+    }  # fmt: skip
+    ax = figures.error_vs_cpu(conv)
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    total = lines["CA: total"]
+    assert total.get_linestyle() == "--"
+    y = np.asarray(total.get_ydata(), float)
+    assert (y >= hw - 1e-12).all() and (y >= 0.08 - 1e-12).all()
+    assert y[-1] == pytest.approx(np.hypot(hw[-1], 0.08))
+    assert "DEM: total" not in lines  # no total column: nothing claimed
+    floor = [c for c in ax.collections if len(c.get_segments())]
+    assert len(floor) == 1 and floor[0].get_segments()[0][0][1] == pytest.approx(0.08)
+
+
+def test_pjam_models_vs_D_draws_the_dem_points_and_each_ca_curve():
+    D = np.array([2.0, 2.5, 3.0])
+    k, n = np.array([9, 5, 1]), np.array([10, 10, 10])
+    lo, hi = wilson(k, n)
+    dem = pd.DataFrame({"D": D, "p_jam": k / n, "p_jam_low": lo, "p_jam_high": hi})
+    grid = np.arange(1.0, 4.01, 0.5)
+    raw = pd.DataFrame({"D": grid, "p_jam": logistic(grid, 2.2, 0.3)})
+    cal = pd.DataFrame({"D": grid, "p_jam": logistic(grid, 2.5, 0.3), "p_jam_low": 0.0,
+                        "p_jam_high": 1.0})  # fmt: skip
+    ax = figures.pjam_models_vs_D(dem, {"raw CA": raw, "calibrated CA": cal, "none": None})
+    labels = [ln.get_label() for ln in ax.get_lines()]
+    assert "raw CA" in labels and "calibrated CA" in labels and "none" not in labels
+    bars = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    assert len(bars) == 1
+    np.testing.assert_allclose(bars[0].lines[0].get_ydata(), k / n)
+    assert len(ax.collections) >= 1  # the calibrated CA's band (the raw one has no interval)
+
+
+def test_pjam_residuals_offsets_the_models_and_keeps_their_intervals():
+    D = np.array([2.0, 2.5, 3.0])
+    res = {
+        "raw CA": pd.DataFrame({"D": D, "dp": [0.3, 0.2, 0.1], "dp_low": [0.1, 0.0, -0.1],
+                                "dp_high": [0.5, 0.4, 0.3]}),
+        "calibrated CA": pd.DataFrame({"D": D, "dp": [0.05, -0.02, 0.0]}),
+    }  # fmt: skip
+    ax = figures.pjam_residuals(res)
+    bars = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    assert [b.get_label() for b in bars] == ["raw CA", "calibrated CA"]
+    x0 = np.asarray(bars[0].lines[0].get_xdata(), float)
+    x1 = np.asarray(bars[1].lines[0].get_xdata(), float)
+    assert (x0 < D).all() and (x1 > D).all() and np.allclose((x0 + x1) / 2, D)
+    np.testing.assert_allclose(bars[1].lines[0].get_ydata(), res["calibrated CA"]["dp"])
+
+
 def test_grains_draws_discs_arch_and_forces():
     pos = np.array([[-0.5, 0.5], [0.5, 0.5], [0.0, 1.4], [3.0, 9.0]])
     walls = np.array([[-1.0, 0.0, -10.0, 15.6], [1.0, 0.0, 10.0, 15.6]])

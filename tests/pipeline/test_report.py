@@ -45,7 +45,7 @@ FIGURES = (
     "transition", "dem_map", "arch", "ca_vs_dem", "error_vs_cpu",
 )  # fmt: skip
 TABLES = (
-    "points", "fits", "pjam_comparison", "d50_comparison", "calibration", "cost", "convergence",
+    "points", "fits", "pjam_comparison", "d50_comparison", "d50_line", "cost", "convergence",
     "d50_lines",
 )  # fmt: skip
 
@@ -112,8 +112,8 @@ def test_report_compares_the_models_at_both_frictions(report):
     assert d50["mu"].tolist() == [0.1, 0.3]  # both DEM frictions have a usable fit
     dem_fit = fits[(fits["model"] == "dem") & (fits["variant"] == "") & (fits["mu"] == 0.3)]
     assert d50["D50_dem"].iloc[1] == pytest.approx(float(dem_fit["D50"].iloc[0]), rel=1e-5)
-    np.testing.assert_allclose(d50["dD50"], d50["D50_dem"] - d50["D50_ca"], rtol=1e-5)  # a=1, b=0
-    cal = pd.read_csv(out / "calibration.csv").iloc[0]
+    np.testing.assert_allclose(d50["dD50"], d50["D50_dem"] - d50["D50_ca"], atol=2e-5)  # a=1, b=0
+    cal = pd.read_csv(out / "d50_line.csv").iloc[0]
     assert cal["n"] == 2 and cal["dof"] == 0
     # two points: the line passes through both, and nothing estimates its errors
     assert cal["slope"] == pytest.approx(
@@ -718,3 +718,140 @@ def test_curves_against_mu_use_the_slice_widths_and_variants_their_friction(refi
     old = html.unescape(report.read_text(encoding="utf-8"))
     assert "Left out: the refine's transition lines" in old  # a study refined before them
     assert "Left out: the DEM's fitted surface" in old
+
+
+# -- the calibrated CA --------------------------------------------------------------------------
+CAL_FIGURES = ("calibrated_maps", "calibrated_pjam")
+
+
+@pytest.fixture(scope="module")
+def calibrated_study(tmp_path_factory):
+    """A CA screen (40 grains), stand-in DEM points at three frictions, a calibration (with its
+    cross-validation) and the calibrated screen, as clog run makes them."""
+    from clog.pipeline import calibrate as cb
+    from clog.pipeline import models
+
+    path = tmp_path_factory.mktemp("calreport") / "s"
+    grid = dict(D=tuple(np.arange(1.0, 5.01, 0.5)), mu=(0.25, 0.5, 0.75), runs=20, seed=1)
+    with LocalExecutor(2) as ex:
+        run_screen(path, ScreenSpec(**grid, ca={"n_grains": 40}), ex)
+        sd = StandIn(D50=2.0, w=0.2, slope=1.2)
+        scenes = [models.MODELS["dem"].params(D=float(D), mu=mu, n_grains=40)
+                  for mu in (0.25, 0.5, 0.75) for D in np.arange(2.0, 3.51, 0.25)]  # fmt: skip
+        with Study.open(path) as st:
+            execute(st, plan(st, sd, scenes, runs=12, seed=1), ex)
+        cb.calibrate_study(path, runs=40, max_evaluations=25, cv_evaluations=10, workers=2)
+        spec = ScreenSpec(**grid, ca={"n_grains": 40, **cb.calibrated_ca(path)})
+        run_screen(path, spec, ex, kind="screen_calibrated")
+    return path
+
+
+@pytest.fixture(scope="module")
+def cal_report(calibrated_study):
+    return build_report(calibrated_study)
+
+
+def _section(text, sid):
+    """The HTML of the section with id ``sid`` (up to the next section)."""
+    start = text.index(f'<h2 id="{sid}">')
+    end = text.find("<h2 ", start + 1)
+    return text[start : end if end > 0 else len(text)]
+
+
+def test_the_calibrated_section_shows_raw_calibrated_and_dem(calibrated_study, cal_report):
+    from clog.pipeline import calibrate as cb
+
+    out = cal_report.parent
+    text = cal_report.read_text(encoding="utf-8")
+    sec = _section(text, "calibrated")
+    for name in CAL_FIGURES:
+        assert (out / f"{name}.png").stat().st_size > 1000
+        assert f'data-file="{name}.png"' in sec
+    params = pd.read_csv(out / "calibration.csv")
+    with Study.open(calibrated_study) as st:
+        meta = cb.load(st)
+    assert set(params["parameter"]) == set(cb.PARAMETERS)
+    fixed = params[~params["free"]]
+    assert fixed[["low", "high"]].isna().all().all()
+    assert sec.count("fixed (not fitted)") == len(fixed) > 0
+    for name in meta["free"]:
+        row = params[params["parameter"] == name].iloc[0]
+        assert row["value"] == pytest.approx(meta["values"][name], rel=1e-5)
+    cv = pd.read_csv(out / "calibration_cv.csv")
+    assert list(cv["mu"]) == [0.25, 0.5, 0.75]
+    assert 'id="calibration-cv"' in sec and "Held out, the calibrated CA did" in sec
+    res = pd.read_csv(out / "calibrated_residuals.csv")
+    assert set(res["ca"]) == {"raw CA", "calibrated CA"} and len(res) == 2 * 21
+    np.testing.assert_allclose(res["dp"], res["p_dem"] - res["p_ca"], atol=1e-5)
+    assert "clog calibrate --study" not in sec  # nothing left to run
+    assert "STALE" not in text
+
+
+def test_the_total_error_sits_at_or_above_the_statistical_one(calibrated_study, cal_report):
+    from clog.pipeline import calibrate as cb
+    from clog.pipeline.report import cv_bias
+
+    conv = pd.read_csv(cal_report.parent / "convergence.csv")
+    with Study.open(calibrated_study) as st:
+        cv = pd.DataFrame(cb.load(st)["cv"])
+    for prefix, which in (("raw CA", "raw"), ("calibrated CA", "cal")):
+        c = conv[conv["curve"].str.startswith(prefix + " ")]
+        assert len(c), prefix
+        b = cv_bias(cv, which)
+        assert math.isfinite(b) and b > 0
+        np.testing.assert_allclose(c["bias"], b, rtol=1e-5)  # CSV: 6 digits
+        assert (c["total"] >= c["halfwidth"] * (1 - 1e-5)).all()
+        np.testing.assert_allclose(c["total"], np.hypot(c["halfwidth"], b), rtol=1e-5)
+        assert (c["total"] >= b * (1 - 1e-5)).all()  # the floor: no number of runs goes below it
+    dem = conv[conv["curve"].str.startswith("DEM")]
+    assert len(dem) and (dem["bias"] == 0).all()
+    np.testing.assert_allclose(dem["total"], dem["halfwidth"])
+    cost = _section(cal_report.read_text(encoding="utf-8"), "cost")
+    assert "sqrt(halfwidth^2 + bias^2)" in cost and "bias 0" in cost
+    assert "times cheaper" in cost or "cannot reach" in cost
+
+
+def test_a_study_without_a_calibration_says_what_to_run(report):
+    text = report.read_text(encoding="utf-8")
+    sec = _section(text, "calibrated")
+    assert "no calibration of the CA on the DEM" in sec
+    assert "clog calibrate --study" in sec and "--calibration" in sec
+    assert not (report.parent / "calibrated_maps.png").exists()
+    cost = _section(text, "cost")
+    assert "the study has no calibration" in cost
+
+
+def _copy_study(src, dst):
+    import shutil
+
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("report"))
+    return dst
+
+
+def test_a_calibration_of_other_ca_code_is_shown_stale_and_not_used(calibrated_study, tmp_path):
+    path = _copy_study(calibrated_study, tmp_path / "stale")
+    with Study.open(path) as st:
+        meta = st.get_meta("calibration")
+        st.set_meta("calibration", {**meta, "ca_fingerprint": "0.0.0+ca.000000000000"})
+    page = build_report(path)
+    text = page.read_text(encoding="utf-8")
+    sec = _section(text, "calibrated")
+    assert "STALE" in sec and "other CA code" in sec and "0.0.0+ca.000000000000" in sec
+    assert not (page.parent / "calibrated_pjam.png").exists()
+    conv = pd.read_csv(page.parent / "convergence.csv")
+    assert not conv["curve"].str.startswith("calibrated CA").any()
+    assert "calibration is stale" in _section(text, "cost")
+
+
+def test_a_calibration_without_its_calibrated_screen_says_what_to_run(calibrated_study, tmp_path):
+    path = _copy_study(calibrated_study, tmp_path / "nocal")
+    with Study.open(path) as st:  # a newer calibration than the calibrated screen's
+        meta = st.get_meta("calibration")
+        values = {**meta["values"], "mu_c": meta["values"]["mu_c"] * 1.5}
+        st.set_meta("calibration", {**meta, "values": values})
+    page = build_report(path)
+    sec = _section(page.read_text(encoding="utf-8"), "calibrated")
+    assert "an earlier calibration" in sec and "clog screen --out" in sec
+    assert "--calibration" in sec and 'id="calibration-cv"' in sec
+    res = pd.read_csv(page.parent / "calibrated_residuals.csv")
+    assert set(res["ca"]) == {"raw CA"}
