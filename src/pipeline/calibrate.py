@@ -383,6 +383,7 @@ def ca_d50(
     return d50(Ds, j, np.full(Ds.size, runs))
 
 
+CV_POINT_COLUMNS = ("mu", "D", "k", "n", "p_raw", "p_cal")
 CV_COLUMNS = (
     "mu", "points", "D50_dem", "D50_raw", "D50_cal", "err_D50_raw", "err_D50_cal",
     "points_inside", "mae_pjam_raw", "mae_pjam_cal", "within_015_raw", "within_015_cal",
@@ -399,17 +400,21 @@ def cross_validate(
     max_evaluations: int = 120,
     held_out: Sequence[float] | None = None,
     on_evaluation: Callable[[int], None] | None = None,
+    raw: dict | None = None,
 ) -> pd.DataFrame:
     """Leave-one-friction-out validation: for each DEM friction, fit on the others (from the
     full fit's values, same free parameters less those the remaining data no longer
-    constrain), then predict the held-out friction with the raw and the calibrated CA.
+    constrain), then predict the held-out friction with the raw (``raw``: the screen's
+    calibratable values, {} for the defaults) and the calibrated CA.
+
+    ``table.attrs["points"]``: the per-point predictions (mu, D, k, n, p_raw, p_cal).
 
     Per friction: the DEM's D50 (:func:`d50` of its counts), the raw and calibrated CA's
     (:func:`ca_d50`), their errors (CA - DEM, d), and over the held-out points whose DEM P_jam
     lies in (0.05, 0.95) ("inside"): the mean |P_CA - P_DEM| and the share within 0.15.
     """
     mus = sorted(counts["mu"].unique()) if held_out is None else list(held_out)
-    rows = []
+    rows, per_point = [], []
     for mu in mus:
         train = counts[counts["mu"] != mu]
         test = counts[counts["mu"] == mu]
@@ -431,20 +436,26 @@ def cross_validate(
         )
         if on_evaluation is not None:
             on_evaluation(max_evaluations + 1 - cal.evaluations)
-        rows.append(_predict_row(mu, test, cal.values, base, runs, seed, workers))
-    return pd.DataFrame(rows, columns=list(CV_COLUMNS))
+        rows.append(_predict_row(mu, test, cal.values, base, runs, seed, workers, raw, per_point))
+    table = pd.DataFrame(rows, columns=list(CV_COLUMNS))
+    table.attrs["points"] = pd.DataFrame(per_point, columns=list(CV_POINT_COLUMNS))
+    return table
 
 
-def _predict_row(mu, test, values, base, runs, seed, workers) -> dict:
+def _predict_row(mu, test, values, base, runs, seed, workers, raw=None, per_point=None) -> dict:
     D, k, n = (test[c].to_numpy(float) for c in ("D", "k", "n"))
     p_dem = k / n
     emu = Emulator(np.full(D.size, mu), D, base, runs, seed, workers)
-    p_raw = emu.jams({}) / runs
+    raw = dict(raw or {})
+    p_raw = emu.jams(raw) / runs
     p_cal = emu.jams(values) / runs
     inside = (p_dem > 0.05) & (p_dem < 0.95)
     d_dem = d50(D, k, n)
-    d_raw = ca_d50({}, mu, base, workers=workers, seed=seed)
+    d_raw = ca_d50(raw, mu, base, workers=workers, seed=seed)
     d_cal = ca_d50(values, mu, base, workers=workers, seed=seed)
+
+    if per_point is not None:
+        per_point.extend(zip(np.full(D.size, float(mu)), D, k, n, p_raw, p_cal, strict=True))
 
     def mae(p):
         return float(np.abs(p - p_dem)[inside].mean()) if inside.any() else math.nan
@@ -475,10 +486,14 @@ def predict_held_out(
     cal = fit(
         train, base=base, runs=runs, seed=seed, workers=workers, max_evaluations=max_evaluations
     )
+    per_point: list = []
     rows = [
-        _predict_row(mu, g, cal.values, base, runs, seed, workers) for mu, g in test.groupby("mu")
+        _predict_row(mu, g, cal.values, base, runs, seed, workers, per_point=per_point)
+        for mu, g in test.groupby("mu")
     ]
-    return cal, pd.DataFrame(rows, columns=list(CV_COLUMNS))
+    table = pd.DataFrame(rows, columns=list(CV_COLUMNS))
+    table.attrs["points"] = pd.DataFrame(per_point, columns=list(CV_POINT_COLUMNS))
+    return cal, table
 
 
 # -- a study's calibration ----------------------------------------------------------------------
@@ -581,14 +596,16 @@ def calibrate_study(
     if cv and n_mu >= 2:
         bar = progress("leave-one-friction-out", n_mu * (cv_evaluations + 1)) if progress else None
         table = cross_validate(
-            counts, cal, base, runs, seed, workers, cv_evaluations, on_evaluation=bar
-        )
+            counts, cal, base, runs, seed, workers, cv_evaluations, on_evaluation=bar,
+            raw=screened,
+        )  # fmt: skip
     meta = {
         **cal.as_meta(), "base": base, "ca_fingerprint": fingerprint("ca"),
         "max_evaluations": max_evaluations, "cv_evaluations": cv_evaluations if cv else None,
         "dem_fingerprint": fingerprint("dem"),
         "dem_points": counts.to_dict(orient="list"),
         "cv": None if table is None else table.to_dict(orient="list"),
+        "cv_points": None if table is None else table.attrs["points"].to_dict(orient="list"),
     }  # fmt: skip
     with Study.open(path) as study:
         study.set_meta(META, meta)

@@ -342,7 +342,21 @@ def run_refine(
             cv=calibration.get("cv_evaluations") is not None,
             cv_evaluations=int(calibration.get("cv_evaluations") or 80),
         )
+        _refresh_calibrated_screen(Path(path), executor)
     return result
+
+
+def _refresh_calibrated_screen(path: Path, executor) -> None:
+    """Rerun the study's calibrated screen (if it has one) with the refreshed calibration."""
+    from clog.pipeline.screen import run_screen
+
+    with Study.open(path) as study:
+        meta = study.get_meta("screen_calibrated")
+    if meta is None:
+        return
+    spec = ScreenSpec.from_meta(meta)
+    spec = dataclasses.replace(spec, ca={**spec.ca, **calibrate.calibrated_ca(path)})
+    run_screen(path, spec, executor, kind="screen_calibrated")
 
 
 def executor_workers(executor) -> int | None:

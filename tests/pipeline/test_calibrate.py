@@ -235,6 +235,10 @@ def test_refine_uses_and_then_refreshes_the_calibration(calibrated, tmp_path, mo
     )  # fmt: skip
     monkeypatch.setattr(rf, "get_model", lambda name: StandIn(D50=2.0, w=0.2, slope=1.2))
     with LocalExecutor(2) as ex:
+        spec = ScreenSpec(
+            D=(2.0, 3.0), mu=(0.5,), runs=10, seed=1, ca={"n_grains": 40, **cb.calibrated_ca(study)}
+        )
+        run_screen(study, spec, ex, kind="screen_calibrated")
         table = rf.run_refine(study, cfg, ex)
     with Study.open(study) as st:
         lines = st.get_meta("refine")["lines"]
@@ -243,6 +247,10 @@ def test_refine_uses_and_then_refreshes_the_calibration(calibrated, tmp_path, mo
     assert 0.75 not in before["dem_points"]["mu"] and 0.75 in after["dem_points"]["mu"]
     assert after["n_points"] > before["n_points"] and "calibration" in table.attrs
     assert (after["runs"], after["max_evaluations"]) == (before["runs"], before["max_evaluations"])
+    with Study.open(study) as st:  # the calibrated screen was rerun with the new values
+        ca = st.get_meta("screen_calibrated")["ca"]
+    assert all(ca[k] == pytest.approx(v) for k, v in after["values"].items())
+    assert before["values"] != after["values"]
 
 
 def test_bad_calibration_input_gives_one_line(tmp_path, study):
