@@ -81,8 +81,8 @@ def dem_counts(real: pd.DataFrame) -> pd.DataFrame:
     """Per (mu, D) DEM counts from realization rows with columns mu, D, outcome (codes or
     names): k jammed out of n non-unstable realizations."""
     out = real["outcome"]
-    if out.dtype == object:
-        out = out.map(lambda s: int(Outcome[s]))
+    if not pd.api.types.is_numeric_dtype(out):
+        out = out.map(lambda s: int(Outcome[str(s)]))
     ok = out != int(Outcome.UNSTABLE)
     df = pd.DataFrame(
         {
@@ -130,6 +130,7 @@ class Calibration:
     seed: int
     evaluations: int
     cpu_s: float
+    converged: bool = True
 
     def ca(self) -> dict:
         """The CAParams fields of the calibrated CA."""
@@ -153,7 +154,7 @@ class Calibration:
         m = dict(meta)
         m["free"] = tuple(m["free"])
         m["frictions"] = tuple(m["frictions"])
-        return cls(**{f.name: m[f.name] for f in dataclasses.fields(cls)})
+        return cls(**{f.name: m[f.name] for f in dataclasses.fields(cls) if f.name in m})
 
 
 class Emulator:
@@ -320,6 +321,7 @@ def fit(
         seed=int(seed),
         evaluations=evals[0],
         cpu_s=float(time.process_time() - t0),
+        converged=bool(res.success),
     )
 
 

@@ -207,7 +207,9 @@ def _format_calibration(cal, cv_table) -> str:
         f"calibration: {cal.n_points} DEM points ({cal.n_realizations} realizations) at"
         f" mu = {', '.join(f'{m:g}' for m in cal.frictions)}; -log L {cal.nll_start:.1f}"
         f" -> {cal.nll:.1f} in {cal.evaluations} evaluations, {cal.cpu_s:.0f} CPU s"
-    ]
+        + ("" if cal.converged else " (stopped at the evaluation limit before converging;"
+           " rerun clog calibrate to go on from here)")
+    ]  # fmt: skip
     for r in cal.table().itertuples():
         ci = f"[{r.low:.4g}, {r.high:.4g}]" if r.parameter in cal.free else "(fixed)"
         lines.append(f"  {r.parameter:11s} {r.value:8.4g}  {ci}")
@@ -420,7 +422,7 @@ def show(model, D, mu, seed, r, out):
         click.option("--mu", default=None, help="frictions  [default: 0,0.25,0.5,0.6,0.75,1]"),
         click.option("--target-d50", default=None, type=float, help="D50 half-width  [0.1]"),
         click.option("--target-ci", default=None, type=float, help="slice half-width  [0.2]"),
-        click.option("--budget", default=None, help="refine wall-clock budget  [6m]"),
+        click.option("--budget", default=None, help="refine wall-clock budget  [5m]"),
         click.option("--max-runs", default=None, type=int, help="most DEM runs per point  [48]"),
     ]
 )
@@ -451,7 +453,7 @@ def run(out, runs, mu, target_d50, target_ci, budget, max_runs, grains, yes, ex,
     _do_report(out, None)
 
 
-MAIN_JOB_CALIBRATION = {"runs": 100, "evaluations": 120, "cv_evaluations": 40}
+MAIN_JOB_CALIBRATION = {"runs": 80, "evaluations": 100, "cv_evaluations": 25}
 """The main job's calibration: fewer CA runs and evaluations than clog calibrate's defaults
 (300, 220 and 80), so that the whole job stays within 10 minutes on 2 cores."""
 
@@ -460,7 +462,7 @@ def _main_job():
     from clog.pipeline.config import RefineConfig, Variant
 
     refine = RefineConfig(
-        mu=(0.0, 0.25, 0.5, 0.6, 0.75, 1.0), target_d50=0.1, target_ci=0.2, budget=360.0,
+        mu=(0.0, 0.25, 0.5, 0.6, 0.75, 1.0), target_d50=0.1, target_ci=0.2, budget=300.0,
         min_runs=4, batch=4, max_runs=48, slice_D=(3.0, 3.5, 4.0),
     )  # fmt: skip
     return refine, (Variant("radius noise 10 %", {"radius_noise": 0.1}, (0.6,)),)

@@ -308,3 +308,11 @@ def test_calibrated_ca_predicts_held_out_dem_frictions_better_than_the_raw_ca():
     p_dem = (test["k"] / test["n"]).to_numpy()
     m = (p_dem > 0.05) & (p_dem < 0.95)
     assert (np.abs(p_cal - p_dem)[m] <= 0.25).mean() >= 0.8
+
+
+def test_dem_counts_read_outcome_codes_and_names():
+    rows = pd.DataFrame({"mu": 0.5, "D": [3.0, 3.0, 3.0, 3.5], "outcome": [0, 1, 3, 0]})
+    want = pd.DataFrame({"mu": [0.5, 0.5], "D": [3.0, 3.5], "k": [1, 1], "n": [2, 1]})
+    pd.testing.assert_frame_equal(cb.dem_counts(rows), want)
+    names = rows.assign(outcome=[Outcome(o).name for o in rows["outcome"]])
+    pd.testing.assert_frame_equal(cb.dem_counts(names), want)
