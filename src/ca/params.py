@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 #: Inclination of the funnel walls to the horizontal [degrees]; fixed by the triangular lattice.
 WALL_ANGLE_DEG = 60.0
 #: Height the funnel walls reach [d] (reference scene).
@@ -91,11 +93,7 @@ def row_hold_probabilities(params: CAParams, n_rows: int) -> list[float]:
     in the orifice row of a sub-grain orifice (D < 1) always holds: it cannot pass. Row 0 is the
     exit row, where no grain stays.
     """
-    p = params.p_hold
-    out = [p * span_factor(params.D + (r - 1), params) for r in range(n_rows)]
-    if params.D < 1.0 and n_rows > 1:
-        out[1] = 1.0
-    return out
+    return [float(v) for v in row_hold_table(params, [params.D], [params.mu], n_rows)[0]]
 
 
 def _finite(name: str, v, lo: float | None = None, lo_open: bool = False, hi: float | None = None):
@@ -205,3 +203,30 @@ class CAParams:
             float(self.mu_c),
             float(self.mu_shape),
         )
+
+
+def row_hold_table(base: CAParams, D, mu, n_rows: int) -> np.ndarray:
+    """:func:`row_hold_probabilities` of ``replace(base, D=D[i], mu=mu[i])`` for every i, as a
+    float64 array (len(D), n_rows), computed with NumPy (the rows of a whole screen at once):
+    ``p_hold(mu) g(D + r - 1)`` in row r (:func:`hold_probability`, :func:`span_factor`), 1 in
+    the orifice row of D < 1. The one implementation of the rows' probabilities, so every path
+    to the kernel gets the same thresholds."""
+    D = np.asarray(D, dtype=np.float64).reshape(-1)
+    mu = np.asarray(mu, dtype=np.float64).reshape(-1)
+    with np.errstate(divide="ignore", over="ignore"):
+        f = np.where(
+            mu > 0, 1.0 / (1.0 + (base.mu_c / np.where(mu > 0, mu, 1.0)) ** base.mu_shape), 0.0
+        )
+    p = base.p_geo + (base.p_rough - base.p_geo) * f
+    out = np.repeat(p[:, None], n_rows, axis=1)
+    if base.span_width > 0.0:
+        S = D[:, None] + (np.arange(n_rows)[None, :] - 1.0)
+        s_max = (base.span_max0 + base.span_gain * f)[:, None]
+        w = (base.span_width * f)[:, None]
+        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+            z = np.clip((S - s_max) / np.where(w > 0, w, 1.0), -700.0, 700.0)
+            g = np.where(w > 0, 1.0 / (1.0 + np.exp(z)), np.where(S < s_max, 1.0, 0.0))
+        out = out * g
+    if n_rows > 1:
+        out[D < 1.0, 1] = 1.0
+    return out

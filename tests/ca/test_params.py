@@ -3,7 +3,7 @@ import math
 import pytest
 
 from clog.ca import CAParams, hold_probability
-from clog.ca.params import friction_share, row_hold_probabilities, span_factor
+from clog.ca.params import friction_share, row_hold_probabilities, row_hold_table, span_factor
 
 
 def test_defaults_and_hold_law():
@@ -84,3 +84,21 @@ def test_span_factor_and_row_probabilities():
     assert row_hold_probabilities(z, 3)[1:] == [z.p_geo, 0.0]
     # an orifice narrower than a grain: the orifice row always holds
     assert row_hold_probabilities(CAParams(D=0.8, mu=0.0, **kw), 3)[1] == 1.0
+
+
+def test_row_table_of_many_points_is_the_scalar_law_at_each():
+    import dataclasses
+
+    import numpy as np
+
+    for kw in [{}, {"span_width": 0.3, "span_gain": 2.0, "mu_c": 0.2, "mu_shape": 2.0}]:
+        base = CAParams(D=3.0, mu=0.5, **kw)
+        D = np.tile([0.7, 1.9, 2.0, 3.3, 5.0], 3)
+        mu = np.repeat([0.0, 0.3, 1.0], 5)
+        table = row_hold_table(base, D, mu, 12)
+        for i, (d, m) in enumerate(zip(D, mu, strict=True)):
+            p = dataclasses.replace(base, D=float(d), mu=float(m))
+            want = [p.p_hold * span_factor(float(d) + r - 1, p) for r in range(12)]
+            if d < 1:
+                want[1] = 1.0
+            assert table[i] == pytest.approx(want, abs=1e-15)
