@@ -19,7 +19,6 @@ import argparse
 import datetime as dt
 import json
 import platform
-import sys
 import time
 from pathlib import Path
 
@@ -47,6 +46,17 @@ def points() -> list[tuple[float, float]]:
     return [(mu, float(D)) for mu, Ds in grid.items() for D in Ds]
 
 
+def _commit() -> str:
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             cwd=Path(__file__).parent, check=True)  # fmt: skip
+        return out.stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=40)
@@ -62,7 +72,6 @@ def main() -> None:
         old = old[(old["seed"] == a.seed) & (old["fingerprint"] == fp)]
         done = {(round(m, 6), round(d, 6)) for m, d in zip(old["mu"], old["D"], strict=True)}
         old.to_csv(a.out, index=False)
-    t_all = time.perf_counter()
     for mu, D in points():
         if (round(mu, 6), round(D, 6)) in done:
             continue
@@ -99,10 +108,10 @@ def main() -> None:
         "points": len(data.groupby(["mu", "D"])),
         "realizations": len(data),
         "cpu_s": float(data["cpu_s"].sum()),
-        "command": "python bench/make_dem_reference.py " + " ".join(sys.argv[1:]),
+        "command": f"python bench/make_dem_reference.py --runs {a.runs} --seed {a.seed}",
         "date": dt.date.today().isoformat(),
+        "git_commit": _commit(),
         "machine": f"{platform.machine()}, {platform.python_version()}",
-        "wall_s_last_invocation": round(time.perf_counter() - t_all, 1),
     }
     a.out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
     print(json.dumps(meta, indent=2))
