@@ -56,7 +56,9 @@ PARAMETERS = {
 FRICTIONLESS = ("p_geo", "span_max0")
 ALWAYS = ("p_rough", "mu_c", "span_gain", "span_width")
 #: Start of a first calibration: the raw CA's friction law, with the span limit switched on at
-#: a width of 0.25 d and the frictionless limit of two discs (S_max(0) = 2 d).
+#: a width of 0.25 d and the frictionless limit of two discs (S_max(0) = 2 d). This keeps the
+#: raw CA's frictionless D50 (1.84 d against 1.83 d, set by p_geo, the literature's value;
+#: checked by a test): without frictionless DEM data nothing else could tell where it goes.
 START = {"span_width": 0.25, "span_max0": 2.0, "span_gain": 2.0}
 Z95 = 1.959963984540054
 DEFAULT_RUNS = 300
@@ -377,14 +379,27 @@ def ca_d50(
     workers: int | None = None,
     grid: Sequence[float] | None = None,
 ) -> float:
-    """The CA's D50 at friction ``mu`` for parameters ``values`` ({} is the raw CA): ``runs``
-    realizations per D on ``grid`` (default 1 to 7 d in steps of d/8), then :func:`d50`."""
-    Ds = np.arange(1.0, 7.01, 0.125) if grid is None else np.asarray(grid, float)
+    """The CA's D50 at friction ``mu`` for parameters ``values`` ({} is the raw CA): where its
+    P_jam, from ``runs`` realizations per D on ``grid``, falls through 1/2 (linear
+    interpolation: the CA's curve is measured finely enough to need no model of its shape,
+    which is not logistic at mu = 0). The default grid is two-stage: d/8 from 1 to 7 d with
+    runs/4 realizations to find the transition, then d/32 over +- 0.75 d around it."""
+    if grid is None:
+        coarse = np.arange(1.0, 7.01, 0.125)
+        emu = Emulator(np.full(coarse.size, mu), coarse, base, max(runs // 4, 20), seed, workers)
+        centre = d50(coarse, emu.jams(values), np.full(coarse.size, emu.runs))
+        if not math.isfinite(centre):
+            return centre
+        grid = np.arange(max(centre - 0.75, 0.25), centre + 0.76, 1 / 32)
+    Ds = np.asarray(grid, float)
     emu = Emulator(np.full(Ds.size, mu), Ds, base, runs, seed, workers)
     j = emu.jams(values)
-    return d50(Ds, j, np.full(Ds.size, runs))
+    return float(interpolated_transition(Ds, j, np.full(Ds.size, runs))["D50"])
 
 
+D50_RUNS = 400
+"""CA realizations per D of a held-out friction's D50 (its sampling error: 0.01-0.04 d, the most
+without friction, where the raw CA's curve is shallowest)."""
 CV_POINT_COLUMNS = ("mu", "D", "k", "n", "p_raw", "p_cal")
 CV_COLUMNS = (
     "mu", "points", "D50_dem", "D50_raw", "D50_cal", "err_D50_raw", "err_D50_cal",
@@ -453,8 +468,8 @@ def _predict_row(mu, test, values, base, runs, seed, workers, raw=None, per_poin
     p_cal = emu.jams(values) / runs
     inside = (p_dem > 0.05) & (p_dem < 0.95)
     d_dem = d50(D, k, n)
-    d_raw = ca_d50(raw, mu, base, workers=workers, seed=seed)
-    d_cal = ca_d50(values, mu, base, workers=workers, seed=seed)
+    d_raw = ca_d50(raw, mu, base, runs=D50_RUNS, workers=workers, seed=seed)
+    d_cal = ca_d50(values, mu, base, runs=D50_RUNS, workers=workers, seed=seed)
 
     if per_point is not None:
         per_point.extend(zip(np.full(D.size, float(mu)), D, k, n, p_raw, p_cal, strict=True))

@@ -316,3 +316,11 @@ def test_dem_counts_read_outcome_codes_and_names():
     pd.testing.assert_frame_equal(cb.dem_counts(rows), want)
     names = rows.assign(outcome=[Outcome(o).name for o in rows["outcome"]])
     pd.testing.assert_frame_equal(cb.dem_counts(names), want)
+
+
+def test_the_start_keeps_the_raw_cas_frictionless_d50():
+    """Switching the span limit on at the start values does not move the frictionless D50."""
+    grid = np.arange(1.5, 2.3, 1 / 32)
+    raw = cb.ca_d50({}, 0.0, runs=800, seed=5, workers=2, grid=grid)
+    start = cb.ca_d50(cb.start_values(), 0.0, runs=800, seed=5, workers=2, grid=grid)
+    assert abs(start - raw) < 0.05, (raw, start)
