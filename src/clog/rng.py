@@ -5,14 +5,15 @@ pseudorandom number generators", ACM TOMS 47, 2021) held in a ``uint64[4]`` arra
 made from :class:`numpy.random.SeedSequence`, never from global state, so a realization is a pure
 function of (parameters, seed) whatever thread or process runs it.
 
-Kernels draw with :func:`next_u64`, :func:`uniform` and :func:`normal`; each advances the state
-array in place.
+Kernels draw with :func:`next_u64`, :func:`uniform`, :func:`normal` (Box-Muller) and
+:func:`ziggurat_normal`; each advances the state array in place.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
+import math
 
 import numpy as np
 
@@ -52,6 +53,79 @@ def normal(s):
     u1 = 1.0 - uniform(s)  # (0, 1]
     u2 = uniform(s)
     return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
+
+
+ZIG_R = 3.6541528853610088
+"""Start of the tail of the 256-layer normal ziggurat (Marsaglia & Tsang, J. Stat. Softw. 5(8),
+2000; the constants of numpy's legacy generator)."""
+
+ZIG_V = 0.00492867323399
+"""Area of each of its 256 layers (under exp(-x^2/2), the tail included in the base layer)."""
+
+
+def _ziggurat_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(ki, wi, fi) of the 256-layer ziggurat for 52-bit mantissas (Marsaglia & Tsang's zigset).
+
+    Layer i >= 1 is the box [0, x_i] x [f(x_i), f(x_{i-1})] with f(x) = exp(-x^2/2), x_255 = r,
+    f(x_{i-1}) = f(x_i) + v / x_i; layer 0 is the base [0, v / f(r)] x [0, f(r)] with the tail
+    beyond r. wi[i] = x_i / 2^52 (layer 0: v / f(r) / 2^52), fi[i] = f(x_i) (fi[0] = 1), and
+    ki[i] = floor(2^52 x_{i-1} / x_i) (ki[0] = 2^52 r f(r) / v, ki[1] = 0): a 52-bit integer
+    below ki[i] puts the point inside the curve without evaluating it.
+    """
+    m = 2.0**52
+    ki = np.zeros(256, dtype=np.int64)
+    wi = np.zeros(256)
+    fi = np.zeros(256)
+    dn = tn = ZIG_R
+    q = ZIG_V / math.exp(-0.5 * dn * dn)
+    ki[0] = int(dn / q * m)
+    wi[0] = q / m
+    wi[255] = dn / m
+    fi[0] = 1.0
+    fi[255] = math.exp(-0.5 * dn * dn)
+    for i in range(254, 0, -1):
+        dn = math.sqrt(-2.0 * math.log(ZIG_V / dn + math.exp(-0.5 * dn * dn)))
+        ki[i + 1] = int(dn / tn * m)
+        tn = dn
+        fi[i] = math.exp(-0.5 * dn * dn)
+        wi[i] = dn / m
+    return ki, wi, fi
+
+
+ZIG_KI, ZIG_WI, ZIG_FI = _ziggurat_tables()
+_ZIG_INV_R = 1.0 / ZIG_R
+
+
+@jit(inline="always")
+def ziggurat_normal(s):
+    """A standard normal deviate by the 256-layer ziggurat (exact; one draw 99 % of the time).
+
+    Each try takes one 64-bit output: 8 bits choose the layer, 1 the sign, 52 the abscissa
+    x = u52 wi[layer]. Inside the layer's inner box (u52 < ki[layer]) x is returned at once;
+    in the wedge it is accepted with probability (f(x) - f(x_i)) / (f(x_{i-1}) - f(x_i)) (one
+    uniform and one exp); in the base layer beyond r, Marsaglia's tail method (two logs, a
+    rejection loop). Rejected tries draw again, so the output is exactly N(0, 1) up to the
+    52-bit resolution of x. About 4 times cheaper than Box-Muller's log, sqrt and cos.
+    """
+    while True:
+        r = next_u64(s)
+        idx = np.intp(r & np.uint64(0xFF))
+        neg = (r >> np.uint64(8)) & np.uint64(1)
+        # int64, not uint64: Numba's uint64 -> float64 conversion costs ~15 ns
+        rabs = np.int64((r >> np.uint64(9)) & np.uint64(0x000FFFFFFFFFFFFF))
+        x = np.float64(rabs) * ZIG_WI[idx]
+        if neg:
+            x = -x
+        if rabs < ZIG_KI[idx]:
+            return x
+        if idx == 0:
+            while True:
+                xx = -_ZIG_INV_R * math.log(1.0 - uniform(s))
+                yy = -math.log(1.0 - uniform(s))
+                if yy + yy > xx * xx:
+                    return -(ZIG_R + xx) if neg else ZIG_R + xx
+        elif (ZIG_FI[idx - 1] - ZIG_FI[idx]) * uniform(s) + ZIG_FI[idx] < math.exp(-0.5 * x * x):
+            return x
 
 
 def point_key(**params) -> tuple[int, ...]:

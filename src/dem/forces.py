@@ -5,7 +5,8 @@ For every listed pair in contact, the normal law and (when mu > 0) the Cundall-S
 -R_i F_t on i and -R_j F_t on j, i.e. -R (n x F_t) as LAMMPS gran/hooke/history. Shear history
 is reset when a contact opens. Walls act the same way with m_eff = m_i. With sigma > 0 each
 grain also gets a Gaussian force sigma xi / sqrt(dt) per component, so that its impulse over
-dt has variance sigma^2 dt.
+dt has variance sigma^2 dt; xi comes from the ziggurat (:func:`clog.rng.ziggurat_normal`: exact
+N(0, 1), about one 64-bit draw per deviate) rather than Box-Muller's log, sqrt, cos and sin.
 
 Kernel flags (compile-time literals): friction, rotation, noise, poly (per-grain radii/masses).
 """
@@ -17,7 +18,7 @@ import math
 from clog._jit import jit
 from clog.dem.contact import normal_force, tangential_force
 from clog.dem.walls import closest_point
-from clog.rng import uniform
+from clog.rng import ziggurat_normal
 
 OVERLAP = 5
 """Status code: an overlap above 10 % of a diameter."""
@@ -55,11 +56,9 @@ def accumulate_forces(
     if noise:
         amp = sigma / math.sqrt(dt)
         for i in range(n):
-            if alive[i]:  # both Box-Muller deviates of one pair of uniforms
-                rr = amp * math.sqrt(-2.0 * math.log(1.0 - uniform(rng)))
-                ph = 2.0 * math.pi * uniform(rng)
-                fx[i] = rr * math.cos(ph)
-                fy[i] = rr * math.sin(ph)
+            if alive[i]:  # ziggurat: about one 64-bit draw per deviate, no transcendental
+                fx[i] = amp * ziggurat_normal(rng)
+                fy[i] = amp * ziggurat_normal(rng)
     status = 0
     omax = obs[0]
     hs = 0.5 * dt_shear
