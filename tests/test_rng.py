@@ -1,6 +1,20 @@
 import numpy as np
+from scipy import special, stats
 
-from clog.rng import next_u64, normal, point_key, realization_seeds, uniform
+from clog._jit import jit
+from clog.rng import (
+    ZIG_KI,
+    ZIG_R,
+    ZIG_V,
+    ZIG_WI,
+    next_u64,
+    normal,
+    point_key,
+    realization_seeds,
+    uniform,
+    ziggurat_normal,
+    ziggurat_normal4,
+)
 
 
 def test_xoshiro256starstar_reference_vector():
@@ -31,3 +45,36 @@ def test_realization_seeds_are_independent_of_the_slice():
 def test_point_key_depends_on_values_not_order():
     assert point_key(D=2.5, mu=0.3) == point_key(mu=0.3, D=2.5)
     assert point_key(D=2.5, mu=0.3) != point_key(D=2.5, mu=0.35)
+
+
+def test_ziggurat_tables_close_the_ziggurat():
+    # every layer has area v: the top one, [0, x_1] x [f(x_1), 1], closes at f = 1
+    x1 = ZIG_WI[1] * 2.0**52
+    assert abs(x1 * (1.0 - np.exp(-0.5 * x1 * x1)) / ZIG_V - 1.0) < 1e-8
+    # base layer: r f(r) + the tail beyond r (sqrt(pi/2) erfc(r/sqrt 2)) is v as well
+    tail = np.sqrt(np.pi / 2) * special.erfc(ZIG_R / np.sqrt(2.0))
+    assert abs((ZIG_R * np.exp(-0.5 * ZIG_R**2) + tail) / ZIG_V - 1.0) < 1e-8
+    assert np.all(np.diff(ZIG_WI[1:]) > 0) and ZIG_KI[1] == 0
+
+
+@jit
+def _ziggurat_draws(s, out):
+    for i in range(out.size):
+        out[i] = ziggurat_normal(s)
+
+
+def test_ziggurat_is_standard_normal():
+    s = np.array([7, 11, 13, 17], dtype=np.uint64)
+    z = np.empty(400_000)
+    _ziggurat_draws(s, z)
+    assert stats.kstest(z, "norm").pvalue > 1e-3  # fixed seed: deterministic
+    assert abs(z.mean()) < 5 / np.sqrt(z.size)
+    assert abs(z.var() - 1.0) < 5 * np.sqrt(2 / z.size)
+    # the tail beyond r = 3.654 (drawn by Marsaglia's method) has its normal weight
+    n_tail = np.count_nonzero(np.abs(z) > ZIG_R)
+    p_tail = special.erfc(ZIG_R / np.sqrt(2.0))
+    assert abs(n_tail - z.size * p_tail) < 5 * np.sqrt(z.size * p_tail)
+    # the scalar-state form draws the same stream
+    s2 = np.array([7, 11, 13, 17], dtype=np.uint64)
+    a, *st = ziggurat_normal4(*s2)
+    assert a == z[0] and st[0] != s2[0]

@@ -97,18 +97,40 @@ _ZIG_INV_R = 1.0 / ZIG_R
 
 
 @jit(inline="always")
-def ziggurat_normal(s):
-    """A standard normal deviate by the 256-layer ziggurat (exact; one draw 99 % of the time).
+def _next4(s0, s1, s2, s3):
+    """:func:`next_u64` on a state held in four scalars: (output, s0, s1, s2, s3)."""
+    result = _rotl(s1 * np.uint64(5), 7) * np.uint64(9)
+    t = s1 << np.uint64(17)
+    s2 ^= s0
+    s3 ^= s1
+    s1 ^= s2
+    s0 ^= s3
+    s2 ^= t
+    s3 = _rotl(s3, 45)
+    return result, s0, s1, s2, s3
+
+
+@jit(inline="always")
+def _uniform4(s0, s1, s2, s3):
+    r, s0, s1, s2, s3 = _next4(s0, s1, s2, s3)
+    return np.float64(r >> np.uint64(11)) * (1.0 / 9007199254740992.0), s0, s1, s2, s3
+
+
+@jit(inline="always")
+def ziggurat_normal4(s0, s1, s2, s3):
+    """A standard normal deviate by the 256-layer ziggurat, on a state held in four scalars
+    (so that a loop keeps it in registers): (deviate, s0, s1, s2, s3).
 
     Each try takes one 64-bit output: 8 bits choose the layer, 1 the sign, 52 the abscissa
-    x = u52 wi[layer]. Inside the layer's inner box (u52 < ki[layer]) x is returned at once;
-    in the wedge it is accepted with probability (f(x) - f(x_i)) / (f(x_{i-1}) - f(x_i)) (one
-    uniform and one exp); in the base layer beyond r, Marsaglia's tail method (two logs, a
-    rejection loop). Rejected tries draw again, so the output is exactly N(0, 1) up to the
-    52-bit resolution of x. About 4 times cheaper than Box-Muller's log, sqrt and cos.
+    x = u52 wi[layer]. Inside the layer's inner box (u52 < ki[layer]) x is returned at once
+    (98.8 % of tries); in the wedge it is accepted with probability
+    (f(x) - f(x_i)) / (f(x_{i-1}) - f(x_i)) (one uniform and one exp); in the base layer beyond
+    r, Marsaglia's tail method (two logs, a rejection loop). Rejected tries draw again, so the
+    output is exactly N(0, 1) up to the 52-bit resolution of x. About 4 times cheaper than
+    Box-Muller's log, sqrt and cos.
     """
     while True:
-        r = next_u64(s)
+        r, s0, s1, s2, s3 = _next4(s0, s1, s2, s3)
         idx = np.intp(r & np.uint64(0xFF))
         neg = (r >> np.uint64(8)) & np.uint64(1)
         # int64, not uint64: Numba's uint64 -> float64 conversion costs ~15 ns
@@ -117,15 +139,30 @@ def ziggurat_normal(s):
         if neg:
             x = -x
         if rabs < ZIG_KI[idx]:
-            return x
+            return x, s0, s1, s2, s3
         if idx == 0:
             while True:
-                xx = -_ZIG_INV_R * math.log(1.0 - uniform(s))
-                yy = -math.log(1.0 - uniform(s))
+                u, s0, s1, s2, s3 = _uniform4(s0, s1, s2, s3)
+                xx = -_ZIG_INV_R * math.log(1.0 - u)
+                u, s0, s1, s2, s3 = _uniform4(s0, s1, s2, s3)
+                yy = -math.log(1.0 - u)
                 if yy + yy > xx * xx:
-                    return -(ZIG_R + xx) if neg else ZIG_R + xx
-        elif (ZIG_FI[idx - 1] - ZIG_FI[idx]) * uniform(s) + ZIG_FI[idx] < math.exp(-0.5 * x * x):
-            return x
+                    return (-(ZIG_R + xx) if neg else ZIG_R + xx), s0, s1, s2, s3
+        else:
+            u, s0, s1, s2, s3 = _uniform4(s0, s1, s2, s3)
+            if (ZIG_FI[idx - 1] - ZIG_FI[idx]) * u + ZIG_FI[idx] < math.exp(-0.5 * x * x):
+                return x, s0, s1, s2, s3
+
+
+@jit(inline="always")
+def ziggurat_normal(s):
+    """A standard normal deviate by the ziggurat (:func:`ziggurat_normal4`); advances ``s``."""
+    z, s0, s1, s2, s3 = ziggurat_normal4(s[0], s[1], s[2], s[3])
+    s[0] = s0
+    s[1] = s1
+    s[2] = s2
+    s[3] = s3
+    return z
 
 
 def point_key(**params) -> tuple[int, ...]:

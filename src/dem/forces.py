@@ -5,10 +5,11 @@ For every listed pair in contact, the normal law and (when mu > 0) the Cundall-S
 -R_i F_t on i and -R_j F_t on j, i.e. -R (n x F_t) as LAMMPS gran/hooke/history. Shear history
 is reset when a contact opens. Walls act the same way with m_eff = m_i. With sigma > 0 each
 grain also gets a Gaussian force sigma xi / sqrt(dt) per component, so that its impulse over
-dt has variance sigma^2 dt; xi comes from the ziggurat (:func:`clog.rng.ziggurat_normal`: exact
+dt has variance sigma^2 dt (:func:`add_brownian_forces`); xi comes from the ziggurat (exact
 N(0, 1), about one 64-bit draw per deviate) rather than Box-Muller's log, sqrt, cos and sin.
 
-Kernel flags (compile-time literals): friction, rotation, noise, poly (per-grain radii/masses).
+Kernel flags (compile-time literals): friction, rotation, poly (per-grain radii/masses); the
+Brownian force is added afterwards by :func:`add_brownian_forces`.
 """
 
 from __future__ import annotations
@@ -18,18 +19,36 @@ import math
 from clog._jit import jit
 from clog.dem.contact import normal_force, tangential_force
 from clog.dem.walls import closest_point
-from clog.rng import ziggurat_normal
+from clog.rng import ziggurat_normal4
 
 OVERLAP = 5
 """Status code: an overlap above 10 % of a diameter."""
 
 
 @jit
+def add_brownian_forces(fx, fy, alive, amp, rng):
+    """Add amp xi to fx, fy of every alive grain, xi ~ N(0, 1) by the ziggurat (about one 64-bit
+    draw per deviate, no transcendental), x before y, grain by grain.
+
+    Called after :func:`accumulate_forces`, whose code is then the same in noisy and noiseless
+    scenes; the stream's four words stay in registers through the loop.
+    """
+    s0, s1, s2, s3 = rng[0], rng[1], rng[2], rng[3]  # in registers through the loop
+    for i in range(fx.size):
+        if alive[i]:
+            z, s0, s1, s2, s3 = ziggurat_normal4(s0, s1, s2, s3)
+            fx[i] += amp * z
+            z, s0, s1, s2, s3 = ziggurat_normal4(s0, s1, s2, s3)
+            fy[i] += amp * z
+    rng[0], rng[1], rng[2], rng[3] = s0, s1, s2, s3
+
+
+@jit
 def accumulate_forces(
     x, y, vx, vy, w, vxp, vyp, wp, fx, fy, tq, rad, mass, alive,
     start, nbj, psx, n_wl, wl_i, wl_w, wsx, walls, n_wmax,
-    k_n, g_n, k_t, g_t, mu, dt, dt_shear, sigma, rng, counts, obs,
-    friction, rotation, noise, poly,
+    k_n, g_n, k_t, g_t, mu, dt, dt_shear, counts, obs,
+    friction, rotation, poly,
 ):  # fmt: skip
     """Zero and accumulate fx, fy, tq. Returns 0, or OVERLAP (grain index in counts[3]).
 
@@ -53,12 +72,6 @@ def accumulate_forces(
         fy[i] = 0.0
         if rotation:
             tq[i] = 0.0
-    if noise:
-        amp = sigma / math.sqrt(dt)
-        for i in range(n):
-            if alive[i]:  # ziggurat: about one 64-bit draw per deviate, no transcendental
-                fx[i] = amp * ziggurat_normal(rng)
-                fy[i] = amp * ziggurat_normal(rng)
     status = 0
     omax = obs[0]
     hs = 0.5 * dt_shear

@@ -24,7 +24,7 @@ import numpy as np
 from numba import types
 
 from clog._jit import jit
-from clog.dem.forces import OVERLAP, accumulate_forces
+from clog.dem.forces import OVERLAP, accumulate_forces, add_brownian_forces
 from clog.dem.neighbors import (
     CELL_OVERFLOW,
     NOT_FINITE,
@@ -95,6 +95,7 @@ def _advance(
     rmax = par[9]
     y_exit = par[10]
     h = 0.5 * dt
+    amp = sigma / math.sqrt(dt)
     hs2 = 0.25 * skin * skin
     n = x.size
     invm0 = 1.0 / mass[0]
@@ -174,9 +175,11 @@ def _advance(
         st = accumulate_forces(
             x, y, vx, vy, w, vxp, vyp, wp, fx, fy, tq, rad, mass, alive,
             start, nbj, psx, counts[K_WALL], wl_i, wl_w, wsx, walls, N_WALLS_MAX,
-            k_n, g_n, k_t, g_t, mu, dt, dt_shear, sigma, rng, counts, obs,
-            friction, rotation, noise, poly,
+            k_n, g_n, k_t, g_t, mu, dt, dt_shear, counts, obs,
+            friction, rotation, poly,
         )  # fmt: skip
+        if noise:
+            add_brownian_forces(fx, fy, alive, amp, rng)
         if init:
             if st != 0:
                 ctl[C_STATUS] = st

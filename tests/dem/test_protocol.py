@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from clog import outcomes
 from clog.dem import FrameRecorder, Scene, run_batch, run_protocol, run_realization
@@ -147,6 +148,21 @@ def test_noise_impulse_has_variance_sigma_squared_dt():
     var = np.var(np.concatenate([s.vx, s.vy]))
     expected = sigma**2 * 100 * p.dt
     assert abs(var / expected - 1) < 5 * math.sqrt(2 / (2 * n))
+
+
+def test_noise_impulse_of_one_step_is_normal():
+    # one velocity Verlet step: v = (dt/2) (F(0) + F(dt)) / m, two independent Brownian forces
+    # of variance sigma^2 / dt each, so v ~ N(0, sigma^2 dt / 2) per component (the ziggurat)
+    sigma, dt, n = 2.0, 1e-3, 20000
+    p = ig.Params(k_n=2e5, gamma_n=0.0, k_t=0.0, gamma_t=0.0, mu=0.0, g=0.0, dt=dt, sigma=sigma)
+    s = ig.make_system(np.arange(n) * 2.0, np.zeros(n), np.zeros(n), np.zeros(n), np.full(n, 0.5),
+                       np.ones(n), np.zeros((0, 4)), p, rng_state=SEEDS[5].copy())  # fmt: skip
+    ig.init(s)
+    ig.step(s, 1)
+    v = np.concatenate([s.vx, s.vy]) / math.sqrt(0.5 * sigma**2 * dt)
+    assert stats.kstest(v, "norm").pvalue > 1e-3  # fixed seed: deterministic
+    assert abs(v.var() - 1.0) < 5 * math.sqrt(2 / v.size)
+    assert abs(np.corrcoef(s.vx, s.vy)[0, 1]) < 5 / math.sqrt(n)
 
 
 def test_each_variant_is_compiled_once_with_literal_flags():
