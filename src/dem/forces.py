@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from clog._jit import jit
 from clog.dem.contact import normal_force, tangential_force
 from clog.dem.walls import closest_point
@@ -99,7 +101,7 @@ def accumulate_forces(
         fyi = 0.0
         tqi = 0.0
         for k in range(k0, k1):
-            j = nbj[k]
+            j = np.uint32(nbj[k])  # unsigned: no negative-index wraparound code
             dx = xi - x[j]
             dy = yi - y[j]
             rsq = dx * dx + dy * dy
