@@ -10,6 +10,7 @@ from clog.rng import (
     next_u64,
     normal,
     point_key,
+    point_seeds,
     realization_seeds,
     uniform,
     ziggurat_normal,
@@ -78,3 +79,24 @@ def test_ziggurat_is_standard_normal():
     s2 = np.array([7, 11, 13, 17], dtype=np.uint64)
     a, *st = ziggurat_normal4(*s2)
     assert a == z[0] and st[0] != s2[0]
+
+
+def test_point_seeds_are_numpys_seed_sequence_words():
+    rng = np.random.default_rng(5)
+    cases = [
+        (1, (0, 0, 0, 0), 0), (0, (1, 2, 3, 4), 199), (2**32 - 1, (5,), 1), (7, (1, 2), 3),
+        (2**40 + 5, (9, 8, 7, 6), 2**32 - 1), (2**70 + 3, (1, 2, 3, 4), 12), (3, (4,), 2**33),
+    ]  # fmt: skip
+    for _ in range(200):
+        nk = int(rng.choice([1, 2, 4, 6]))
+        key = tuple(int(x) for x in rng.integers(0, 2**32, nk))
+        cases.append((int(rng.integers(0, 2**62)), key, int(rng.integers(0, 2**20))))
+    for seed, key, r in cases:
+        ss = np.random.SeedSequence(entropy=(seed, *key), spawn_key=(r,))
+        want = ss.generate_state(4, dtype=np.uint64)
+        assert np.array_equal(point_seeds(seed, [key], [r])[0], want), (seed, key, r)
+    keys = rng.integers(0, 2**32, (50, 4))
+    rs = rng.integers(0, 500, 50)
+    many = point_seeds(11, keys, rs)
+    for i in (0, 17, 49):
+        assert np.array_equal(many[i], realization_seeds(11, tuple(keys[i]), rs[i], rs[i] + 1)[0])

@@ -212,16 +212,114 @@ def realization_seeds(seed: int, key: tuple[int, ...], start: int, stop: int) ->
 
     Realization ``r`` uses ``SeedSequence(entropy=(seed, *key), spawn_key=(r,))``, so any subset
     of realizations can be run, in any order, on any worker, and gives the same draws.
-    Returns a ``uint64`` array of shape ``(stop - start, 4)``.
+    Returns a ``uint64`` array of shape ``(stop - start, 4)``. Computed by
+    :func:`point_seeds` (the same words as ``SeedSequence``, without its ~10 us per object).
     """
     if stop < start:
         raise ValueError("stop must not be below start")
-    out = np.empty((stop - start, 4), dtype=np.uint64)
-    entropy = (int(seed), *key)
-    for i, r in enumerate(range(start, stop)):
-        ss = np.random.SeedSequence(entropy=entropy, spawn_key=(r,))
-        st = ss.generate_state(4, dtype=np.uint64)
-        if not st.any():  # xoshiro's one forbidden state; astronomically unlikely
-            st[0] = 1
-        out[i] = st
+    n = stop - start
+    keys = np.broadcast_to(np.asarray(key, dtype=np.int64), (n, len(key)))
+    return point_seeds(seed, keys, np.arange(start, stop, dtype=np.int64))
+
+
+_MASK32 = 0xFFFFFFFF
+_INIT_A, _MULT_A, _INIT_B, _MULT_B = 0x43B0D7E5, 0x931E8875, 0x8B51F9DD, 0x58F38DED
+_MIX_L, _MIX_R = 0xCA01F9DD, 0x4973F715
+
+
+def _uint32_words(n: int) -> list[int]:
+    """numpy's ``_int_to_uint32_array``: little-endian 32-bit words of n >= 0 (0 -> [0])."""
+    if n < 0:
+        raise ValueError("seed and key words must be non-negative")
+    words = [0] if n == 0 else []
+    while n > 0:
+        words.append(n & _MASK32)
+        n >>= 32
+    return words
+
+
+@jit(inline="always")
+def _hashmix(value, hc):
+    value = (value ^ hc) & _MASK32
+    hc = (hc * _MULT_A) & _MASK32
+    value = (value * hc) & _MASK32
+    return value ^ (value >> 16), hc
+
+
+@jit(inline="always")
+def _mix(x, y):
+    r = (_MIX_L * x - _MIX_R * y) & _MASK32
+    return r ^ (r >> 16)
+
+
+@jit
+def _seed_states(ent, out):
+    """SeedSequence(entropy).generate_state(4, uint64) for every row of ``ent``: int64 words,
+    each below 2^32, the run entropy (zero-padded to 4 words, as numpy pads it when a spawn key
+    follows) then the spawn key."""
+    m, length = ent.shape
+    mixer = np.empty(4, dtype=np.int64)
+    for i in range(m):
+        hc = np.int64(_INIT_A)
+        for k in range(4):
+            mixer[k], hc = _hashmix(ent[i, k], hc)
+        for src in range(4):
+            for dst in range(4):
+                if src != dst:
+                    h, hc = _hashmix(mixer[src], hc)
+                    mixer[dst] = _mix(mixer[dst], h)
+        for src in range(4, length):
+            for dst in range(4):
+                h, hc = _hashmix(ent[i, src], hc)
+                mixer[dst] = _mix(mixer[dst], h)
+        hb = np.int64(_INIT_B)
+        for k in range(4):
+            lo = (mixer[(2 * k) % 4] ^ hb) & _MASK32
+            hb = (hb * _MULT_B) & _MASK32
+            lo = (lo * hb) & _MASK32
+            lo ^= lo >> 16
+            hi = (mixer[(2 * k + 1) % 4] ^ hb) & _MASK32
+            hb = (hb * _MULT_B) & _MASK32
+            hi = (hi * hb) & _MASK32
+            hi ^= hi >> 16
+            out[i, k] = np.uint64(lo) | (np.uint64(hi) << np.uint64(32))
+        if out[i, 0] == 0 and out[i, 1] == 0 and out[i, 2] == 0 and out[i, 3] == 0:
+            out[i, 0] = 1  # xoshiro's one forbidden state; astronomically unlikely
+
+
+def point_seeds(seed: int, keys, rs) -> np.ndarray:
+    """States of realization ``rs[i]`` of the point ``keys[i]`` (rows of 32-bit words, each as
+    :func:`point_key` gives), all at once: row i is
+    ``realization_seeds(seed, tuple(keys[i]), rs[i], rs[i] + 1)[0]``.
+
+    The words are those of ``SeedSequence(entropy=(seed, *keys[i]), spawn_key=(rs[i],))``
+    (numpy's algorithm: entropy words hashed into a pool of four, the pool hashed into the
+    state), computed in one compiled loop. Returns uint64 (n, 4).
+    """
+    keys = np.asarray(keys, dtype=np.int64)
+    rs = np.asarray(rs, dtype=np.int64).reshape(-1)
+    if keys.ndim != 2 or keys.shape[0] != rs.size:
+        raise ValueError("keys must be (n, k) with one row per realization index")
+    out = np.empty((rs.size, 4), dtype=np.uint64)
+    if rs.size == 0:
+        return out
+    if keys.min() < 0 or keys.max() > _MASK32 or rs.min() < 0:
+        raise ValueError("key words must be 32-bit, realization indices non-negative")
+    head = _uint32_words(int(seed))
+    if rs.max() > _MASK32:  # more than one word of spawn key: numpy's own path
+        for i in range(rs.size):
+            ss = np.random.SeedSequence(
+                entropy=(int(seed), *map(int, keys[i])), spawn_key=(int(rs[i]),)
+            )
+            st = ss.generate_state(4, dtype=np.uint64)
+            if not st.any():
+                st[0] = 1
+            out[i] = st
+        return out
+    n_run = len(head) + keys.shape[1]
+    ent = np.zeros((rs.size, max(n_run, 4) + 1), dtype=np.int64)  # numpy pads the run to 4
+    ent[:, : len(head)] = head
+    ent[:, len(head) : n_run] = keys
+    ent[:, -1] = rs
+    _seed_states(ent, out)
     return out
