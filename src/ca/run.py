@@ -27,6 +27,7 @@ clock; :func:`run_realization` times its one realization directly.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -168,6 +169,60 @@ def realize_many(
         last_exit[i] = le
 
 
+@jit
+def realize_points(
+    states, counts, iargs, fargs, outcome, n_out, steps, remaining, arch_size, work, last_exit,
+):  # fmt: skip
+    """``realize`` for ``counts[p]`` consecutive rows of ``states`` at each point p in turn, the
+    point's scalars in row p of ``iargs`` (the integers of :func:`kernel_args`, in order) and
+    ``fargs`` (its one float, frac): many points in one call, buffers sized once for the largest.
+    """
+    m = counts.size
+    max_cells = 1
+    max_cols = 1
+    max_grains = 1
+    for p in range(m):
+        max_cells = max(max_cells, iargs[p, 1] * iargs[p, 2])
+        max_cols = max(max_cols, iargs[p, 2])
+        max_grains = max(max_grains, iargs[p, 4])
+    lat_all = np.empty(max_cells, dtype=np.uint8)
+    pos_all = np.empty(max_grains, dtype=np.int64)
+    held_all = np.empty(max_cells, dtype=np.uint8)
+    buf_all = np.empty(max_cols, dtype=np.int64)
+    stack_all = np.empty(max_cells, dtype=np.int64)
+    arch_all = np.empty(max_cells, dtype=np.int64)
+    frame_steps = np.empty(1, dtype=np.int64)
+    s = np.empty(4, dtype=np.uint64)
+    i = 0
+    for p in range(m):
+        n_rows = iargs[p, 1]
+        n_cols = iargs[p, 2]
+        n_grains = iargs[p, 4]
+        nc = n_rows * n_cols
+        lat = lat_all[:nc]
+        held = held_all[:nc]
+        stack = stack_all[:nc]
+        arch_out = arch_all[:nc]
+        pos = pos_all[:n_grains]
+        buf = buf_all[:n_cols]
+        frames = np.empty((1, nc), dtype=np.uint8)
+        for _ in range(counts[p]):
+            s[:] = states[i]
+            o, no, st, rem, ar, w, _, _, le = realize(
+                s, iargs[p, 0], fargs[p], n_rows, n_cols, iargs[p, 3], n_grains, iargs[p, 5],
+                iargs[p, 6], iargs[p, 7], iargs[p, 8], iargs[p, 9], iargs[p, 10],
+                lat, pos, held, buf, stack, arch_out, frames, frame_steps, False,
+            )  # fmt: skip
+            outcome[i] = o
+            n_out[i] = no
+            steps[i] = st
+            remaining[i] = rem
+            arch_size[i] = ar
+            work[i] = w
+            last_exit[i] = le
+            i += 1
+
+
 def kernel_args(params: CAParams) -> tuple:
     """Scalars the kernels take for ``params``: (n_lo, frac, n_rows, n_cols, k0, n_grains,
     phi_thr, thr, thr_orifice, window, max_steps, settle_steps)."""
@@ -180,6 +235,85 @@ def kernel_args(params: CAParams) -> tuple:
         hold_threshold(params.fill_fraction), thr, thr_orifice, params.jam_window,
         params.max_steps, params.settle_steps,
     )  # fmt: skip
+
+
+class GridArgs:
+    """:func:`kernel_args` over a (D, mu) grid, as the arrays :func:`run_points` takes.
+
+    Computed once per D of ``D_axis`` (the geometry depends on D alone) and once per mu of
+    ``mu_axis`` (the holding threshold on mu alone); :meth:`rows` assembles any points' rows by
+    index. ``base`` gives every other field; the grid's points must be valid CAParams.
+    """
+
+    def __init__(self, base: CAParams, D_axis, mu_axis):
+        self.D = np.asarray(D_axis, dtype=np.float64).reshape(-1)
+        by_D = [kernel_args(dataclasses.replace(base, D=float(d))) for d in self.D]
+        self.ia_D = np.array([[a[0], *a[2:]] for a in by_D], dtype=np.int64).reshape(-1, 11)
+        self.fa_D = np.array([a[1] for a in by_D], dtype=np.float64)
+        mus = np.asarray(mu_axis, dtype=np.float64).reshape(-1)
+        self.thr_mu = np.array(
+            [hold_threshold(dataclasses.replace(base, mu=float(m)).p_hold) for m in mus],
+            dtype=np.int64,
+        )
+
+    def rows(self, iD, imu) -> tuple[np.ndarray, np.ndarray]:
+        """(int64 (m, 11): the integers of :func:`kernel_args` in order; float64 (m,): frac) of
+        the points (D_axis[iD[i]], mu_axis[imu[i]])."""
+        iD = np.asarray(iD, dtype=np.intp)
+        ia = self.ia_D[iD]
+        thr = self.thr_mu[np.asarray(imu, dtype=np.intp)]
+        ia[:, 6] = thr
+        ia[:, 7] = np.where(self.D[iD] < 1.0, HOLD_SCALE, thr)
+        return ia, self.fa_D[iD]
+
+
+def grid_kernel_args(base: CAParams, D, mu) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`kernel_args` of ``replace(base, D=D[i], mu=mu[i])`` for every i (:class:`GridArgs`
+    over the distinct values)."""
+    uD, iD = np.unique(np.asarray(D, dtype=np.float64), return_inverse=True)
+    umu, imu = np.unique(np.asarray(mu, dtype=np.float64), return_inverse=True)
+    return GridArgs(base, uD, umu).rows(iD.reshape(-1), imu.reshape(-1))
+
+
+def run_points(iargs, fargs, counts, states: np.ndarray) -> dict[str, np.ndarray]:
+    """Realizations of several points in one compiled call, on this thread: ``counts[p]``
+    consecutive rows of ``states`` at the point whose :func:`kernel_args` are row p of
+    (``iargs``, ``fargs``) (:func:`grid_kernel_args`). Returns the arrays of :func:`run_batch`
+    (row order of ``states``); ``cpu_s`` is the call's thread CPU time shared out by grain
+    updates. Each realization gives the same result as in :func:`run_batch`."""
+    states = _check_states(states)
+    counts = np.ascontiguousarray(counts, dtype=np.int64)
+    iargs = np.ascontiguousarray(iargs, dtype=np.int64)
+    fargs = np.ascontiguousarray(fargs, dtype=np.float64)
+    n = states.shape[0]
+    if iargs.shape != (counts.size, 11) or fargs.shape != (counts.size,):
+        raise ValueError("iargs must be (m, 11) and fargs (m,), one row per entry of counts")
+    if counts.sum() != n or (counts < 0).any():
+        raise ValueError(f"counts must be non-negative and sum to the {n} states")
+    outcome = np.empty(n, dtype=np.int8)
+    n_out = np.empty(n, dtype=np.int32)
+    steps = np.empty(n, dtype=np.int64)
+    remaining = np.empty(n, dtype=np.int32)
+    arch_size = np.empty(n, dtype=np.int32)
+    work = np.empty(n, dtype=np.int64)
+    last_exit = np.empty(n, dtype=np.int64)
+    t0 = time.thread_time()
+    realize_points(
+        states, counts, iargs, fargs, outcome, n_out, steps, remaining, arch_size, work,
+        last_exit,
+    )  # fmt: skip
+    dt = time.thread_time() - t0
+    w = work.astype(np.float64)
+    cpu_s = dt * w / w.sum() if n else np.zeros(0)
+    return {
+        "outcome": outcome,
+        "n_out": n_out,
+        "n_steps": steps,
+        "t_jam_steps": np.where(outcome == JAMMED, last_exit, np.nan),
+        "remaining": remaining,
+        "arch_size": arch_size,
+        "cpu_s": cpu_s,
+    }
 
 
 def _check_params(params) -> CAParams:

@@ -188,8 +188,35 @@ def seeding_key(model: str, params) -> tuple[int, ...]:
     ``params`` is the model's frozen parameters (:class:`clog.ca.CAParams`,
     :class:`clog.dem.Scene`) or the dict of their fields (as stored in a study).
     """
-    d = dataclasses.asdict(params) if dataclasses.is_dataclass(params) else dict(params)
+    if dataclasses.is_dataclass(params):  # flat dataclasses of scalars: asdict without its copy
+        d = {f.name: getattr(params, f.name) for f in dataclasses.fields(params)}
+    else:
+        d = dict(params)
     return point_key(model=model, **d)
+
+
+def grid_seeding_keys(model: str, base, D, mu) -> np.ndarray:
+    """:func:`seeding_key` of ``base`` with D = D[i] and mu = mu[i], for every i: int64 (n, 4).
+
+    The canonical text is assembled once, with D and mu the only parts filled in per point, so a
+    grid's keys cost one format and one SHA-256 each.
+    """
+    d = dict(base)
+    d["model"] = model
+    d["D"] = d["mu"] = None
+    parts = []
+    for k in sorted(d):
+        if k in ("D", "mu"):
+            parts.append(f"{k}={{{'0' if k == 'D' else '1'}}}")
+        else:
+            parts.append(f"{k}={_canon(d[k])}".replace("{", "{{").replace("}", "}}"))
+    template = ";".join(parts)
+    sha, fmt = hashlib.sha256, template.format
+    digests = b"".join(
+        sha(fmt(repr(a), repr(b)).encode()).digest()[:16]
+        for a, b in zip(map(float, D), map(float, mu), strict=True)
+    )
+    return np.frombuffer(digests, dtype="<u4").reshape(-1, 4).astype(np.int64)
 
 
 def seeds(model: str, params, seed: int, start: int, stop: int | None = None) -> np.ndarray:

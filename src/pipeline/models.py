@@ -63,6 +63,51 @@ class ModelSpec:
         return out
 
 
+    def grid_args(self, base, D_axis, mu_axis):
+        """Kernel arguments over a (D, mu) grid for :meth:`run_points`: an object whose
+        ``rows(iD, imu)`` gives those of the points (D_axis[iD[i]], mu_axis[imu[i]]) (the CA:
+        :class:`clog.ca.run.GridArgs`; the DEM: the points' parameters). The grid's points
+        must be valid."""
+        if self.name == "ca":
+            from clog.ca.run import GridArgs
+
+            return GridArgs(base, D_axis, mu_axis)
+        return _ParamsGrid(base, D_axis, mu_axis)
+
+    def run_points(self, args: tuple, counts, states: np.ndarray) -> dict[str, np.ndarray]:
+        """Realizations of several points on one thread: ``counts[p]`` consecutive rows of
+        ``states`` at point p (``args``: ``rows`` of :meth:`grid_args`); the columns of
+        :meth:`run`."""
+        counts = np.asarray(counts, dtype=np.int64)
+        if self.name == "ca":
+            from clog.ca.run import run_points
+
+            res = run_points(args[0], args[1], counts, states)
+            return {k: np.asarray(res[k]) for k in RESULT_COLUMNS if k in res} | {
+                k: np.full(states.shape[0], math.nan) for k in RESULT_COLUMNS if k not in res
+            }
+        parts, i = [], 0
+        for p, c in zip(args, counts, strict=True):
+            if c:
+                parts.append(self.run(p, states[i : i + c]))
+            i += int(c)
+        out = {k: np.concatenate([q[k] for q in parts]) for k in RESULT_COLUMNS}
+        if any("extra" in q for q in parts):
+            out["extra"] = [e for q in parts for e in q.get("extra", [{}] * len(q["outcome"]))]
+        return out
+
+
+class _ParamsGrid:
+    def __init__(self, base, D_axis, mu_axis):
+        self.base, self.D, self.mu = base, list(D_axis), list(mu_axis)
+
+    def rows(self, iD, imu) -> tuple:
+        return tuple(
+            dataclasses.replace(self.base, D=float(self.D[a]), mu=float(self.mu[b]))
+            for a, b in zip(iD, imu, strict=True)
+        )
+
+
 def _params_cls(name: str):
     if name == "ca":
         from clog.ca import CAParams
@@ -76,7 +121,9 @@ def _params_cls(name: str):
 
 
 def params_dict(params) -> dict:
-    return dataclasses.asdict(params)
+    """The fields of a model's parameters as a dict (``dataclasses.asdict`` of a flat dataclass,
+    without its deep copy: every field is a scalar)."""
+    return {f.name: getattr(params, f.name) for f in dataclasses.fields(params)}
 
 
 MODELS = {"ca": ModelSpec("ca", chunk=200), "dem": ModelSpec("dem", chunk=1)}

@@ -30,6 +30,13 @@ class Progress:
         self.done += int(n)
         self._draw(force=self.done >= self.total)
 
+    def skip(self, n: int) -> None:
+        """Count ``n`` realizations found already stored (done, but not run here: the ETA
+        leaves them out)."""
+        self.done += int(n)
+        self.start_done += int(n)
+        self._draw(force=self.done >= self.total)
+
     def text(self) -> str:
         frac = self.done / self.total if self.total else 1.0
         fill = int(round(frac * self.width))

@@ -3,20 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from clog.fingerprint import fingerprint
-from clog.pipeline import figures
 from clog.pipeline.errors import ClogError
-from clog.pipeline.identity import varying_columns
 from clog.pipeline.models import get_model, params_dict
-from clog.pipeline.stats import from_sums
 from clog.pipeline.store import DB_NAME, Study, is_study, write_atomic
-from clog.pipeline.sweep import SweepSize, execute, plan, sweep_size
+from clog.pipeline.sweep import PointsTask, SweepSize, _missing_ranges, execute, sweep_size
+from clog.rng import grid_seeding_keys
 
 DEFAULT_D = "1:6:0.25"
 DEFAULT_MU = "0:1:0.05"
@@ -95,6 +93,81 @@ def screen_size(out: Path, spec: ScreenSpec) -> SweepSize:
     return sweep_size("ca", n_points, spec.runs, n_grains)
 
 
+BATCH_POINTS = 4096
+"""Grid points registered, checked and planned at a time: memory holds one batch, not the grid."""
+
+
+def _grid_batches(n_D: int, n_mu: int, size: int = BATCH_POINTS):
+    """Indices (iD, imu) of the grid's points in :meth:`ScreenSpec.params` order (D outer, mu
+    inner), ``size`` at a time."""
+    total = n_D * n_mu
+    for a in range(0, total, size):
+        idx = np.arange(a, min(a + size, total))
+        yield idx // n_mu, idx % n_mu
+
+
+class _ScreenPlan:
+    """The screen's tasks, planned batch by batch as the executor asks for them: each batch of
+    points is registered (one transaction), its stored realizations looked up, and its missing
+    ones grouped into tasks of about ``chunk`` realizations (many points per task when runs is
+    small). Per point this is two hashes and a little string work; seeding keys, seeds, kernel
+    arguments and results move as arrays."""
+
+    def __init__(self, study: Study, spec: ScreenSpec, chunk: int, on_stored):
+        self.study, self.spec, self.chunk, self.on_stored = study, spec, chunk, on_stored
+        self.model = get_model("ca")
+        self.D = np.asarray(spec.D, dtype=np.float64)
+        self.mu = np.asarray(spec.mu, dtype=np.float64)
+        first = self.model.params(D=float(self.D[0]), mu=float(self.mu[0]), **spec.ca)
+        self.base_params = first
+        self.base = params_dict(first)
+        self.args = self.model.grid_args(first, self.D, self.mu)
+        self.point_ids: list[int] = []
+        self.others: dict[str, int] = {}
+        self.warmed = False
+
+    def __iter__(self):
+        spec, runs, chunk = self.spec, self.spec.runs, self.chunk
+        pending: list[tuple] = []
+        size = 0
+        for iD, imu in _grid_batches(self.D.size, self.mu.size):
+            Ds, mus = self.D[iD], self.mu[imu]
+            pairs = zip(Ds.tolist(), mus.tolist(), strict=True)
+            dicts = [dict(self.base, D=d, mu=m) for d, m in pairs]
+            ids = self.study.point_ids("ca", dicts)
+            self.point_ids.extend(ids)
+            done = self.study.done_all(ids, spec.seed)
+            stored = sum(sum(1 for r in done[i] if r < runs) for i in ids)
+            if stored:
+                self.on_stored(stored)
+            if stored == len(ids) * runs:
+                continue
+            for fp, n in self.study.other_fingerprints("ca", dicts).items():
+                self.others[fp] = self.others.get(fp, 0) + n
+            if not self.warmed:
+                self.model.warm(self.base_params)
+                self.warmed = True
+            keys = grid_seeding_keys("ca", self.base, Ds, mus)
+            for k, pid in enumerate(ids):
+                for rg in _missing_ranges(done[pid], runs):
+                    for a in range(rg.start, rg.stop, chunk):
+                        b = min(a + chunk, rg.stop)
+                        if size + (b - a) > chunk and pending:
+                            yield self._task(pending)
+                            pending, size = [], 0
+                        pending.append((pid, keys[k], a, b - a, iD[k], imu[k]))
+                        size += b - a
+        if pending:
+            yield self._task(pending)
+
+    def _task(self, items) -> PointsTask:
+        pid, key, r0, counts, iD, imu = zip(*items, strict=True)
+        return PointsTask(
+            self.model, np.array(pid, np.int64), np.array(key, np.int64), np.array(r0, np.int64),
+            np.array(counts, np.int64), self.args.rows(iD, imu), self.spec.seed,
+        )  # fmt: skip
+
+
 def run_screen(
     out: Path,
     spec: ScreenSpec,
@@ -104,49 +177,58 @@ def run_screen(
 ) -> pd.DataFrame:
     """Run (or resume) the screen into the study ``out``; write its table and map; return the table.
 
-    ``progress(total, already_done)`` may return a callback that is told how many realizations
-    each finished chunk held. Points this code has not run yet, but that the study holds from
-    another code version (another physics fingerprint), are run anew and never pooled with the
-    old ones; ``table.attrs["other_fingerprints"]`` counts the old realizations kept apart.
+    ``progress(total, 0)`` is called at the start and may return a callback that is told how
+    many realizations each finished chunk held (and, through its ``skip(n)`` method where it
+    has one, how many were found already stored; else they are passed to the callback itself).
+    Points this code has not run yet, but that the study holds from another code version
+    (another physics fingerprint), are run anew and never pooled with the old ones;
+    ``table.attrs["other_fingerprints"]`` counts the old realizations kept apart.
     ``confirm(size)``, called before anything is built or written, may refuse the sweep by
     raising (the CLI's size guard: :data:`clog.pipeline.sweep.CONFIRM_CPU_S`).
+
+    Points are registered and planned in batches of :data:`BATCH_POINTS` while the first ones
+    run, and a task carries many points when ``runs`` is below the model's chunk, so memory
+    and per-point work do not grow with the grid beyond its output table.
     """
+    spec.validate()
     if confirm is not None:
-        spec.validate()
         Study.check_target(out)
         confirm(screen_size(Path(out), spec))
-    params = spec.params()
-    model = get_model("ca")
+    total = len(spec.D) * len(spec.mu) * spec.runs
+    cb = progress(total, 0) if progress else None
+
+    def on_stored(n: int) -> None:
+        if cb is not None:
+            getattr(cb, "skip", cb)(n)
+
     with Study.create(out) as study:
-        tasks = plan(study, model, params, spec.runs, spec.seed, chunk=executor.chunk(model.chunk))
-        todo = tasks.todo
-        total = len(params) * spec.runs
-        others = study.other_fingerprints("ca", [params_dict(p) for p in params]) if todo else {}
-        if todo:
-            model.warm(params[0])
-        cb = progress(total, total - todo) if progress else None
+        chunk = executor.chunk(get_model("ca").chunk)
+        tasks = _ScreenPlan(study, spec, chunk, on_stored)
         execute(study, tasks, executor, cb)
-        table = screen_table(study, tasks.point_ids, spec)
+        table = screen_table(study, tasks.point_ids, spec, tasks.base)
         meta = spec.as_meta()
         screens = [m for m in study.get_meta("screens", []) if m != meta]
         study.set_meta("screens", [*screens, meta])
         study.set_meta("screen", meta)
-    table.attrs["other_fingerprints"] = others
+    table.attrs["other_fingerprints"] = tasks.others
     write_outputs(Path(out), table)
     return table
 
 
-def screen_table(study: Study, point_ids: Sequence[int], spec: ScreenSpec) -> pd.DataFrame:
+def screen_table(
+    study: Study, point_ids: Sequence[int], spec: ScreenSpec, base: dict | None = None
+) -> pd.DataFrame:
     """Per-point summary of this screen's realizations (its points, seed and r < runs), from SQL
-    sums; the silo's grain count and every CA parameter that varies are columns."""
+    sums; the silo's grain count and every CA parameter that varies are columns (none does
+    within one screen: its points differ in D and mu alone)."""
+    from clog.pipeline.stats import from_sums
+
     sums = study.summaries("ca", seed=spec.seed, r_max=spec.runs, point_ids=point_ids)
     table = from_sums(sums)
-    pts = study.points("ca").set_index("point_id").loc[table["point_id"]]
-    extra = varying_columns(pts.reset_index(), exclude=("n_grains",))
-    shared = [json.loads(p)["n_grains"] for p in pts["params"]]
-    table.insert(table.columns.get_loc("mu") + 1, "n_grains", shared)
-    for c in extra.columns:
-        table.insert(table.columns.get_loc("n_grains") + 1, c, extra[c].to_numpy())
+    if base is None:
+        first = get_model("ca").params(D=float(spec.D[0]), mu=float(spec.mu[0]), **spec.ca)
+        base = params_dict(first)
+    table.insert(table.columns.get_loc("mu") + 1, "n_grains", int(base["n_grains"]))
     return table.drop(columns=["point_id", "variant"]).reset_index(drop=True)
 
 
@@ -156,6 +238,8 @@ def write_outputs(out: Path, table: pd.DataFrame) -> dict[str, Path]:
     paths["parquet"] = out / "screen.parquet"
     write_atomic(paths["parquet"], lambda tmp: table.to_parquet(tmp, index=False))
     if len(table):
+        from clog.pipeline import figures
+
         ax = figures.pjam_heatmap(table, title=r"CA screen: $P_\mathrm{jam}(D, \mu)$")
         figures.save(ax, paths["png"])
     return paths

@@ -19,6 +19,7 @@ Only the client process writes the store; workers return plain arrays.
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import os
@@ -94,13 +95,33 @@ def params_hash(model: str, params: Mapping, fp: str | None = None) -> str:
     """SHA-256 of the model name, its canonical (sorted-key JSON) parameters and the physics
     fingerprint of the code (default: this code's, :func:`clog.fingerprint.fingerprint`)."""
     fp = fingerprint(model) if fp is None else fp
-    text = json.dumps(
-        {"model": model, "params": _jsonable(params), "fingerprint": fp}, sort_keys=True
-    )
+    return _hash_of_json(model, params_json(params), fp)
+
+
+def params_json(params: Mapping) -> str:
+    """The canonical text of a point's parameters (sorted-key JSON), as the store keeps it."""
+    return json.dumps(_jsonable(params), sort_keys=True)
+
+
+def _hash_of_json(model: str, pjson: str, fp: str) -> str:
+    # the text json.dumps({"model", "params", "fingerprint"}, sort_keys=True) gives, assembled
+    # from the parameters' own canonical text (tests/pipeline/test_identity.py checks it)
+    text = f"{_hash_head(fp, model)}{pjson}}}"
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+@functools.cache
+def _hash_head(fp: str, model: str) -> str:
+    return f'{{"fingerprint": {json.dumps(fp)}, "model": {json.dumps(model)}, "params": '
+
+
+
+_SCALARS = (str, int, float, bool, type(None))
+
+
 def _jsonable(v):
+    if isinstance(v, dict) and all(type(x) in _SCALARS for x in v.values()):
+        return v  # the common case (a flat parameter dict): nothing to convert
     if isinstance(v, Mapping):
         return {str(k): _jsonable(x) for k, x in v.items()}
     if isinstance(v, list | tuple):
@@ -241,36 +262,41 @@ class Study:
         fp = fingerprint(model)
         rows = []
         for p in params_list:
-            rows.append(
-                (
-                    model,
-                    params_hash(model, p, fp),
-                    json.dumps(_jsonable(p), sort_keys=True),
-                    float(p["D"]),
-                    float(p["mu"]),
-                    variant,
-                    fp,
-                )
-            )
+            pj = params_json(p)
+            h = _hash_of_json(model, pj, fp)
+            rows.append((model, h, pj, float(p["D"]), float(p["mu"]), variant, fp))
         with _transaction(self._conn):
             self._conn.executemany(
                 "INSERT OR IGNORE INTO points (model, params_hash, params, D, mu, variant,"
                 " fingerprint) VALUES (?, ?, ?, ?, ?, ?, ?)",
                 rows,
             )
-        ids = dict(
-            self._conn.execute(
-                "SELECT params_hash, point_id FROM points WHERE model = ? AND fingerprint = ?",
-                (model, fp),
-            ).fetchall()
-        )
-        return [int(ids[r[1]]) for r in rows]
+        ids: dict[str, int] = {}
+        hashes = [r[1] for r in rows]
+        step = 500  # below SQLite's limit on bound variables
+        for i in range(0, len(hashes), step):
+            part = hashes[i : i + step]
+            ids.update(
+                self._conn.execute(
+                    "SELECT params_hash, point_id FROM points WHERE params_hash IN"
+                    f" ({', '.join('?' * len(part))})",
+                    part,
+                ).fetchall()
+            )
+        for pid in ids.values():
+            self._fp[int(pid)] = fp
+        return [int(ids[h]) for h in hashes]
 
     def other_fingerprints(self, model: str, params_list: Iterable) -> dict[str, int]:
         """Among points with these exact parameters, how many realizations each *other* code
         fingerprint holds (kept, never pooled with this code's)."""
         fp = fingerprint(model)
-        want = {json.dumps(_jsonable(p), sort_keys=True) for p in params_list}
+        any_other = self._conn.execute(
+            "SELECT 1 FROM points WHERE model = ? AND fingerprint != ? LIMIT 1", (model, fp)
+        ).fetchone()
+        if any_other is None:
+            return {}
+        want = {params_json(p) for p in params_list}
         rows = self._conn.execute(
             "SELECT p.params, p.fingerprint, COUNT(r.r) FROM points p LEFT JOIN realizations r"
             " USING (point_id) WHERE p.model = ? AND p.fingerprint != ? GROUP BY p.point_id",
@@ -333,6 +359,36 @@ class Study:
             (point_id, seed, ri, *vals, ex, version, now)
             for ri, ex, *vals in zip(r, extra, *cols, strict=True)
         ]
+        with _transaction(self._conn):
+            before = self._conn.total_changes
+            self._conn.executemany(
+                f"INSERT OR IGNORE INTO realizations (point_id, seed, r, {', '.join(COLUMNS)},"
+                " extra, code_version, created)"
+                f" VALUES ({', '.join('?' * (len(COLUMNS) + 6))})",
+                rows,
+            )
+            return self._conn.total_changes - before
+
+    def record_points(
+        self, point_ids, seed: int, r0, counts, results: Mapping
+    ) -> int:
+        """Store the realizations of several points at once (one transaction): point
+        ``point_ids[i]`` gets realizations ``r0[i] .. r0[i] + counts[i] - 1``, the consecutive
+        rows of ``results`` (arrays keyed as :data:`COLUMNS`, as in :meth:`record`)."""
+        pids = np.repeat(np.asarray(point_ids, dtype=np.int64), counts)
+        starts = np.repeat(np.asarray(r0, dtype=np.int64) - np.cumsum(counts) + counts, counts)
+        rs = starts + np.arange(pids.size)
+        n = pids.size
+        now = time.time()
+        fps = [self.fingerprint_of(int(p)) for p in np.asarray(point_ids)]
+        version = np.repeat(np.array(fps, dtype=object), counts).tolist()
+        cols = [_column(results[c], n) if c in results else [None] * n for c in COLUMNS]
+        extra = results.get("extra")
+        extra = ["{}"] * n if not extra else [json.dumps(_jsonable(e)) for e in extra]
+        rows = zip(
+            pids.tolist(), [int(seed)] * n, rs.tolist(), *cols, extra, version, [now] * n,
+            strict=True,
+        )  # fmt: skip
         with _transaction(self._conn):
             before = self._conn.total_changes
             self._conn.executemany(

@@ -15,7 +15,7 @@ import numpy as np
 
 from clog.pipeline.models import ModelSpec, params_dict
 from clog.pipeline.store import Study
-from clog.rng import realization_seeds, seeding_key
+from clog.rng import point_seeds, realization_seeds, seeding_key
 
 DEFAULT_CPU_S = {"ca": 7e-5, "dem": 1.4}
 """CPU seconds of one realization of the reference scene (200 grains; bench/bench_ca.py,
@@ -94,9 +94,45 @@ def task_states(task: Task) -> np.ndarray:
     return np.concatenate([realization_seeds(task.seed, key, r, r + 1) for r in rs])
 
 
-def run_task(task: Task) -> dict:
+@dataclass(frozen=True)
+class PointsTask:
+    """Realizations of several points in one task (a sweep of few runs per point): point
+    ``point_ids[i]`` (seeding key ``keys[i]``, :func:`clog.rng.seeding_key`) gets realizations
+    ``r0[i] .. r0[i] + counts[i] - 1``; ``args`` are the model's kernel arguments of the points
+    (:meth:`ModelSpec.run_points`). Plain arrays: cheap to build, to pickle and to record."""
+
+    model: ModelSpec
+    point_ids: np.ndarray
+    keys: np.ndarray
+    r0: np.ndarray
+    counts: np.ndarray
+    args: tuple
+    seed: int
+
+    @property
+    def n(self) -> int:
+        return int(self.counts.sum())
+
+
+def points_task_states(task: PointsTask) -> np.ndarray:
+    """The states of a :class:`PointsTask`'s realizations, point after point (one compiled
+    call for all of them: :func:`clog.rng.point_seeds`)."""
+    counts = task.counts
+    offsets = np.cumsum(counts) - counts
+    rs = np.repeat(task.r0 - offsets, counts) + np.arange(int(counts.sum()))
+    return point_seeds(task.seed, np.repeat(task.keys, counts, axis=0), rs)
+
+
+def run_task(task: Task | PointsTask) -> dict:
     """Executed on a worker: plain arrays in, plain arrays out."""
+    if isinstance(task, PointsTask):
+        return task.model.run_points(task.args, task.counts, points_task_states(task))
     return task.model.run(task.params, task_states(task))
+
+
+def task_size(task: Task | PointsTask) -> int:
+    """Realizations in a task."""
+    return task.n if isinstance(task, PointsTask) else len(task.rs)
 
 
 @dataclass
@@ -169,7 +205,10 @@ def execute(
     """Run ``tasks`` on ``executor`` and record each chunk as it finishes; returns rows added."""
     added = 0
     for task, result in executor.map_unordered(run_task, tasks):
-        added += study.record(task.point_id, task.seed, task.rs, result)
+        if isinstance(task, PointsTask):
+            added += study.record_points(task.point_ids, task.seed, task.r0, task.counts, result)
+        else:
+            added += study.record(task.point_id, task.seed, task.rs, result)
         if progress is not None:
-            progress(len(task.rs))
+            progress(task_size(task))
     return added

@@ -191,3 +191,28 @@ def test_generic_names_are_not_installed_and_a_local_pipeline_py_breaks_nothing(
         cwd="/", capture_output=True, text=True, env=_clean_env(),
     )  # fmt: skip
     assert p.stdout.strip() == "None"  # nothing named pipeline is installed
+
+
+def test_params_hash_is_the_sha256_of_the_sorted_json_of_model_params_and_fingerprint():
+    import dataclasses
+    import hashlib
+    import json
+
+    import numpy as np
+
+    from clog.ca import CAParams
+    from clog.dem import Scene
+    from clog.pipeline.store import params_hash
+
+    cases = [
+        ("ca", dataclasses.asdict(CAParams(D=2.75, mu=0.1))),
+        ("dem", dataclasses.asdict(Scene(D=3.5, mu=0.0, e=0.9, gamma_n=None))),
+        ("ca", {"D": np.float64(1.5), "mu": 0.3, "nested": {"a": [1, np.int64(2)]}}),
+    ]
+    for model, p in cases:
+        plain = json.loads(json.dumps(p, default=lambda v: v.item()))
+        text = json.dumps(
+            {"model": model, "params": plain, "fingerprint": fpmod.fingerprint(model)},
+            sort_keys=True,
+        )
+        assert params_hash(model, p) == hashlib.sha256(text.encode()).hexdigest()
