@@ -32,8 +32,10 @@ class ModelSpec:
         state = np.array([[1, 2, 3, 4]], dtype=np.uint64)
         if self.name == "ca":
             from clog import ca
+            from clog.ca.run import grid_kernel_args, run_points
 
             ca.run_batch(params, state, n_threads=1)
+            run_points(*grid_kernel_args(params, [params.D], [params.mu]), [1], state)
             return
         from clog import dem
 

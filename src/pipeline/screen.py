@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -12,7 +13,7 @@ import pandas as pd
 from clog.fingerprint import fingerprint
 from clog.pipeline.errors import ClogError
 from clog.pipeline.models import get_model, params_dict
-from clog.pipeline.store import DB_NAME, Study, is_study, write_atomic
+from clog.pipeline.store import DB_NAME, Study, grid_params_json, is_study, write_atomic
 from clog.pipeline.sweep import PointsTask, SweepSize, _missing_ranges, execute, sweep_size
 from clog.rng import grid_seeding_keys
 
@@ -132,24 +133,25 @@ class _ScreenPlan:
         size = 0
         for iD, imu in _grid_batches(self.D.size, self.mu.size):
             Ds, mus = self.D[iD], self.mu[imu]
-            pairs = zip(Ds.tolist(), mus.tolist(), strict=True)
-            dicts = [dict(self.base, D=d, mu=m) for d, m in pairs]
-            ids = self.study.point_ids("ca", dicts)
+            jsons = grid_params_json(self.base, Ds, mus)
+            known = self.study.max_point_id()
+            ids = self.study.point_ids_json("ca", jsons, Ds, mus)
             self.point_ids.extend(ids)
-            done = self.study.done_all(ids, spec.seed)
-            stored = sum(sum(1 for r in done[i] if r < runs) for i in ids)
+            old = [i for i in ids if i <= known]  # only points seen before can hold runs
+            done = self.study.done_all(old, spec.seed) if old else {}
+            stored = sum(sum(1 for r in done[i] if r < runs) for i in old)
             if stored:
                 self.on_stored(stored)
             if stored == len(ids) * runs:
                 continue
-            for fp, n in self.study.other_fingerprints("ca", dicts).items():
+            for fp, n in self.study.other_fingerprints("ca", (), jsons=jsons).items():
                 self.others[fp] = self.others.get(fp, 0) + n
             if not self.warmed:
                 self.model.warm(self.base_params)
                 self.warmed = True
             keys = grid_seeding_keys("ca", self.base, Ds, mus)
             for k, pid in enumerate(ids):
-                for rg in _missing_ranges(done[pid], runs):
+                for rg in _missing_ranges(done.get(pid, ()), runs):
                     for a in range(rg.start, rg.stop, chunk):
                         b = min(a + chunk, rg.stop)
                         if size + (b - a) > chunk and pending:
@@ -196,6 +198,9 @@ def run_screen(
         confirm(screen_size(Path(out), spec))
     total = len(spec.D) * len(spec.mu) * spec.runs
     cb = progress(total, 0) if progress else None
+    # the outputs' libraries load on a thread of their own while the realizations run
+    preload = threading.Thread(target=_preload_outputs, name="clog-preload", daemon=True)
+    preload.start()
 
     def on_stored(n: int) -> None:
         if cb is not None:
@@ -211,8 +216,17 @@ def run_screen(
         study.set_meta("screens", [*screens, meta])
         study.set_meta("screen", meta)
     table.attrs["other_fingerprints"] = tasks.others
+    preload.join()
     write_outputs(Path(out), table)
     return table
+
+
+def _preload_outputs() -> None:
+    """Import what :func:`write_outputs` needs (matplotlib, the parquet engine): about a second
+    of a small screen's wall time when done at the end."""
+    import pyarrow.parquet  # noqa: F401
+
+    from clog.pipeline import figures  # noqa: F401
 
 
 def screen_table(
@@ -234,7 +248,7 @@ def screen_table(
 
 def write_outputs(out: Path, table: pd.DataFrame) -> dict[str, Path]:
     paths = {"csv": out / "screen.csv", "png": out / "screen_pjam.png"}
-    write_atomic(paths["csv"], lambda tmp: table.to_csv(tmp, index=False, float_format="%.6g"))
+    write_atomic(paths["csv"], lambda tmp: write_csv(tmp, table))
     paths["parquet"] = out / "screen.parquet"
     write_atomic(paths["parquet"], lambda tmp: table.to_parquet(tmp, index=False))
     if len(table):
@@ -243,3 +257,27 @@ def write_outputs(out: Path, table: pd.DataFrame) -> dict[str, Path]:
         ax = figures.pjam_heatmap(table, title=r"CA screen: $P_\mathrm{jam}(D, \mu)$")
         figures.save(ax, paths["png"])
     return paths
+
+
+def write_csv(path, table: pd.DataFrame, float_format: str = "%.6g") -> None:
+    """``table.to_csv(path, index=False, float_format=float_format)``, byte for byte, for
+    tables of numeric columns (any other goes to pandas), at a fraction of its cost: pandas
+    formats each float through Python objects of its own, a 200,000-point screen's table in
+    about 10 s."""
+    kinds = {table[c].dtype.kind for c in table.columns}
+    names = [str(c) for c in table.columns]
+    if not kinds <= {"f", "i", "u"} or any(any(ch in n for ch in ',"\n\r') for n in names):
+        table.to_csv(path, index=False, float_format=float_format)
+        return
+    arrays = [(table[c].to_numpy(), table[c].dtype.kind == "f") for c in table.columns]
+    with open(path, "w", newline="") as f:
+        f.write(",".join(names) + "\n")
+        for a in range(0, len(table), 8192):  # in slices: strings for 8192 rows at a time
+            cols = []
+            for arr, is_float in arrays:
+                values = arr[a : a + 8192].tolist()
+                if is_float:
+                    cols.append([float_format % v if v == v else "" for v in values])
+                else:
+                    cols.append([str(v) for v in values])
+            f.writelines(",".join(row) + "\n" for row in zip(*cols, strict=True))

@@ -11,11 +11,10 @@ import warnings
 
 import numpy as np
 import pandas as pd
-from scipy import optimize, stats
 
 from clog.outcomes import FLOWED, JAMMED, TIMEOUT, UNSTABLE
 
-Z95 = float(stats.norm.ppf(0.975))
+Z95 = 1.959963984540054  # float(scipy.stats.norm.ppf(0.975)), without importing scipy
 
 
 def wilson(k, n, z: float = Z95):
@@ -114,6 +113,8 @@ def fit_transition(D, k, n) -> dict:
     # start: the D where the empirical curve crosses 0.5
     i = int(np.argmin(np.abs(p - 0.5)))
     x0 = np.array([D[i], math.log(max(np.ptp(D) / 10, 1e-3))])
+    from scipy import optimize  # imported here: a screen's table does not need scipy
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = optimize.minimize(

@@ -116,6 +116,18 @@ def _hash_head(fp: str, model: str) -> str:
 
 
 
+def grid_params_json(base: Mapping, D, mu) -> list[str]:
+    """:func:`params_json` of ``base`` with D = D[i] and mu = mu[i] (finite floats), for every
+    i: the sorted-key text is assembled once, D and mu filled in per point."""
+    d = dict(base)
+    d["D"], d["mu"] = "\0D\0", "\0mu\0"
+    template = params_json(d).replace("{", "{{").replace("}", "}}")
+    template = template.replace('"\\u0000D\\u0000"', "{0}")
+    template = template.replace('"\\u0000mu\\u0000"', "{1}")
+    fmt = template.format
+    return [fmt(repr(a), repr(b)) for a, b in zip(map(float, D), map(float, mu), strict=True)]
+
+
 _SCALARS = (str, int, float, bool, type(None))
 
 
@@ -257,20 +269,39 @@ class Study:
             return int(row[0])
         return self.point_ids(model, [params], variant)[0]
 
-    def point_ids(self, model: str, params_list: Iterable, variant: str = "") -> list[int]:
-        """:meth:`point_id` of many points, registered in one transaction."""
+    def point_ids(
+        self, model: str, params_list: Iterable, variant: str = "", jsons: Iterable | None = None
+    ) -> list[int]:
+        """:meth:`point_id` of many points, registered in one transaction.
+
+        ``jsons``, if given, are the points' :func:`params_json` texts, computed by the caller
+        (a grid's: :func:`grid_params_json`)."""
+        params_list = list(params_list)
+        if jsons is None:
+            jsons = [params_json(p) for p in params_list]
+        D = [float(p["D"]) for p in params_list]
+        mu = [float(p["mu"]) for p in params_list]
+        return self.point_ids_json(model, jsons, D, mu, variant)
+
+    def point_ids_json(self, model: str, jsons, D, mu, variant: str = "") -> list[int]:
+        """:meth:`point_ids` of points given by their :func:`params_json` texts and their D and
+        mu (a grid's: :func:`grid_params_json`), without building their dicts."""
         fp = fingerprint(model)
-        rows = []
-        for p in params_list:
-            pj = params_json(p)
-            h = _hash_of_json(model, pj, fp)
-            rows.append((model, h, pj, float(p["D"]), float(p["mu"]), variant, fp))
+        rows = [
+            (model, _hash_of_json(model, pj, fp), pj, d, m, variant, fp)
+            for pj, d, m in zip(jsons, map(float, D), map(float, mu), strict=True)
+        ]
         with _transaction(self._conn):
+            before = self._conn.total_changes
             self._conn.executemany(
                 "INSERT OR IGNORE INTO points (model, params_hash, params, D, mu, variant,"
                 " fingerprint) VALUES (?, ?, ?, ?, ?, ?, ?)",
                 rows,
             )
+            if self._conn.total_changes - before == len(rows) and rows:
+                # all new, in one write transaction: SQLite gave them consecutive rowids
+                last = self._conn.execute("SELECT last_insert_rowid()").fetchone()[0]
+                return list(range(last - len(rows) + 1, last + 1))
         ids: dict[str, int] = {}
         hashes = [r[1] for r in rows]
         step = 500  # below SQLite's limit on bound variables
@@ -283,20 +314,28 @@ class Study:
                     part,
                 ).fetchall()
             )
-        for pid in ids.values():
-            self._fp[int(pid)] = fp
         return [int(ids[h]) for h in hashes]
 
-    def other_fingerprints(self, model: str, params_list: Iterable) -> dict[str, int]:
-        """Among points with these exact parameters, how many realizations each *other* code
-        fingerprint holds (kept, never pooled with this code's)."""
+    def max_point_id(self) -> int:
+        """The largest point id (0 in a study without points): ids above it are points
+        registered later, which hold no realizations yet (unless another process registers
+        and runs them in between: then INSERT OR IGNORE keeps the first copy)."""
+        row = self._conn.execute("SELECT COALESCE(MAX(point_id), 0) FROM points").fetchone()
+        return int(row[0])
+
+    def other_fingerprints(
+        self, model: str, params_list: Iterable, jsons: Iterable | None = None
+    ) -> dict[str, int]:
+        """Among points with these exact parameters (or :func:`params_json` texts ``jsons``),
+        how many realizations each *other* code fingerprint holds (kept, never pooled with this
+        code's)."""
         fp = fingerprint(model)
         any_other = self._conn.execute(
             "SELECT 1 FROM points WHERE model = ? AND fingerprint != ? LIMIT 1", (model, fp)
         ).fetchone()
         if any_other is None:
             return {}
-        want = {params_json(p) for p in params_list}
+        want = set(jsons) if jsons is not None else {params_json(p) for p in params_list}
         rows = self._conn.execute(
             "SELECT p.params, p.fingerprint, COUNT(r.r) FROM points p LEFT JOIN realizations r"
             " USING (point_id) WHERE p.model = ? AND p.fingerprint != ? GROUP BY p.point_id",
@@ -330,7 +369,7 @@ class Study:
         c.execute("BEGIN")  # deferred: only the temporary database is written
         try:
             c.execute("DELETE FROM _want")
-            c.executemany("INSERT OR IGNORE INTO _want VALUES (?)", [(int(p),) for p in point_ids])
+            c.executemany("INSERT OR IGNORE INTO _want VALUES (?)", ((int(p),) for p in point_ids))
         except BaseException:
             c.execute("ROLLBACK")
             raise
@@ -370,18 +409,24 @@ class Study:
             return self._conn.total_changes - before
 
     def record_points(
-        self, point_ids, seed: int, r0, counts, results: Mapping
+        self, point_ids, seed: int, r0, counts, results: Mapping, fingerprint: str | None = None
     ) -> int:
         """Store the realizations of several points at once (one transaction): point
         ``point_ids[i]`` gets realizations ``r0[i] .. r0[i] + counts[i] - 1``, the consecutive
-        rows of ``results`` (arrays keyed as :data:`COLUMNS`, as in :meth:`record`)."""
+        rows of ``results`` (arrays keyed as :data:`COLUMNS`, as in :meth:`record`).
+
+        ``fingerprint``: the points' physics fingerprint when the caller knows it is the same
+        for all (points registered by this code: its own), else looked up per point."""
         pids = np.repeat(np.asarray(point_ids, dtype=np.int64), counts)
         starts = np.repeat(np.asarray(r0, dtype=np.int64) - np.cumsum(counts) + counts, counts)
         rs = starts + np.arange(pids.size)
         n = pids.size
         now = time.time()
-        fps = [self.fingerprint_of(int(p)) for p in np.asarray(point_ids)]
-        version = np.repeat(np.array(fps, dtype=object), counts).tolist()
+        if fingerprint is not None:
+            version = [fingerprint] * n
+        else:
+            fps = [self.fingerprint_of(int(p)) for p in np.asarray(point_ids)]
+            version = np.repeat(np.array(fps, dtype=object), counts).tolist()
         cols = [_column(results[c], n) if c in results else [None] * n for c in COLUMNS]
         extra = results.get("extra")
         extra = ["{}"] * n if not extra else [json.dumps(_jsonable(e)) for e in extra]
@@ -471,7 +516,15 @@ class Study:
             FROM realizations r JOIN points p USING (point_id) {join}
             WHERE {" AND ".join(where)}
             GROUP BY p.point_id ORDER BY p.D, p.mu, p.variant"""
-        return pd.read_sql_query(q, self._conn, params=args)
+        # in chunks: pandas holds a chunk's rows as Python tuples, the frame as arrays
+        parts = list(pd.read_sql_query(q, self._conn, params=args, chunksize=16384))
+        if len(parts) <= 1:
+            return parts[0] if parts else pd.read_sql_query(q, self._conn, params=args)
+        for part in parts:  # a chunk whose sums are all NULL reads as objects
+            for c in part.columns:
+                if c != "variant" and part[c].dtype == object:
+                    part[c] = pd.to_numeric(part[c])
+        return pd.concat(parts, ignore_index=True)
 
     def mean_cpu_s(self, model: str) -> float | None:
         """Mean CPU seconds of a realization of ``model`` in this study (None if it has none)."""

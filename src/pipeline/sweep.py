@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from clog.fingerprint import fingerprint
 from clog.pipeline.models import ModelSpec, params_dict
 from clog.pipeline.store import Study
 from clog.rng import point_seeds, realization_seeds, seeding_key
@@ -99,7 +100,9 @@ class PointsTask:
     """Realizations of several points in one task (a sweep of few runs per point): point
     ``point_ids[i]`` (seeding key ``keys[i]``, :func:`clog.rng.seeding_key`) gets realizations
     ``r0[i] .. r0[i] + counts[i] - 1``; ``args`` are the model's kernel arguments of the points
-    (:meth:`ModelSpec.run_points`). Plain arrays: cheap to build, to pickle and to record."""
+    (:meth:`ModelSpec.run_points`). Plain arrays: cheap to build, to pickle and to record.
+    Its points are registered under this code's physics fingerprint (:func:`execute` records
+    them so)."""
 
     model: ModelSpec
     point_ids: np.ndarray
@@ -206,7 +209,10 @@ def execute(
     added = 0
     for task, result in executor.map_unordered(run_task, tasks):
         if isinstance(task, PointsTask):
-            added += study.record_points(task.point_ids, task.seed, task.r0, task.counts, result)
+            fp = fingerprint(task.model.name)  # the points of a PointsTask are this code's
+            added += study.record_points(
+                task.point_ids, task.seed, task.r0, task.counts, result, fingerprint=fp
+            )
         else:
             added += study.record(task.point_id, task.seed, task.rs, result)
         if progress is not None:
