@@ -15,6 +15,16 @@ apart). Compilation is excluded by a warm-up run. Shared machines drift: read th
 
     python bench/bench_ca.py            # full
     python bench/bench_ca.py --quick    # 1/10 of the realizations per point
+    python bench/bench_ca.py --pipeline-only    # (or --kernel-only) one of the two parts
+
+Then the pipeline's own cost, each ``clog screen`` a whole process in a child (measured in the
+same invocation; the goals of the speed issue beside them):
+  5. the default screen (``clog screen``, 441 points x 200 runs): wall time of the process
+     (goal <= 5 s on 2 cores) and the time to its first progress line (goal <= 2 s);
+  6. a fine screen at 1 run per point (``--D 1:20:0.01 --mu 0:1:0.01``, 192,001 points; --quick
+     ``--D 1:20:0.05``, 38,481): the process's CPU seconds over the CA's own (the sum of the
+     table's cpu_s), i.e. the per-point overhead (goal <= 25 %), and its peak memory against a
+     screen of a fifth of the points (bounded: the growth is the output table's).
 """
 
 from __future__ import annotations
@@ -117,5 +127,80 @@ def main(quick: bool = False) -> None:
         f"{mu:g}:{d:.2f}" for mu, d in zip(MU_GRID[::4], d50[::4], strict=True)))  # fmt: skip
 
 
+CHILD = """
+import resource, sys, time
+from clog.pipeline.cli import main
+try:
+    main(sys.argv[1:])
+except SystemExit:
+    pass
+ru = resource.getrusage(resource.RUSAGE_SELF)
+print("RUSAGE", ru.ru_utime + ru.ru_stime, ru.ru_maxrss)
+"""
+
+
+def screen_process(args: list[str]) -> dict:
+    """One ``clog screen`` in a child process: wall s, seconds to the progress bar's first line,
+    CPU s, peak MiB, and the CA's own CPU s (the sum of screen.csv's cpu_s)."""
+    import csv
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "study"
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(
+            [sys.executable, "-c", CHILD, "screen", "--out", str(out), *args],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        first = None
+        for line in proc.stderr:
+            if first is None and "[" in line:  # the progress bar's first line
+                first = time.perf_counter() - t0
+        stdout = proc.stdout.read()
+        proc.wait()
+        wall = time.perf_counter() - t0
+        if proc.returncode:
+            raise RuntimeError(f"clog screen {' '.join(args)} failed")
+        cpu, rss = next(ln.split()[1:] for ln in stdout.splitlines() if ln.startswith("RUSAGE"))
+        with open(out / "screen.csv") as f:
+            ca = sum(float(r["cpu_s"]) for r in csv.DictReader(f))
+    return {"wall": wall, "first": first or wall, "cpu": float(cpu), "rss": int(rss) / 1024,
+            "ca": ca}  # fmt: skip
+
+
+def pipeline_main(quick: bool) -> None:
+    cores = os.cpu_count() or 1
+    print(f"screen pipeline, whole processes ({cores} cores):")
+    d = screen_process([])
+    print(
+        f"  default screen (441 x 200):  {d['wall']:6.2f} s wall (goal <= 5 s on 2 cores), "
+        f"first progress line after {d['first']:.2f} s (goal <= 2 s), {d['cpu']:.1f} CPU s of "
+        f"which the CA {d['ca']:.1f}"
+    )
+    fine = "1:20:0.05" if quick else "1:20:0.01"
+    small = "1:20:0.25" if quick else "1:20:0.05"
+    big = screen_process(["--D", fine, "--mu", "0:1:0.01", "--runs", "1"])
+    little = screen_process(["--D", small, "--mu", "0:1:0.01", "--runs", "1"])
+    n_big = len(np.arange(1.0, 20.0001, float(fine.split(":")[2]))) * 101
+    n_small = len(np.arange(1.0, 20.0001, float(small.split(":")[2]))) * 101
+    over = (big["cpu"] - big["ca"]) / big["ca"]
+    print(
+        f"  fine screen, 1 run/point ({n_big:,} points): {big['wall']:6.2f} s wall, "
+        f"{big['cpu']:.1f} CPU s, CA {big['ca']:.1f} CPU s"
+    )
+    print(f"  RATIO overhead / CA CPU, 1 run per point: {over:6.2f} (goal <= 0.25)")
+    per_k = (big["rss"] - little["rss"]) / (n_big - n_small) * 1000
+    print(
+        f"  peak memory: {big['rss']:.0f} MiB at {n_big:,} points, {little['rss']:.0f} MiB at "
+        f"{n_small:,}: {per_k:.2f} MiB per 1000 points (the output table: "
+        f"{17 * 8 / 1024:.2f} MiB per 1000)"
+    )
+
+
 if __name__ == "__main__":
-    main(quick="--quick" in sys.argv[1:])
+    args = sys.argv[1:]
+    if "--pipeline-only" not in args:
+        main(quick="--quick" in args)
+    if "--kernel-only" not in args:
+        pipeline_main(quick="--quick" in args)
