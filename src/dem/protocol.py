@@ -347,13 +347,51 @@ class _Loop:
         return res
 
 
-def run_protocol(scene: Scene, state, observers: Iterable[Observer] = ()) -> DEMResult:
+KE_CHECK_TAU = 0.5
+"""With ``settle_ke``, the pile's kinetic energy is checked every KE_CHECK_TAU of settling."""
+
+SETTLE_KE_SUGGESTED = 1e-3
+"""A ``settle_ke`` for the reference scene (m g d per grain): its piles pass it about 15 tau
+after placement (mean speed ~0.04 d/tau), against t_settle = 20 tau (docs/dem.md)."""
+
+
+def kinetic_energy(s: ig.System) -> float:
+    """Mean kinetic energy per alive grain (m g d): 0.5 m v^2 + 0.5 I w^2, I = m R^2 / 2, at
+    the full-step velocities (0 when none is alive)."""
+    a = s.alive.astype(bool)
+    if not a.any():
+        return 0.0
+    m, r = s.mass[a], s.rad[a]
+    e = 0.5 * m * (s.vx[a] ** 2 + s.vy[a] ** 2) + 0.25 * m * r * r * s.w[a] ** 2
+    return float(e.mean())
+
+
+def _check_settle_ke(settle_ke) -> None:
+    ok = settle_ke is None or (
+        isinstance(settle_ke, (int, float))
+        and not isinstance(settle_ke, bool)
+        and math.isfinite(settle_ke)
+        and settle_ke > 0
+    )
+    if not ok:
+        raise ValueError(f"settle_ke must be None or a positive number, got {settle_ke!r}")
+
+
+def run_protocol(
+    scene: Scene, state, observers: Iterable[Observer] = (), settle_ke: float | None = None
+) -> DEMResult:
     """One realization of the protocol from the seed ``state`` (uint64[4], clog.rng), telling
-    each observer its events (module doc). The result does not depend on the observers."""
+    each observer its events (module doc). The result does not depend on the observers.
+
+    ``settle_ke`` (an option, off by default; m g d per grain): end settling early, at the first
+    check (every :data:`KE_CHECK_TAU`) where :func:`kinetic_energy` is below it, t_settle at
+    the latest. Off, settling always lasts t_settle (the reference protocol); on, the result
+    differs from the reference one (docs/dem.md gives its effect on P_jam)."""
     from clog.dem.jam import classify_window
 
     if not isinstance(scene, Scene):
         raise ValueError(f"scene must be a dem.Scene, got {type(scene).__name__}")
+    _check_settle_ke(settle_ke)
     c0 = time.thread_time()
     s = build_system(scene, state)
     loop = _Loop(scene, s, observers, c0)
@@ -361,7 +399,16 @@ def run_protocol(scene: Scene, state, observers: Iterable[Observer] = ()) -> DEM
     loop.emit(PLACED)
     if s.ctl[ig.C_STATUS]:
         return loop.unstable(s.ctl[ig.C_STATUS], "placement")
-    st = loop.advance(steps_of(scene.t_settle, dt))
+    n_settle = steps_of(scene.t_settle, dt)
+    if settle_ke is None:
+        st = loop.advance(n_settle)
+    else:
+        every = max(1, steps_of(KE_CHECK_TAU, dt))
+        st = 0
+        while s.steps < n_settle:
+            st = loop.advance(min(every, n_settle - s.steps))
+            if st or kinetic_energy(s) < settle_ke:
+                break
     if st:
         return loop.unstable(st, "settling")
     loop.emit(SETTLED)
@@ -407,13 +454,17 @@ def run_protocol(scene: Scene, state, observers: Iterable[Observer] = ()) -> DEM
 
 
 def run_realization(
-    scene: Scene, state, snapshot: bool = False, observers: Iterable[Observer] = ()
+    scene: Scene,
+    state,
+    snapshot: bool = False,
+    observers: Iterable[Observer] = (),
+    settle_ke: float | None = None,
 ) -> DEMResult:
     """:func:`run_protocol`, with the final :func:`snapshot` in the result when ``snapshot``."""
     if not snapshot:
-        return run_protocol(scene, state, observers)
+        return run_protocol(scene, state, observers, settle_ke=settle_ke)
     snap = Snapshotter()
-    res = run_protocol(scene, state, [*observers, snap])
+    res = run_protocol(scene, state, [*observers, snap], settle_ke=settle_ke)
     return replace(res, snapshot=snap.value)
 
 

@@ -57,10 +57,13 @@ def settle_only(scene: Scene, state) -> tuple[int, float]:
     return s.steps, time.perf_counter() - t0
 
 
-def run_batch(scene: Scene, states, n_threads: int | None = None) -> dict[str, np.ndarray]:
+def run_batch(
+    scene: Scene, states, n_threads: int | None = None, settle_ke: float | None = None
+) -> dict[str, np.ndarray]:
     """Independent realizations, one per thread (coarse-grained), one per row of ``states``.
 
     states: (n, 4) uint64, one clog.rng state per realization. n_threads: None -> os.cpu_count().
+    settle_ke: the early end of settling of :func:`dem.protocol.run_protocol` (None: off).
     Each realization depends only on (scene, its state), so results do not depend on n_threads.
     Returns a dict of arrays (keys and dtypes of :data:`BATCH_KEYS`), row r for states[r].
     """
@@ -80,7 +83,7 @@ def run_batch(scene: Scene, states, n_threads: int | None = None) -> dict[str, n
     build_system(scene, st[0])  # compile (or load) the kernels once, before the threads start
 
     def one(r):
-        return r, run_protocol(scene, st[r])
+        return r, run_protocol(scene, st[r], settle_ke=settle_ke)
 
     with ThreadPoolExecutor(max_workers=min(n_threads, n)) as ex:
         for r, res in ex.map(one, range(n)):

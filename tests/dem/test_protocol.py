@@ -340,3 +340,24 @@ def test_bad_observers_are_refused():
         FrameRecorder(0)
     with pytest.raises(ValueError, match="callable"):
         run_protocol(Scene(**SMALL), SEEDS[0], [42])
+
+
+def test_settling_ends_at_rest_only_when_asked():
+    sc = Scene(**{**SMALL, "t_settle": 12.0})
+    rec_off, rec_on = pr.FrameRecorder(10**9), pr.FrameRecorder(10**9)
+    off = run_protocol(sc, SEEDS[3], [rec_off])
+    again = run_protocol(sc, SEEDS[3], settle_ke=None)
+    assert off.n_steps == again.n_steps and np.array_equal(off.arch, again.arch)
+    on = run_protocol(sc, SEEDS[3], [rec_on], settle_ke=1e-3)
+    check_record(on, sc)
+    settled_off = [f for f in rec_off.frames if f["phase"] == "settle"][-1]
+    settled_on = [f for f in rec_on.frames if f["phase"] == "settle"][-1]
+    assert settled_off["step"] == pr.steps_of(sc.t_settle, sc.dt_eff)
+    n_check = pr.steps_of(pr.KE_CHECK_TAU, sc.dt_eff)
+    assert settled_on["step"] < settled_off["step"] and settled_on["step"] % n_check == 0
+    s = build_system(sc, SEEDS[3])
+    ig.step(s, settled_on["step"])
+    assert pr.kinetic_energy(s) < 1e-3
+    for bad in (0.0, -1.0, math.nan, True, "1e-3"):
+        with pytest.raises(ValueError, match="settle_ke"):
+            run_protocol(sc, SEEDS[3], settle_ke=bad)
