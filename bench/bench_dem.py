@@ -6,7 +6,11 @@ One invocation measures, one after the other on the same machine:
   3. realizations per second of a batch on all cores;
   4. LAMMPS single-core (OMP_NUM_THREADS=1, no mpirun) on bench/lammps/reference.in, and the
      ratio ours / LAMMPS for the settling phase (and the discharge phase);
-and prints a table. Particle-steps per second = time steps x grains / wall time of the loop.
+  5. the noisy scene (sigma = 0.05) against the noiseless one (its cost ratio);
+  6. CPU seconds per realization of the full protocol, and with the early end of settling
+     (settle_ke, an option) against it;
+and prints a table, with the goals of the speed issue beside the ratios.
+Particle-steps per second = time steps x grains / wall time of the loop.
 Compilation is excluded by a warm-up run. Absolute times on shared machines drift: read ratios.
 
     python bench/bench_dem.py            # full: 20 tau settle, LAMMPS with 10 tau discharge
@@ -189,13 +193,15 @@ def our_discharge_rate(scene, seed: np.ndarray, tmax: float, chunk: int = 1000):
     return grain_steps / wall, grain_steps / max(cpu, 1e-9)
 
 
-def our_batch_rate(scene, seeds: np.ndarray, n_threads: int | None) -> tuple[float, dict]:
+def our_batch_rate(
+    scene, seeds: np.ndarray, n_threads: int | None, settle_ke: float | None = None
+) -> tuple[float, dict]:
     """Realizations per second of run_batch (full protocol) on n_threads (None: all cores)."""
     from clog.dem import run_batch
 
     run_batch(replace(scene, t_settle=0.01, t_max=0.01), seeds[:1], n_threads=1)  # warm-up
     t0 = time.perf_counter()
-    out = run_batch(scene, seeds, n_threads=n_threads)
+    out = run_batch(scene, seeds, n_threads=n_threads, settle_ke=settle_ke)
     return len(seeds) / (time.perf_counter() - t0), out
 
 
@@ -285,17 +291,22 @@ def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats):
                 ("RATIO ours / LAMMPS, discharge, CPU time", [r[1] for r in o_dis], ldc),
             ):
                 ratio = np.array(a_) / np.array(b_)
-                rows.append((label, f"{np.median(ratio):.2f}", _spread(ratio, "x")))
+                note = _spread(ratio, "x") + "; goal >= 10 (8 at the least)"
+                rows.append((label, f"{np.median(ratio):.2f}", note))
         variants = {
             "ours: settle, mu=0 sigma=0 (frictionless, noiseless)": replace(ref, mu=0.0),
             f"ours: settle, mu={mu:g} sigma={sigma:g} (noise on)": replace(ref, sigma=sigma),
         }
-        for name, sc in variants.items():
+        goals = ["rate ratio; goal >= 2", "rate ratio; goal >= 0.8 (cost <= 1.25x)"]
+        for (name, sc), goal in zip(variants.items(), goals, strict=True):
             rv = [r[0] for r in our_settle_rates(sc, seeds)]
             stops = EARLY_STOPS.get(repr((sc.mu, sc.sigma)), 0)
             extra = f"; {stops} of {len(rv)} stopped early" if stops else ""
             rows.append((name, _fmt(np.median(rv)), _spread(rv, note) + extra))
-            rows.append((f"  ratio to mu={mu:g} sigma=0", f"{np.median(rv) / ref_rate:.2f}", "x"))
+            ratio = np.median(rv) / ref_rate
+            rows.append((f"  RATIO to mu={mu:g} sigma=0", f"{ratio:.2f}", goal))
+            if sc.sigma > 0:
+                rows.append(("  RATIO cost, noise on / off", f"{1 / ratio:.2f}", "goal <= 1.25"))
         n_real = 4 if quick else 2 * (os.cpu_count() or 1)
         full = replace(ref, t_settle=settle, t_max=5.0 if quick else 100.0)
         bseeds = realization_seeds(seed, (1,), 0, n_real)
@@ -306,6 +317,22 @@ def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats):
         rows.append(("ours: batch, 1 thread", f"{r1:.3g}", what))
         rows.append((f"ours: batch, {os.cpu_count()} threads", f"{rn:.3g}", what))
         rows.append(("  threads speed-up", f"{rn / r1:.2f}", f"outcomes J/F/T/U {outc.tolist()}"))
+        cpu = float(np.median(out["cpu_s"]))
+        rows.append(
+            ("ours: CPU s per realization", f"{cpu:.3g}",
+             f"median of {n_real}, the reference protocol (goal: half the 1.5-2.1 s the speed "
+             "issue measured)")
+        )  # fmt: skip
+        from clog.dem.protocol import SETTLE_KE_SUGGESTED
+
+        _, early = our_batch_rate(full, bseeds, None, settle_ke=SETTLE_KE_SUGGESTED)
+        cpu_e = float(np.median(early["cpu_s"]))
+        oute = np.bincount(early["outcome"], minlength=4)
+        rows.append(
+            (f"ours: CPU s, settle_ke={SETTLE_KE_SUGGESTED:g} (option)", f"{cpu_e:.3g}",
+             f"RATIO to the reference protocol {cpu_e / cpu:.2f}; outcomes J/F/T/U "
+             f"{oute.tolist()}")
+        )  # fmt: skip
         if profile:
             for t, rate, npairs in profile_settle(ref, seeds[0]):
                 rows.append((f"  profile t={t:5.1f} tau", _fmt(rate), f"{npairs} listed pairs"))
