@@ -168,3 +168,34 @@ def test_jammed_pile_fills_the_void_above_the_arch_and_has_no_60_degree_step():
                     assert np.all(lat[row, r.geometry.row_sites(row)] == GRAIN)
     assert len(angles) >= 50
     assert max(angles) < 36.0 and np.median(angles) < 31.0  # walls: 60 degrees
+
+
+def test_many_points_in_one_call_give_each_point_its_run_batch_results():
+    import dataclasses
+
+    from clog.ca.run import grid_kernel_args, kernel_args, run_points
+    from clog.rng import seeds
+
+    base = CAParams(D=1.0, mu=0.0)
+    Ds = np.repeat([0.5, 1.0, 2.25, 3.0, 5.5, 12.0], 3)
+    mus = np.tile([0.0, 0.35, 1.0], 6)
+    counts = np.array([2, 0, 3] * 6)
+    ia, fa = grid_kernel_args(base, Ds, mus)
+    pairs = zip(Ds, mus, strict=True)
+    points = [dataclasses.replace(base, D=float(d), mu=float(m)) for d, m in pairs]
+    states = np.concatenate(
+        [seeds("ca", p, 3, 0, int(c)) for p, c in zip(points, counts, strict=True) if c]
+    )
+    res = run_points(ia, fa, counts, states)
+    i = 0
+    for k, (p, c) in enumerate(zip(points, counts, strict=True)):
+        a = kernel_args(p)
+        assert tuple(ia[k]) == (a[0], *a[2:]) and fa[k] == a[1]
+        ref = run_batch(p, states[i : i + c], n_threads=1)
+        for key in ref:
+            if key != "cpu_s":
+                assert np.array_equal(ref[key], res[key][i : i + c], equal_nan=True), key
+        i += c
+    assert res["cpu_s"].sum() > 0 and len(res["cpu_s"]) == counts.sum()
+    with pytest.raises(ValueError, match="counts"):
+        run_points(ia, fa, counts + 1, states)

@@ -1,0 +1,59 @@
+"""A screen's batched planning: many points per task, batches of points, resumption."""
+
+import numpy as np
+
+from clog.ca import CAParams, run_batch
+from clog.pipeline import screen as screen_mod
+from clog.pipeline.executors import LocalExecutor
+from clog.pipeline.screen import ScreenSpec, run_screen
+from clog.pipeline.store import Study
+from clog.rng import seeds
+
+
+class Bar:
+    """A progress callback with ``skip``, as pipeline.progress.Progress."""
+
+    def __init__(self):
+        self.total = self.ran = self.skipped = 0
+
+    def start(self, total, done):
+        assert done == 0  # the bar starts at once; stored realizations are skipped on the way
+        self.total = total
+        return self
+
+    def __call__(self, n):
+        self.ran += n
+
+    def skip(self, n):
+        self.skipped += n
+
+
+def test_points_in_batches_and_tasks_give_the_per_point_realizations(tmp_path, monkeypatch):
+    monkeypatch.setattr(screen_mod, "BATCH_POINTS", 7)  # several batches, tasks across them
+    spec = ScreenSpec(D=(0.75, 1.5, 2.25, 3.0, 4.5), mu=(0.0, 0.3, 0.9), runs=3, seed=4)
+    with LocalExecutor(2) as ex:
+        table = run_screen(tmp_path / "s", spec, ex)
+    assert len(table) == 15 and (table["runs"] == 3).all()
+    with Study.open(tmp_path / "s") as st:
+        rows = st.realizations("ca")
+    assert len(rows) == 45
+    for (D, mu), g in rows.groupby(["D", "mu"]):
+        p = CAParams(D=D, mu=mu)
+        ref = run_batch(p, seeds("ca", p, 4, 0, 3), n_threads=1)
+        g = g.sort_values("r")
+        assert g["r"].tolist() == [0, 1, 2]
+        assert np.array_equal(g["outcome"].to_numpy(), ref["outcome"])
+        assert np.array_equal(g["n_out"].to_numpy(), ref["n_out"])
+        assert np.array_equal(g["n_steps"].to_numpy(), ref["n_steps"])
+
+
+def test_a_resumed_screen_runs_only_what_is_missing_and_counts_the_rest_as_stored(tmp_path):
+    base = dict(D=(1.5, 2.5, 3.5), mu=(0.2, 0.7), seed=9)
+    with LocalExecutor(2) as ex:
+        run_screen(tmp_path / "s", ScreenSpec(**base, runs=2), ex)
+        bar = Bar()
+        table = run_screen(tmp_path / "s", ScreenSpec(**base, runs=5), ex, progress=bar.start)
+    assert bar.total == 30 and bar.skipped == 12 and bar.ran == 18
+    assert (table["runs"] == 5).all()
+    with Study.open(tmp_path / "s") as st:
+        assert st.count("ca") == 30
