@@ -291,8 +291,8 @@ def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats):
                 ("RATIO ours / LAMMPS, discharge, CPU time", [r[1] for r in o_dis], ldc),
             ):
                 ratio = np.array(a_) / np.array(b_)
-                note = _spread(ratio, "x") + "; goal >= 10 (8 at the least)"
-                rows.append((label, f"{np.median(ratio):.2f}", note))
+                goal = _spread(ratio, "x") + "; goal >= 10 (8 at the least)"
+                rows.append((label, f"{np.median(ratio):.2f}", goal))
         variants = {
             "ours: settle, mu=0 sigma=0 (frictionless, noiseless)": replace(ref, mu=0.0),
             f"ours: settle, mu={mu:g} sigma={sigma:g} (noise on)": replace(ref, sigma=sigma),
