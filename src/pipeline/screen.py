@@ -124,6 +124,7 @@ class _ScreenPlan:
         self.base = params_dict(first)
         self.args = self.model.grid_args(first, self.D, self.mu)
         self.point_ids: list[int] = []
+        self.fingerprint: str | None = None
         self.others: dict[str, int] = {}
         self.warmed = False
 
@@ -137,6 +138,8 @@ class _ScreenPlan:
             known = self.study.max_point_id()
             ids = self.study.point_ids_json("ca", jsons, Ds, mus)
             self.point_ids.extend(ids)
+            if ids and self.fingerprint is None:  # the one fingerprint they are registered under
+                self.fingerprint = self.study.fingerprint_of(ids[0])
             old = [i for i in ids if i <= known]  # only points seen before can hold runs
             done = self.study.done_all(old, spec.seed) if old else {}
             stored = sum(sum(1 for r in done[i] if r < runs) for i in old)
@@ -167,6 +170,7 @@ class _ScreenPlan:
         return PointsTask(
             self.model, np.array(pid, np.int64), np.array(key, np.int64), np.array(r0, np.int64),
             np.array(counts, np.int64), self.args.rows(iD, imu), self.spec.seed,
+            self.fingerprint,
         )  # fmt: skip
 
 

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from clog.fingerprint import fingerprint
 from clog.pipeline.models import ModelSpec, params_dict
 from clog.pipeline.store import Study
 from clog.rng import point_seeds, realization_seeds, seeding_key
@@ -101,8 +100,8 @@ class PointsTask:
     ``point_ids[i]`` (seeding key ``keys[i]``, :func:`clog.rng.seeding_key`) gets realizations
     ``r0[i] .. r0[i] + counts[i] - 1``; ``args`` are the model's kernel arguments of the points
     (:meth:`ModelSpec.run_points`). Plain arrays: cheap to build, to pickle and to record.
-    Its points are registered under this code's physics fingerprint (:func:`execute` records
-    them so)."""
+    ``fingerprint``: the physics fingerprint all its points were registered under (each row's
+    code_version)."""
 
     model: ModelSpec
     point_ids: np.ndarray
@@ -111,6 +110,7 @@ class PointsTask:
     counts: np.ndarray
     args: tuple
     seed: int
+    fingerprint: str
 
     @property
     def n(self) -> int:
@@ -209,9 +209,8 @@ def execute(
     added = 0
     for task, result in executor.map_unordered(run_task, tasks):
         if isinstance(task, PointsTask):
-            fp = fingerprint(task.model.name)  # the points of a PointsTask are this code's
             added += study.record_points(
-                task.point_ids, task.seed, task.r0, task.counts, result, fingerprint=fp
+                task.point_ids, task.seed, task.r0, task.counts, result, task.fingerprint
             )
         else:
             added += study.record(task.point_id, task.seed, task.rs, result)
