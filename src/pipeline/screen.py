@@ -13,7 +13,7 @@ import pandas as pd
 from clog.fingerprint import fingerprint
 from clog.pipeline.errors import ClogError
 from clog.pipeline.models import get_model, params_dict
-from clog.pipeline.store import DB_NAME, Study, grid_params_json, is_study, write_atomic
+from clog.pipeline.store import Study, grid_params_json, is_being_created, is_study, write_atomic
 from clog.pipeline.sweep import PointsTask, SweepSize, _missing_ranges, execute, sweep_size
 from clog.rng import grid_seeding_keys
 
@@ -88,9 +88,9 @@ def screen_size(out: Path, spec: ScreenSpec) -> SweepSize:
             with Study.open(out) as study:
                 return sweep_size("ca", n_points, spec.runs, n_grains, study)
         except ClogError:
-            if (Path(out) / DB_NAME).stat().st_size:  # broken: refused before anything runs
+            if not is_being_created(Path(out)):  # broken: refused before anything runs
                 raise
-            # else an empty database: another process has just begun to create this study
+            # else another process has just begun to create this study (no schema yet)
     return sweep_size("ca", n_points, spec.runs, n_grains)
 
 

@@ -147,6 +147,30 @@ def is_study(path: Path) -> bool:
     return (Path(path) / DB_NAME).is_file()
 
 
+def is_being_created(path: Path) -> bool:
+    """Whether the study database at ``path`` is one another process has just begun to create:
+    an empty file, or an SQLite database without tables yet (its schema not yet committed)."""
+    db = Path(path) / DB_NAME
+    try:
+        with open(db, "rb") as fh:
+            head = fh.read(16)
+    except OSError:
+        return False
+    if head == b"":
+        return True
+    if head != _HEADER:
+        return False
+    try:
+        conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=60.0)
+        try:
+            n = conn.execute("SELECT COUNT(*) FROM sqlite_master WHERE type = 'table'").fetchone()
+        finally:
+            conn.close()
+    except sqlite3.Error:
+        return False
+    return n[0] == 0
+
+
 class Study:
     """A study folder. Open with :meth:`open` (must exist) or :meth:`create` (new or existing)."""
 
