@@ -27,6 +27,7 @@ clock; :func:`run_realization` times its one realization directly.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -44,8 +45,8 @@ from clog.ca.lattice import (
     orifice_sites,
     set_exit,
 )
-from clog.ca.params import CAParams, row_hold_probabilities
-from clog.ca.rules import hold_threshold, row_thresholds, sweep
+from clog.ca.params import CAParams, row_hold_probabilities, row_hold_table
+from clog.ca.rules import HOLD_SCALE, hold_threshold, row_thresholds, sweep
 from clog.outcomes import Outcome
 from clog.rng import uniform
 
@@ -168,6 +169,62 @@ def realize_many(
         last_exit[i] = le
 
 
+@jit
+def realize_points(
+    states, counts, iargs, fargs, thr, outcome, n_out, steps, remaining, arch_size, work,
+    last_exit,
+):  # fmt: skip
+    """``realize`` for ``counts[p]`` consecutive rows of ``states`` at each point p in turn, the
+    point's scalars in row p of ``iargs`` (the integers of :func:`kernel_args`, in order),
+    ``fargs`` (its one float, frac) and ``thr`` (its row thresholds, thr_row, padded to the
+    widest point): many points in one call, buffers sized once for the largest.
+    """
+    m = counts.size
+    max_cells = 1
+    max_cols = 1
+    max_grains = 1
+    for p in range(m):
+        max_cells = max(max_cells, iargs[p, 1] * iargs[p, 2])
+        max_cols = max(max_cols, iargs[p, 2])
+        max_grains = max(max_grains, iargs[p, 4])
+    lat_all = np.empty(max_cells, dtype=np.uint8)
+    pos_all = np.empty(max_grains, dtype=np.int64)
+    held_all = np.empty(max_cells, dtype=np.uint8)
+    buf_all = np.empty(max_cols, dtype=np.int64)
+    stack_all = np.empty(max_cells, dtype=np.int64)
+    arch_all = np.empty(max_cells, dtype=np.int64)
+    frame_steps = np.empty(1, dtype=np.int64)
+    s = np.empty(4, dtype=np.uint64)
+    i = 0
+    for p in range(m):
+        n_rows = iargs[p, 1]
+        n_cols = iargs[p, 2]
+        n_grains = iargs[p, 4]
+        nc = n_rows * n_cols
+        lat = lat_all[:nc]
+        held = held_all[:nc]
+        stack = stack_all[:nc]
+        arch_out = arch_all[:nc]
+        pos = pos_all[:n_grains]
+        buf = buf_all[:n_cols]
+        frames = np.empty((1, nc), dtype=np.uint8)
+        for _ in range(counts[p]):
+            s[:] = states[i]
+            o, no, st, rem, ar, w, _, _, le = realize(
+                s, iargs[p, 0], fargs[p], n_rows, n_cols, iargs[p, 3], n_grains, iargs[p, 5],
+                thr[p], iargs[p, 6], iargs[p, 7], iargs[p, 8],
+                lat, pos, held, buf, stack, arch_out, frames, frame_steps, False,
+            )  # fmt: skip
+            outcome[i] = o
+            n_out[i] = no
+            steps[i] = st
+            remaining[i] = rem
+            arch_size[i] = ar
+            work[i] = w
+            last_exit[i] = le
+            i += 1
+
+
 def kernel_args(params: CAParams) -> tuple:
     """Arguments the kernels take for ``params``: (n_lo, frac, n_rows, n_cols, k0, n_grains,
     phi_thr, thr_row, window, max_steps, settle_steps); ``thr_row[r]`` (int64 array) is the
@@ -180,6 +237,97 @@ def kernel_args(params: CAParams) -> tuple:
         hold_threshold(params.fill_fraction), thr_row, params.jam_window,
         params.max_steps, params.settle_steps,
     )  # fmt: skip
+
+
+N_INT_ARGS = 9
+"""Integers of :func:`kernel_args` in a row of ``iargs``: n_lo, n_rows, n_cols, k0, n_grains,
+phi_thr, window, max_steps, settle_steps."""
+
+
+class GridArgs:
+    """:func:`kernel_args` over a (D, mu) grid, as the arrays :func:`run_points` takes.
+
+    The geometry is computed once per D of ``D_axis`` (it depends on D alone); the rows'
+    holding thresholds of the points asked for, with :func:`ca.params.row_hold_table` (they
+    depend on mu and, with the span limit, on D), so :meth:`rows` assembles any points' rows by
+    index. ``base`` gives every other field; the grid's points must be valid CAParams.
+    """
+
+    def __init__(self, base: CAParams, D_axis, mu_axis):
+        self.base = base
+        self.D = np.asarray(D_axis, dtype=np.float64).reshape(-1)
+        self.mu = np.asarray(mu_axis, dtype=np.float64).reshape(-1)
+        by_D = [kernel_args(dataclasses.replace(base, D=float(d), mu=0.0)) for d in self.D]
+        ints = [[a[0], a[2], a[3], a[4], a[5], a[6], a[8], a[9], a[10]] for a in by_D]
+        self.ia_D = np.array(ints, dtype=np.int64).reshape(-1, N_INT_ARGS)
+        self.fa_D = np.array([a[1] for a in by_D], dtype=np.float64)
+        self.n_rows = int(self.ia_D[:, 1].max()) if self.D.size else 1
+
+    def rows(self, iD, imu) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(int64 (m, 9): the integers of :func:`kernel_args` in order, :data:`N_INT_ARGS`;
+        float64 (m,): frac; int64 (m, rows): thr_row, padded) of the points (D_axis[iD[i]],
+        mu_axis[imu[i]])."""
+        iD = np.asarray(iD, dtype=np.intp)
+        imu = np.asarray(imu, dtype=np.intp)
+        p = row_hold_table(self.base, self.D[iD], self.mu[imu], self.n_rows)
+        thr = (np.clip(p, 0.0, 1.0) * HOLD_SCALE).astype(np.int64)  # = hold_threshold, exactly
+        return self.ia_D[iD], self.fa_D[iD], thr
+
+
+def grid_kernel_args(base: CAParams, D, mu) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`kernel_args` of ``replace(base, D=D[i], mu=mu[i])`` for every i (:class:`GridArgs`
+    over the distinct values)."""
+    uD, iD = np.unique(np.asarray(D, dtype=np.float64), return_inverse=True)
+    umu, imu = np.unique(np.asarray(mu, dtype=np.float64), return_inverse=True)
+    return GridArgs(base, uD, umu).rows(iD.reshape(-1), imu.reshape(-1))
+
+
+def run_points(iargs, fargs, thr, counts, states: np.ndarray) -> dict[str, np.ndarray]:
+    """Realizations of several points in one compiled call, on this thread: ``counts[p]``
+    consecutive rows of ``states`` at the point whose :func:`kernel_args` are row p of
+    (``iargs``, ``fargs``, ``thr``) (:func:`grid_kernel_args`). Returns the arrays of
+    :func:`run_batch` (row order of ``states``); ``cpu_s`` is the call's thread CPU time
+    shared out by grain updates. Each realization gives the same result as in :func:`run_batch`."""
+    states = _check_states(states)
+    counts = np.ascontiguousarray(counts, dtype=np.int64)
+    iargs = np.ascontiguousarray(iargs, dtype=np.int64)
+    fargs = np.ascontiguousarray(fargs, dtype=np.float64)
+    thr = np.ascontiguousarray(thr, dtype=np.int64)
+    n = states.shape[0]
+    m = counts.size
+    if iargs.shape != (m, N_INT_ARGS) or fargs.shape != (m,) or thr.ndim != 2 or len(thr) != m:
+        raise ValueError(
+            f"iargs must be (m, {N_INT_ARGS}), fargs (m,) and thr (m, rows), one row per entry"
+            " of counts"
+        )
+    if m and (thr.shape[1] < iargs[:, 1]).any():
+        raise ValueError("thr must have a threshold for every lattice row of each point")
+    if counts.sum() != n or (counts < 0).any():
+        raise ValueError(f"counts must be non-negative and sum to the {n} states")
+    outcome = np.empty(n, dtype=np.int8)
+    n_out = np.empty(n, dtype=np.int32)
+    steps = np.empty(n, dtype=np.int64)
+    remaining = np.empty(n, dtype=np.int32)
+    arch_size = np.empty(n, dtype=np.int32)
+    work = np.empty(n, dtype=np.int64)
+    last_exit = np.empty(n, dtype=np.int64)
+    t0 = time.thread_time()
+    realize_points(
+        states, counts, iargs, fargs, thr, outcome, n_out, steps, remaining, arch_size, work,
+        last_exit,
+    )  # fmt: skip
+    dt = time.thread_time() - t0
+    w = work.astype(np.float64)
+    cpu_s = dt * w / w.sum() if n else np.zeros(0)
+    return {
+        "outcome": outcome,
+        "n_out": n_out,
+        "n_steps": steps,
+        "t_jam_steps": np.where(outcome == JAMMED, last_exit, np.nan),
+        "remaining": remaining,
+        "arch_size": arch_size,
+        "cpu_s": cpu_s,
+    }
 
 
 def _check_params(params) -> CAParams:
