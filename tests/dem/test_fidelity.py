@@ -1,0 +1,91 @@
+"""Our DEM against stored LAMMPS records of the reference scene (tests/data/fidelity_lammps.csv).
+
+The LAMMPS records were made once by bench/bench_fidelity.py (command, LAMMPS version, input
+file, seeds and date in tests/data/fidelity_lammps.json); this test needs no LAMMPS. It runs our
+DEM at a few of the stored points with fixed seeds (clog.dem.fidelity.our_point, root
+ROOT_SEED, realizations 0 .. RUNS-1, so it is deterministic) and requires, at every point, that
+the Wilson 95 % intervals of P_jam overlap and the mean discharge rate (170 -> 50 grains left)
+agrees within 3 combined standard errors, and over all points that the pooled likelihood-ratio
+test of equal P_jam gives p > 0.05. A physics change that moves P_jam or the rate fails it.
+"""
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from clog.dem import fidelity as fd
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "fidelity_lammps.csv"
+
+POINTS = [(3.25, 0.5), (3.75, 0.75), (3.0, 0.25), (3.5, 0.5), (3.5, 0.75)]
+"""Stored points the test runs (both points of the old excess among them)."""
+
+RUNS = 24
+"""Our realizations per point (5 x 24 runs: about 4-5 CPU minutes, 2 threads)."""
+
+
+def lammps_records() -> dict:
+    out: dict = {}
+    with open(DATA) as f:
+        for r in csv.DictReader(f):
+            r["n_out"] = int(r["n_out"])
+            r["rate"] = float(r["rate"])
+            r["end_contacts"] = int(r["end_contacts"])
+            out.setdefault((float(r["D"]), float(r["mu"])), []).append(r)
+    return out
+
+
+def test_stored_lammps_data_has_its_provenance():
+    prov = json.loads(DATA.with_suffix(".json").read_text())
+    for key in ("code", "input", "seeds", "date", "command"):
+        assert prov[key]
+    assert "LAMMPS" in prov["code"] and prov["walls"] == "prism"
+    recs = lammps_records()
+    for p in POINTS:
+        assert len(recs[p]) >= 30
+        seeds = [r["seed"] for r in recs[p]]
+        assert len(set(seeds)) == len(seeds)
+
+
+def test_pooled_lr_test_and_rate_between():
+    # equal fractions: G = 0; very different ones: p tiny
+    assert fd.pooled_lr_test([(5, 10, 10, 20)])[0] == pytest.approx(0.0, abs=1e-12)
+    assert fd.pooled_lr_test([(0, 50, 50, 50)])[2] < 1e-10
+    g, df, p = fd.pooled_lr_test([(3, 10, 7, 10), (2, 10, 2, 10)])
+    assert df == 2 and 0 < p < 1
+    t = np.arange(0.0, 10.0, 0.05)
+    nin = np.maximum(0, 200 - np.floor(20 * t)).astype(int)  # 20 grains/tau
+    assert fd.rate_between(t, nin) == pytest.approx(20.0, rel=0.02)
+    assert math.isnan(fd.rate_between(t[:50], nin[:50]))
+    assert fd.count_only(t, nin) == "flowed"
+    stall = np.where(t < 3, 200 - np.floor(20 * t), 140).astype(int)
+    assert fd.count_only(t, stall) == "jammed"
+
+
+@pytest.mark.validate
+def test_dem_agrees_with_lammps_on_the_reference_scene():
+    lam = lammps_records()
+    pairs, lines, bad = [], [], []
+    for D, mu in POINTS:
+        ours = fd.our_point(D, mu, RUNS, n_threads=2)
+        a, b = fd.point_summary(ours), fd.point_summary(lam[(D, mu)])
+        assert a["unstable"] == 0
+        pairs.append((a["k"], a["n"], b["k"], b["n"]))
+        lines.append(f"D={D} mu={mu}: ours {a['k']}/{a['n']} [{a['low']:.2f},{a['high']:.2f}]"
+                     f" LAMMPS {b['k']}/{b['n']} [{b['low']:.2f},{b['high']:.2f}],"
+                     f" rate {a['rate']:.2f}+-{a['rate_se']:.2f} vs"
+                     f" {b['rate']:.2f}+-{b['rate_se']:.2f}")  # fmt: skip
+        if not fd.intervals_overlap(a, b):
+            bad.append(f"D={D} mu={mu}: P_jam intervals do not overlap")
+        if a["rate_n"] >= 3 and b["rate_n"] >= 3:
+            z = (a["rate"] - b["rate"]) / math.hypot(a["rate_se"], b["rate_se"])
+            if abs(z) > 3:
+                bad.append(f"D={D} mu={mu}: rate differs by {z:.1f} standard errors")
+    g, df, p = fd.pooled_lr_test(pairs)
+    if p <= 0.05:
+        bad.append(f"pooled likelihood-ratio test: G={g:.2f}, df={df}, p={p:.3f}")
+    assert not bad, "\n".join(bad + lines)
