@@ -23,6 +23,7 @@ from __future__ import annotations
 import csv
 import datetime
 import json
+import math
 import os
 import re
 import shutil
@@ -53,9 +54,9 @@ LAMMPS_ROOT = 7
 
 RECORD_KEYS = ("code", "walls", "D", "mu", "run", "seed", "outcome", "count_outcome",
                "slide_outcome", "windows", "n_out", "rate", "arch_size", "end_contacts",
-               "settled_y", "cpu_s")  # fmt: skip
+               "settled_y", "cpu_s", "wall_s")  # fmt: skip
 """Columns of a stored record (clog.dem.fidelity's record, plus the code, LAMMPS's wall model,
-the count-only outcome, the windows run)."""
+the windows run; cpu_s: our CPU seconds, wall_s: LAMMPS's wall-clock seconds)."""
 
 
 def parse_points(text: str) -> list[tuple[float, float]]:
@@ -154,7 +155,7 @@ def run_lammps(D: float, mu: float, run: int, walls: str = "prism", n_grains: in
         "slide_outcome": fd.count_only(ts, ns, aligned=False), "windows": k, "n_out": n_out,
         "rate": fd.rate_between(ts, ns),
         "arch_size": arch_size, "end_contacts": ends, "settled_y": float(p0[:, 1].mean()),
-        "cpu_s": time.perf_counter() - c0,
+        "wall_s": time.perf_counter() - c0,
     }  # fmt: skip
 
 
@@ -198,10 +199,10 @@ def read_records(path: Path) -> list[dict]:
     out = []
     with open(path) as f:
         for r in csv.DictReader(f):
-            for k in ("D", "mu", "rate", "settled_y", "cpu_s"):
-                r[k] = float(r[k])
+            for k in ("D", "mu", "rate", "settled_y", "cpu_s", "wall_s"):
+                r[k] = float(r[k]) if r.get(k) else math.nan
             for k in ("run", "n_out", "arch_size", "end_contacts", "windows"):
-                r[k] = int(r[k])
+                r[k] = int(r[k]) if r.get(k) else 0
             out.append(r)
     return out
 
@@ -250,7 +251,8 @@ def report(points, ours: dict, lam: dict, label: str) -> tuple[float, bool]:
 @click.option("--write-lammps", type=click.Path(path_type=Path), default=None,
               help="store the LAMMPS records run here (CSV + .json provenance)")
 @click.option("--ours-data", type=click.Path(exists=True, path_type=Path), default=None,
-              help="stored records of ours instead of running them")
+              help="stored records of ours (bench/fidelity_candidates.py's CSV: its reference"
+              " variant) instead of running them")
 @click.option("--write-ours", type=click.Path(path_type=Path), default=None,
               help="store our records run here")
 @click.option("--no-ours", is_flag=True, help="run LAMMPS only (with --write-lammps)")
@@ -284,6 +286,7 @@ def main(points, runs, procs, lammps_walls, lammps_data, write_lammps, ours_data
     ours: dict = {}
     if ours_data is not None:
         recs = read_records(ours_data)
+        recs = [r for r in recs if r.get("variant", "reference") == "reference"]
         for D, mu in pts:
             ours[(D, mu)] = [r for r in recs if r["D"] == D and r["mu"] == mu][:runs]
     else:

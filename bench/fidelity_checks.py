@@ -11,10 +11,15 @@ prints both and their difference:
 2. normal disc-wall collision at speed 1 (analytic e = 0.839 with m_eff = m);
 3. oblique disc-wall impact at (1, -1), mu = 0.5: outgoing velocity and spin (tangential
    damping, Coulomb cap, disc inertia I = m R^2 / 2);
+0. the grain mass LAMMPS gives a d = 1 disc of density 4/pi: ``set density`` (the sphere volume,
+   m = 2/3, as bench/lammps/reference.in once had) and ``set density/disc`` (m = 1), and the
+   head-on restitution of the first;
 4. a disc rolling down the left funnel wall (60 degrees, mu = 0.5, gravity) past its end at the
    orifice: its position and velocity 0.6 tau later, for LAMMPS's prism walls (a solid
    parallelogram, contacts with its corner) and its region walls (no contact at the wall end),
-   against our finite segment (end point included).
+   against our finite segment (end point included);
+5. the initial placement of bench/lammps/fidelity.in against dem.protocol.build_system: lattice
+   sites, jitter bounds, velocity spread.
 
     python bench/fidelity_checks.py
 """
@@ -115,6 +120,49 @@ def ours(x, y, vx, vy, walls, mu, g, steps, probe=None):
     return (s.x[0], s.y[0], s.vx[0], s.vy[0], s.w[0]), seen
 
 
+def grain_mass() -> None:
+    out = {}
+    for kw in ("density", "density/disc"):
+        sc = HEAD.format(mu=0.0) + "create_atoms 1 single -0.6 0 0 units box\n"
+        sc += "create_atoms 1 single 0.6 0 0 units box\n"
+        sc += ATOMS.replace("density/disc", kw) + "velocity all set 0 0 0\n"
+        sc += "set atom 1 vx 1.0\nset atom 2 vx -1.0\nvariable m equal mass[1]\n"
+        sc += 'run 1500\nprint "OUT $(v_m:%.8f) $(vx[2]:%.8f)"\n'
+        out[kw] = lammps(sc)[0]
+    print("0. LAMMPS grain mass of a d = 1 disc, density 4/pi (head-on e at relative speed 2)")
+    for kw, (m, e) in out.items():
+        print(f"   set {kw:12s}: m = {m:.5f}  e = {e:.5f}")
+
+
+def placement() -> None:
+    from clog.dem.protocol import build_system, lattice_sites
+    from clog.dem.scene import Scene
+    from clog.rng import seeds
+
+    here = Path(__file__).resolve().parent / "lammps" / "fidelity.in"
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [shutil.which("lmp"), "-in", str(here), "-log", "none", "-screen", "none",
+               "-var", "D", "3.25", "-var", "seed", "4242", "-var", "settle", "0",
+               "-var", "nwin", "1", "-var", "win", "0.0001"]  # fmt: skip
+        subprocess.run(cmd, cwd=tmp, check=True, env=dict(os.environ, OMP_NUM_THREADS="1"))
+        lines = Path(tmp, "placed.txt").read_text().splitlines()
+    a = np.array([ln.split() for ln in lines[9:]], dtype=float)
+    xs, ys = lattice_sites(Scene(D=3.25))
+    sites = np.stack([xs, ys], axis=1)
+    d = np.abs(a[:, None, 1:3] - sites[None, :, :]).max(axis=2)
+    nearest = d.argmin(axis=1)
+    sc = Scene(D=3.25)
+    s = build_system(sc, seeds("dem", sc, 1, 0)[0])
+    ours = np.abs(np.stack([s.x, s.y], axis=1) - sites).max()
+    print("5. placement (D = 3.25): LAMMPS create_atoms + displace_atoms random 0.04 + velocity"
+          " create 0.01 against build_system")  # fmt: skip
+    print(f"   LAMMPS: {a.shape[0]} grains on {np.unique(nearest).size} distinct sites of ours, "
+          f"max |x - site| = {d.min(axis=1).max():.4f} d (ours {ours:.4f}); velocity s.d. "
+          f"({a[:, 3].std():.4f}, {a[:, 4].std():.4f}) (ours ({s.vx.std():.4f}, "
+          f"{s.vy.std():.4f})); net momentum LAMMPS ({a[:, 3].sum():+.1e}, {a[:, 4].sum():+.1e})"
+          f" ours ({s.vx.sum():+.2f}, {s.vy.sum():+.2f})")  # fmt: skip
+
+
 def head_on() -> None:
     steps = 1500
     sc = HEAD.format(mu=0.0) + "create_atoms 1 single -0.6 0 0 units box\n"
@@ -199,6 +247,8 @@ def wall_end() -> None:
 if __name__ == "__main__":
     if shutil.which("lmp") is None:
         raise SystemExit("lmp is not installed")
+    grain_mass()
     head_on()
     wall_impacts()
     wall_end()
+    placement()

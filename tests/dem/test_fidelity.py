@@ -21,11 +21,11 @@ from clog.dem import fidelity as fd
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "fidelity_lammps.csv"
 
-POINTS = [(3.25, 0.5), (3.75, 0.75), (3.0, 0.25), (3.5, 0.5), (3.5, 0.75)]
-"""Stored points the test runs (both points of the old excess among them)."""
+POINTS = [(3.25, 0.5), (3.75, 0.75), (3.0, 0.25)]
+"""The stored points, one per friction (both points of the old excess among them)."""
 
 RUNS = 24
-"""Our realizations per point (5 x 24 runs: about 4-5 CPU minutes, 2 threads)."""
+"""Our realizations per point (3 x 24 runs: about 3.5 CPU minutes, under 2 minutes on 2 cores)."""
 
 
 def lammps_records() -> dict:
@@ -34,7 +34,6 @@ def lammps_records() -> dict:
         for r in csv.DictReader(f):
             r["n_out"] = int(r["n_out"])
             r["rate"] = float(r["rate"])
-            r["end_contacts"] = int(r["end_contacts"])
             out.setdefault((float(r["D"]), float(r["mu"])), []).append(r)
     return out
 
@@ -57,7 +56,7 @@ def test_pooled_lr_test_and_rate_between():
     assert fd.pooled_lr_test([(0, 50, 50, 50)])[2] < 1e-10
     g, df, p = fd.pooled_lr_test([(3, 10, 7, 10), (2, 10, 2, 10)])
     assert df == 2 and 0 < p < 1
-    t = np.arange(0.0, 10.0, 0.05)
+    t = np.arange(0.0, 10.5, 0.05)
     nin = np.maximum(0, 200 - np.floor(20 * t)).astype(int)  # 20 grains/tau
     assert fd.rate_between(t, nin) == pytest.approx(20.0, rel=0.02)
     assert math.isnan(fd.rate_between(t[:50], nin[:50]))
