@@ -32,7 +32,16 @@ import numpy as np
 from scipy import stats
 
 from clog import outcomes
-from clog.dem.protocol import DISCHARGE, END, FRAME, OPENED, SETTLED, build_system, run_protocol
+from clog.dem.protocol import (
+    DISCHARGE,
+    END,
+    FRAME,
+    OPENED,
+    SETTLED,
+    WINDOW,
+    build_system,
+    run_protocol,
+)  # fmt: skip
 from clog.dem.scene import Scene
 from clog.rng import seeds
 
@@ -113,7 +122,9 @@ def end_contacts(pos, arch, D: float, wall_angle_deg: float = 60.0) -> int:
 class ExitRecorder:
     """Observer: the grains inside every :data:`EXIT_EVERY` steps of the discharge, and at the
     END the jam's end contacts (:func:`end_contacts`). ``t`` (tau since the opening), ``nin``;
-    ``settled_y``: the mean grain height (d) at the end of settling."""
+    ``settled_y``: the mean grain height (d) at the end of settling. The jam windows' ends are
+    sampled apart (``t_win``, ``nin_win``): they are the count-only test's window ends, and they
+    leave the rate's regular samples alone."""
 
     every = EXIT_EVERY
 
@@ -124,6 +135,8 @@ class ExitRecorder:
         self.t_open = math.nan
         self.end_contacts = 0
         self.settled_y = math.nan
+        self.t_win: list[float] = []
+        self.nin_win: list[int] = []
 
     def __call__(self, ev) -> None:
         if ev.kind == SETTLED:
@@ -133,6 +146,9 @@ class ExitRecorder:
         elif ev.kind == FRAME and ev.phase == DISCHARGE:
             self.t.append(ev.time - self.t_open)
             self.nin.append(int(ev.system.alive.sum()))
+        elif ev.kind == WINDOW:
+            self.t_win.append(ev.time - self.t_open)
+            self.nin_win.append(int(ev.system.alive.sum()))
         elif ev.kind == END and ev.result.outcome == outcomes.JAMMED:
             pos = np.stack([ev.system.x, ev.system.y], axis=1)
             self.end_contacts = end_contacts(pos, ev.result.arch, self.scene.D)
@@ -153,12 +169,16 @@ def our_point(D: float, mu: float, runs: int, start: int = 0, n_threads: int | N
     def one(r):
         rec = ExitRecorder(scene)
         res = run_protocol(scene, states[r], [rec])
+        tw = np.concatenate([rec.t, rec.t_win])
+        o = np.argsort(tw, kind="stable")
+        nw = np.concatenate([rec.nin, rec.nin_win])[o]
+        tw = tw[o]
         return {
             "D": D, "mu": mu, "run": start + r, "seed": f"{root}:{start + r}",
             "outcome": outcomes.NAMES[res.outcome], "n_out": res.n_out,
             "rate": rate_between(rec.t, rec.nin), "arch_size": res.arch_size,
-            "count_outcome": count_only(rec.t, rec.nin),
-            "slide_outcome": count_only(rec.t, rec.nin, aligned=False),
+            "count_outcome": count_only(tw, nw),
+            "slide_outcome": count_only(tw, nw, aligned=False),
             "end_contacts": rec.end_contacts, "settled_y": rec.settled_y, "cpu_s": res.cpu_s,
         }  # fmt: skip
 
