@@ -267,6 +267,7 @@ def main(points, runs, procs, lammps_walls, lammps_data, write_lammps, ours_data
         for D, mu in pts:
             lam[(D, mu)] = [r for r in recs if r["D"] == D and r["mu"] == mu][:runs]
         label = "stored"
+        lammps_walls = f"{recs[0]['walls']} (stored: {lammps_data})" if recs else "none stored"
     elif shutil.which("lmp") is None:
         print("lmp is not installed: give --lammps-data (e.g. tests/data/fidelity_lammps.csv)")
         sys.exit(2)

@@ -202,7 +202,7 @@ def point_summary(records: list[dict]) -> dict:
     nout = np.array([r["n_out"] for r in records], dtype=float)
     rate = np.array([r["rate"] for r in records], dtype=float)
     rate = rate[np.isfinite(rate)]
-    ends = [r["end_contacts"] for r in records if r["outcome"] == "jammed"]
+    ends = [int(r["end_contacts"]) for r in records if r["outcome"] == "jammed"]
 
     def se(v):
         return float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else math.nan
