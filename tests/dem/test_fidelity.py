@@ -21,11 +21,11 @@ from clog.dem import fidelity as fd
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "fidelity_lammps.csv"
 
-POINTS = [(3.25, 0.5), (3.75, 0.75), (3.0, 0.25)]
-"""The stored points, one per friction (both points of the old excess among them)."""
+POINTS = [(3.25, 0.5), (3.75, 0.75), (3.0, 0.25), (3.5, 0.5)]
+"""The stored points, at the three frictions (both points of the old excess among them)."""
 
 RUNS = 24
-"""Our realizations per point (3 x 24 runs: about 3.5 CPU minutes, under 2 minutes on 2 cores)."""
+"""Our realizations per point (4 x 24 runs: about 3.5 CPU minutes, 2 minutes on 2 cores)."""
 
 
 def lammps_records() -> dict:
