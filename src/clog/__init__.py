@@ -15,7 +15,7 @@ The commands are functions too (:mod:`clog.pipeline.api`): ``clog.screen``, ``cl
 ``clog.calibrate``, ``clog.report`` and ``clog.export``, imported on first use.
 """
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 _API = ("screen", "refine", "calibrate", "report", "export")
 
