@@ -47,6 +47,8 @@ from clog.rng import point_key, realization_seeds  # noqa: E402
 D_GRID = np.round(np.arange(1.0, 6.0001, 0.25), 2)
 MU_GRID = np.round(np.arange(0.0, 1.0001, 0.05), 2)
 TARGET_S = 20.0
+#: The calibrated CA of docs/calibration.md (fitted on the DEM at mu = 0.25 and 0.75).
+CALIBRATED = {"p_rough": 0.490, "mu_c": 0.198, "span_width": 0.707, "span_gain": 2.59}
 
 
 def _kernel(params, states):
@@ -88,6 +90,13 @@ def main(quick: bool = False) -> None:
     t_one = time.perf_counter() - t0
     kernel_rate = work / t_one
 
+    # 2b. the calibrated CA (span limit on; the fit of docs/calibration.md), same seeds
+    t0 = time.perf_counter()
+    work_cal = 0
+    for D, mu in points:
+        work_cal += int(_kernel(CAParams(D=D, mu=mu, **CALIBRATED), seeds[D, mu])[5].sum())
+    t_cal = time.perf_counter() - t0
+
     # 3. the default screen with run_batch per point on all cores
     pjam = {}
     t0 = time.perf_counter()
@@ -103,6 +112,12 @@ def main(quick: bool = False) -> None:
     print(
         f"  kernel, 1 core:              {kernel_rate:12.3e} grain-updates/s, "
         f"{n_real / t_one:10.0f} realizations/s, {t_one / n_real * 1e3:.4f} ms/realization"
+    )
+    print(
+        f"  calibrated CA kernel, 1 core: {t_cal / n_real * 1e3:.4f} ms/realization; RATIO"
+        f" calibrated / raw: {t_cal / t_one:.2f} per screen, "
+        f"{(t_cal / work_cal) / (t_one / work):.2f} per grain update (the same kernel: the span"
+        " limit changes only thresholds; a calibrated run is shorter or longer with its jams)"
     )
     print(
         f"  screen, run_batch, {cores} cores: {t_screen:8.2f} s wall, "
