@@ -87,18 +87,23 @@ def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(tmp_p
 
 
 def test_ctrl_c_saves_finished_work_and_exits_130(tmp_path, reference):
+    """Five times the reference's runs, so that the screen is still running when Ctrl-C comes
+    (the reference's 48,000 realizations can end first on a fast machine); the rows saved of
+    the reference's realizations are the reference's."""
     study = tmp_path / "study"
-    p = clog("screen", *GRID, "--runs", RUNS, "--out", str(study), "--workers", "2")
+    runs = 5 * int(RUNS)
+    p = clog("screen", *GRID, "--runs", str(runs), "--out", str(study), "--workers", "2")
     wait_for_rows(study, 0, p)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=60)
-    assert p.returncode == 130
+    assert p.returncode == 130, err
     last = [line for line in err.strip().splitlines() if line.strip()][-1]
     assert last.startswith("clog: interrupted")
     assert "Traceback" not in err
     saved = rows(study)
-    assert 0 < len(saved) < len(reference)
-    assert set(saved) <= set(reference)
+    assert 0 < len(saved) < 8 * runs
+    ours = {row for row in saved if row[3] < int(RUNS)}  # r < RUNS: the reference's
+    assert ours and ours <= set(reference)
 
 
 def test_two_writers_at_once_lose_and_corrupt_nothing(tmp_path, reference):
