@@ -36,7 +36,14 @@ def rows(study):
 
 
 def count(study):
-    return len(rows(study)) if (study / DB_NAME).exists() else 0
+    """Rows stored so far (a cheap query, polled while a screen writes)."""
+    if not (study / DB_NAME).exists():
+        return 0
+    conn = sqlite3.connect(study / DB_NAME, timeout=0.2)
+    try:
+        return conn.execute("SELECT COUNT(*) FROM realizations").fetchone()[0]
+    finally:
+        conn.close()
 
 
 def wait_for_rows(study, before, proc, timeout=120):
@@ -87,11 +94,11 @@ def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(tmp_p
 
 
 def test_ctrl_c_saves_finished_work_and_exits_130(tmp_path, reference):
-    """Five times the reference's runs, so that the screen is still running when Ctrl-C comes
+    """Ten times the reference's runs, so that the screen is still running when Ctrl-C comes
     (the reference's 48,000 realizations can end first on a fast machine); the rows saved of
     the reference's realizations are the reference's."""
     study = tmp_path / "study"
-    runs = 5 * int(RUNS)
+    runs = 10 * int(RUNS)
     p = clog("screen", *GRID, "--runs", str(runs), "--out", str(study), "--workers", "2")
     wait_for_rows(study, 0, p)
     p.send_signal(signal.SIGINT)
