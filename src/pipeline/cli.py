@@ -1,15 +1,18 @@
 """The ``clog`` command line: parse, build frozen parameters, call the library.
 
 Errors a user can cause (bad values, a missing study, ...) surface as one line on stderr and a
-non-zero exit (2), never as a traceback; Ctrl-C saves finished work and exits with 130.
+non-zero exit (2), never as a traceback; Ctrl-C saves finished work and exits with 130, SIGTERM
+(a batch scheduler's time limit) likewise with 143.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import signal
 import sqlite3
 import sys
+import threading
 import warnings
 from pathlib import Path
 
@@ -19,11 +22,29 @@ from clog import __version__
 from clog.pipeline.errors import ClogError
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM (a batch scheduler's time limit, ``kill``): stop as on Ctrl-C, exit 143."""
+
+
+def _terminate(signum, frame):
+    raise _Terminated
+
+
 class _Group(click.Group):
-    """A click group whose user errors are one line on stderr (exit 2), Ctrl-C exit 130."""
+    """A click group whose user errors are one line on stderr (exit 2), Ctrl-C exit 130 and
+    SIGTERM exit 143, both after the finished realizations are saved."""
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         warnings.formatwarning = lambda message, *a, **k: f"clog: warning: {message}\n"
+        on_main = threading.current_thread() is threading.main_thread()
+        before = signal.signal(signal.SIGTERM, _terminate) if on_main else None
+        try:
+            self._main(args, prog_name, complete_var, **extra)
+        finally:
+            if on_main and before is not None:
+                signal.signal(signal.SIGTERM, before)
+
+    def _main(self, args, prog_name, complete_var, **extra):
         try:
             rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except ClogError as exc:
@@ -39,13 +60,14 @@ class _Group(click.Group):
         except click.ClickException as exc:
             click.echo(f"clog: error: {exc.format_message()}", err=True)
             sys.exit(exc.exit_code)
-        except (KeyboardInterrupt, click.Abort):
+        except (KeyboardInterrupt, click.Abort) as exc:
+            term = isinstance(exc, _Terminated) or isinstance(exc.__cause__, _Terminated)
+            how = "terminated" if term else "interrupted"
             click.echo(
-                "\nclog: interrupted; finished realizations are saved, rerun the same command to"
-                " resume",
+                f"\nclog: {how}; finished realizations are saved, rerun the same command to resume",
                 err=True,
             )
-            sys.exit(130)
+            sys.exit(143 if term else 130)
         sys.exit(rv if isinstance(rv, int) else 0)
 
 

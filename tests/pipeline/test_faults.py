@@ -18,10 +18,18 @@ RUNS = "6000"
 COLS = "p.D, p.mu, r.seed, r.r, r.outcome, r.n_out, r.remaining, r.arch_size, r.n_steps"
 
 
+def _default_sigint():
+    # A shell starts background jobs with SIGINT ignored, and a child inherits that (Python then
+    # leaves Ctrl-C off): give the screen the SIGINT of a terminal, however pytest was started.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def clog(*args, **kw):
-    cmd = [sys.executable, "-m",
-        "clog", *args]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+    cmd = [sys.executable, "-m", "clog", *args]
+    return subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=_default_sigint, **kw,
+    )  # fmt: skip
 
 
 def rows(study):
@@ -93,19 +101,24 @@ def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(tmp_p
     assert (study / "screen.csv").stat().st_size > 0
 
 
-def test_ctrl_c_saves_finished_work_and_exits_130(tmp_path, reference):
-    """Ten times the reference's runs, so that the screen is still running when Ctrl-C comes
-    (the reference's 48,000 realizations can end first on a fast machine); the rows saved of
-    the reference's realizations are the reference's."""
+@pytest.mark.parametrize(
+    ("sig", "code", "word"),
+    [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated")],
+    ids=["ctrl-c", "sigterm"],
+)
+def test_ctrl_c_or_sigterm_saves_finished_work(tmp_path, reference, sig, code, word):
+    """Ctrl-C exits 130 and SIGTERM (a batch scheduler's time limit) 143, each after saving
+    what finished. Ten times the reference's runs, so that the screen is still running when
+    the signal comes; the rows saved of the reference's realizations are the reference's."""
     study = tmp_path / "study"
     runs = 10 * int(RUNS)
     p = clog("screen", *GRID, "--runs", str(runs), "--out", str(study), "--workers", "2")
     wait_for_rows(study, 0, p)
-    p.send_signal(signal.SIGINT)
+    p.send_signal(sig)
     out, err = p.communicate(timeout=60)
-    assert p.returncode == 130, err
+    assert p.returncode == code, err
     last = [line for line in err.strip().splitlines() if line.strip()][-1]
-    assert last.startswith("clog: interrupted")
+    assert last.startswith(f"clog: {word}")
     assert "Traceback" not in err
     saved = rows(study)
     assert 0 < len(saved) < 8 * runs
