@@ -225,3 +225,52 @@ def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     mid = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
     return max(0.0, mid - half), min(1.0, mid + half)
+
+
+def flow(lat, pos, held, rng: Xoshiro, thr_row, top, kl_top, m_top, sig_thr, tap_thr, gap,
+         max_steps, max_arrests):  # fmt: skip
+    """The recirculating discharge of ca.flow (from an opened, settled silo), written out: each
+    step :func:`step`, then each exit's grain back on a random empty site of row ``top``
+    (at most 2 m_top tries a step), agitation and taps releasing held grains (31-bit uniforms
+    below the thresholds); a step that moved nothing, with no agitation and no grain waiting,
+    jumps to the next tap (nothing can change before it). Returns (exit steps, tap steps, end
+    step, arrests)."""
+    exits, taps = [], []
+    t, last, anyx, arrests, owed = 0, 0, False, 0, 0
+
+    def release(thr):
+        for site in pos:
+            if held[site] and ((rng.next() & 0xFFFFFFFF) >> 1) < thr:
+                held[site] = 0
+
+    while t < max_steps:
+        ex, moves = step(lat, pos, held, rng, thr_row)
+        t += 1
+        if ex:
+            exits += [t] * ex
+            if anyx and t - last > gap:
+                arrests += 1
+            anyx, last = True, t
+            owed += ex
+            if arrests >= max_arrests:
+                break
+        tries = 0
+        while owed and tries < 2 * m_top:
+            q = ((rng.next() >> 32) * m_top) >> 32
+            site = (top, kl_top + 2 * q)
+            tries += 1
+            if lat[site] == EMPTY:
+                lat[site] = GRAIN
+                pos.append(site)
+                owed -= 1
+        if sig_thr > 0:
+            release(sig_thr)
+        quiet = t - last
+        if tap_thr > 0 and quiet > gap and moves == 0 and sig_thr == 0 and owed == 0:
+            while (quiet - 1) % gap and t < max_steps:
+                t += 1
+                quiet += 1
+        if tap_thr > 0 and quiet > gap and (quiet - 1) % gap == 0:
+            taps.append(t)
+            release(tap_thr)
+    return exits, taps, t, arrests

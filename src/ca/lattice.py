@@ -117,20 +117,41 @@ def geometry_for(params: CAParams, n0: int | None = None) -> Geometry:
 
 
 @jit
+def funnel_row_sites(n_rows, k0, n0, kl, m):
+    """The funnel's rows: row r >= 1 holds ``m[r] = n0 + r - 1`` sites from column
+    ``kl[r] = k0 - (r - 1)`` (60 degree walls); row 0 (the exit row) has none."""
+    kl[0] = k0
+    m[0] = 0
+    for r in range(1, n_rows):
+        kl[r] = k0 - (r - 1)
+        m[r] = n0 + r - 1
+
+
+@jit
+def build_rows(lat, n_rows, n_cols, k0, n0, kl, m, closed):
+    """Write an empty silo of rows (``kl[r]``, ``m[r]``: first column and site count of row r)
+    into the flat uint8 array ``lat``: walls everywhere, VOID on the wrong parity, EMPTY on the
+    silo's sites; the n0 + 1 exit cells under the orifice EMPTY when open, WALL when ``closed``."""
+    for r in range(n_rows):
+        for k in range(n_cols):
+            lat[r * n_cols + k] = WALL if (k + r + k0 + 1) % 2 == 0 else VOID
+    for r in range(1, n_rows):
+        for q in range(m[r]):
+            lat[r * n_cols + kl[r] + 2 * q] = EMPTY
+    set_exit(lat, n_cols, k0, n0, closed)
+
+
+@jit
 def build_lattice(lat, n_rows, n_cols, k0, n0, closed):
     """Write the empty funnel into the flat uint8 array ``lat`` (n_rows * n_cols).
 
     Walls everywhere, VOID on the wrong parity, EMPTY on the funnel sites; the exit cells under
     the orifice are EMPTY when open and WALL when ``closed`` (the shutter).
     """
-    for r in range(n_rows):
-        for k in range(n_cols):
-            lat[r * n_cols + k] = WALL if (k + r + k0 + 1) % 2 == 0 else VOID
-    for r in range(1, n_rows):
-        k_left = k0 - (r - 1)
-        for m in range(n0 + r - 1):
-            lat[r * n_cols + k_left + 2 * m] = EMPTY
-    set_exit(lat, n_cols, k0, n0, closed)
+    kl = np.empty(n_rows, np.int64)
+    m = np.empty(n_rows, np.int64)
+    funnel_row_sites(n_rows, k0, n0, kl, m)
+    build_rows(lat, n_rows, n_cols, k0, n0, kl, m, closed)
 
 
 @jit
@@ -141,22 +162,23 @@ def set_exit(lat, n_cols, k0, n0, closed):
 
 
 @jit
-def fill_lattice(lat, n_rows, n_cols, k0, n0, n_grains, phi_thr, s, pos, buf):
-    """Random initial fill: rows bottom up, each row's sites in a random order (inside-out
-    Fisher-Yates, so no left/right bias), each occupied when a 31-bit uniform < ``phi_thr``
-    (fill fraction * 2**31), until ``n_grains`` are placed; any shortfall is then filled into the
-    lowest empty sites. Writes grain flat indices into ``pos``; returns the count placed.
-    One xoshiro draw per visited site: high 32 bits pick the position, low 31 bits the coin.
+def fill_rows(lat, n_rows, n_cols, kl, m, n_grains, phi_thr, s, pos, buf):
+    """Random initial fill of a silo of rows (``kl``, ``m`` as in :func:`build_rows`): rows
+    bottom up, each row's sites in a random order (inside-out Fisher-Yates, so no left/right
+    bias), each occupied when a 31-bit uniform < ``phi_thr`` (fill fraction * 2**31), until
+    ``n_grains`` are placed; any shortfall is then filled into the lowest empty sites. Writes
+    grain flat indices into ``pos``; returns the count placed. One xoshiro draw per visited
+    site: high 32 bits pick the position, low 31 bits the coin.
     """
     placed = 0
     for r in range(1, n_rows):
         if placed == n_grains:
             break
-        k_left = k0 - (r - 1)
-        m = n0 + r - 1
-        for q in range(m):
+        k_left = kl[r]
+        mr = m[r]
+        for q in range(mr):
             buf[q] = r * n_cols + k_left + 2 * q
-        for i in range(m - 1, -1, -1):
+        for i in range(mr - 1, -1, -1):
             if placed == n_grains:
                 break
             x = next_u64(s)
@@ -169,13 +191,21 @@ def fill_lattice(lat, n_rows, n_cols, k0, n0, n_grains, phi_thr, s, pos, buf):
                 pos[placed] = buf[i]
                 placed += 1
     for r in range(1, n_rows):
-        k_left = k0 - (r - 1)
-        for q in range(n0 + r - 1):
+        for q in range(m[r]):
             if placed == n_grains:
                 return placed
-            c = r * n_cols + k_left + 2 * q
+            c = r * n_cols + kl[r] + 2 * q
             if lat[c] == EMPTY:
                 lat[c] = GRAIN
                 pos[placed] = c
                 placed += 1
     return placed
+
+
+@jit
+def fill_lattice(lat, n_rows, n_cols, k0, n0, n_grains, phi_thr, s, pos, buf):
+    """:func:`fill_rows` of the funnel (:func:`funnel_row_sites`)."""
+    kl = np.empty(n_rows, np.int64)
+    m = np.empty(n_rows, np.int64)
+    funnel_row_sites(n_rows, k0, n0, kl, m)
+    return fill_rows(lat, n_rows, n_cols, kl, m, n_grains, phi_thr, s, pos, buf)

@@ -189,7 +189,11 @@ class CAParams:
         _integer("jam_window", self.jam_window, 2)
         _integer("max_steps", self.max_steps, 1)
         _integer("settle_steps", self.settle_steps, 1)
-        from clog.ca.lattice import geometry_for  # the fill must fit under the wall tops
+        self._check_fits()
+
+    def _check_fits(self) -> None:
+        """The fill must fit under the wall tops (ValueError otherwise)."""
+        from clog.ca.lattice import geometry_for
 
         geometry_for(self)
 

@@ -21,8 +21,21 @@ from clog import __version__
 CORE = ("_jit.py", "rng.py", "outcomes.py")
 """Modules of :mod:`clog` itself that both models' kernels use."""
 
-NOT_PHYSICS = {"ca": {"plot.py"}, "dem": {"validation.py"}}
-"""Modules of a model's package that do not change its realizations (pictures, checks)."""
+NOT_PHYSICS = {
+    "ca": {"plot.py", "flow.py"},
+    "dem": {"validation.py", "flow.py"},
+    "ca_flow": {"plot.py"},
+    "dem_flow": {"validation.py"},
+}
+"""Modules of a model's package that do not change its realizations (pictures, checks; the
+recirculating experiment's module for the single discharge)."""
+
+PACKAGE = {"ca": "ca", "dem": "dem", "ca_flow": "ca", "dem_flow": "dem"}
+"""The package of each model: the recirculating experiments (``*_flow``, :mod:`clog.flow`) run
+their model's rules and kernels."""
+
+FLOW_CORE = ("flow.py",)
+"""Modules of :mod:`clog` that the recirculating experiments use besides :data:`CORE`."""
 
 
 def _tree_text(source: str) -> str:
@@ -42,11 +55,12 @@ def _tree_text(source: str) -> str:
 
 def _sources(model: str) -> list[tuple[str, str]]:
     core = importlib.resources.files("clog")
-    pkg = importlib.resources.files(f"clog.{model}")
-    files = [(f"clog/{name}", core / name) for name in CORE]
+    pkg = importlib.resources.files(f"clog.{PACKAGE[model]}")
+    names = CORE + (FLOW_CORE if model.endswith("_flow") else ())
+    files = [(f"clog/{name}", core / name) for name in names]
     skip = NOT_PHYSICS[model]
     files += sorted(
-        (f"clog/{model}/{f.name}", f)
+        (f"clog/{PACKAGE[model]}/{f.name}", f)
         for f in pkg.iterdir()
         if f.name.endswith(".py") and f.name not in skip
     )

@@ -549,6 +549,82 @@ def convergence(D, mu, runs, seed, dt_fractions, k_ns, out, ex):
 
 
 @main.command()
+@click.option("--model", type=click.Choice(["ca", "dem"]), default="ca", show_default=True)
+@click.option(
+    "--D", "D", default="3:5:0.5", show_default=True,
+    help="orifice widths [grain diameters]: start:stop:step or a,b,c",
+)  # fmt: skip
+@click.option("--mu", default="0.5", show_default=True, help="friction coefficients")
+@click.option(
+    "--sigma", default="0", show_default=True,
+    help="agitation, always on: CA, probability per step that a held grain lets go, in [0, 1];"
+    " DEM, Brownian force strength [m d tau^-3/2]",
+)  # fmt: skip
+@click.option(
+    "--tap", default=None,
+    help="tap after each clog: CA, probability that a tap frees a held grain, in [0, 1]; DEM,"
+    " the kick [d/tau] (see docs/avalanches.md); 0: none  [default: CA 1, DEM 2]",
+)  # fmt: skip
+@click.option(
+    "--avalanches", "K", type=int, default=None,
+    help="avalanches per run after the first (discarded)  [default: CA 1000, DEM 100]",
+)  # fmt: skip
+@click.option("--runs", type=int, default=1, show_default=True, help="runs per point")
+@click.option("--seed", type=int, default=1, show_default=True, help="root seed")
+@click.option(
+    "--silo", type=click.Choice(["funnel", "flat"]), default="funnel", show_default=True,
+    help="the 60 degree funnel or a flat-bottomed silo (floor and vertical walls)",
+)  # fmt: skip
+@click.option("--width", type=float, default=None, help="the flat silo's width [d]  [30]")
+@click.option(
+    "--gap", type=float, default=None,
+    help="a time between exits above this is a clog: CA steps [20], DEM tau [2]",
+)  # fmt: skip
+@_grains_opt
+@click.option(
+    "--out", default="avalanche", show_default=True, type=click.Path(path_type=Path),
+    help="study folder (created, or resumed)",
+)  # fmt: skip
+@_yes_opt
+@_workers_opt
+def avalanche(model, D, mu, sigma, tap, K, runs, seed, silo, width, gap, grains, out, yes, ex):
+    """Intermittent flow in a recirculating silo: avalanche sizes, clog durations, flow rate."""
+    from clog.pipeline.avalanche import AvalancheSpec, run_avalanche
+    from clog.pipeline.grid import parse_range
+
+    params = {"silo": silo}
+    if silo == "flat":
+        params["width"] = 30.0 if width is None else width
+    elif width is not None:
+        raise ClogError("--width is the flat silo's (give --silo flat)")
+    if gap is not None:
+        params["gap"] = int(gap) if model == "ca" and float(gap).is_integer() else gap
+    if grains is not None:
+        params["n_grains"] = grains
+    if tap is None:
+        tap = "1" if model == "ca" else "2"
+    if K is None:
+        K = 1000 if model == "ca" else 100
+    spec = AvalancheSpec(
+        model=model, D=tuple(parse_range("D", D)), mu=tuple(parse_range("mu", mu)),
+        sigma=tuple(parse_range("sigma", sigma)), tap=tuple(parse_range("tap", tap)),
+        avalanches=K, runs=runs, seed=seed, params=params,
+    )  # fmt: skip
+    with _executor(ex) as executor:
+        av, summary = run_avalanche(
+            out, spec, executor, progress=_progress("avalanche"),
+            confirm=_confirm(yes, "avalanche"),
+        )  # fmt: skip
+    cols = [
+        "D", "mu", "sigma", "tap", "n_avalanches", "mean_size", "mean_size_low",
+        "mean_size_high", "alpha", "alpha_low", "alpha_high", "flow_rate", "time_unit",
+    ]  # fmt: skip
+    show = summary[[c for c in cols if c in summary]]
+    click.echo(show.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    click.echo(f"avalanche: wrote {out}/avalanches.csv and {out}/avalanche_summary.csv")
+
+
+@main.command()
 @click.option("--study", default="study", show_default=True, type=click.Path(path_type=Path))
 @click.option(
     "--out", default=None, type=click.Path(path_type=Path), help="folder  [default: STUDY/export]"

@@ -75,9 +75,5 @@ def varying_columns(points: pd.DataFrame, exclude: Iterable[str] = ()) -> pd.Dat
         return pd.DataFrame(index=points.index)
     p = pd.DataFrame([json.loads(s) for s in points["params"]], index=points.index)
     drop = set(COORDINATES) | set(exclude)
-    keep = [
-        c
-        for c in p.columns
-        if c not in drop and p[c].astype(str).nunique(dropna=False) > 1
-    ]
+    keep = [c for c in p.columns if c not in drop and p[c].astype(str).nunique(dropna=False) > 1]
     return p[keep]

@@ -30,6 +30,9 @@ class ModelSpec:
         Runs one tiny realization with the same kernel-selecting flags, and records nothing.
         """
         state = np.array([[1, 2, 3, 4]], dtype=np.uint64)
+        if self.name.endswith("_flow"):
+            self.run(_tiny_flow(params), state)
+            return
         if self.name == "ca":
             from clog import ca
             from clog.ca.run import grid_kernel_args, run_points
@@ -47,7 +50,10 @@ class ModelSpec:
     def run(self, params, states: np.ndarray) -> dict[str, np.ndarray]:
         """Run realizations on one thread; returns the columns of
         :data:`clog.outcomes.RESULT_SCHEMA` (NaN where the model has no value), plus ``extra``
-        (per-realization JSON-able dicts) when the model gives one."""
+        (per-realization JSON-able dicts) when the model gives one. The recirculating
+        experiments' (``*_flow``) records go into ``extra`` (:func:`flow_extra`)."""
+        if self.name.endswith("_flow"):
+            return _flow_columns(self.name, params, states)
         if self.name == "ca":
             from clog import ca
 
@@ -57,13 +63,10 @@ class ModelSpec:
 
             res = dem.run_batch(params, states, n_threads=1)
         n = states.shape[0]
-        out = {
-            k: np.asarray(res[k]) if k in res else np.full(n, math.nan) for k in RESULT_COLUMNS
-        }
+        out = {k: np.asarray(res[k]) if k in res else np.full(n, math.nan) for k in RESULT_COLUMNS}
         if "extra" in res:
             out["extra"] = res["extra"]
         return out
-
 
     def grid_args(self, base, D_axis, mu_axis):
         """Kernel arguments over a (D, mu) grid for :meth:`run_points`: an object whose
@@ -110,7 +113,52 @@ class _ParamsGrid:
         )
 
 
+def flow_extra(rec) -> dict:
+    """The stored form of a :class:`clog.flow.FlowRecord`: exit and tap steps as
+    :func:`clog.flow.encode_steps` texts, end_step, dt, n_grains, reason."""
+    from clog.flow import encode_steps
+
+    return {
+        "exits": encode_steps(rec.exit_steps), "taps": encode_steps(rec.tap_steps),
+        "end_step": int(rec.end_step), "dt": float(rec.dt), "n_grains": int(rec.n_grains),
+        "reason": rec.reason,
+    }  # fmt: skip
+
+
+def _flow_columns(name: str, params, states: np.ndarray) -> dict:
+    if name == "ca_flow":
+        from clog.ca.flow import run_flow_batch
+    else:
+        from clog.dem.flow import run_flow_batch
+    recs = run_flow_batch(params, states, n_threads=1)
+    n = len(recs)
+    out = {k: np.full(n, math.nan) for k in RESULT_COLUMNS}
+    out["outcome"] = np.array([r.outcome for r in recs], np.int8)
+    out["n_out"] = np.array([r.exit_steps.size for r in recs], np.int64)
+    out["remaining"] = np.array([r.n_grains for r in recs], np.int64)
+    out["arch_size"] = np.zeros(n, np.int64)
+    out["n_steps"] = np.array([r.end_step for r in recs], np.int64)
+    out["cpu_s"] = np.array([r.cpu_s for r in recs])
+    out["extra"] = [flow_extra(r) for r in recs]
+    return out
+
+
+def _tiny_flow(params):
+    """A run of the flow experiment's kernels that ends at once (to compile them)."""
+    if isinstance(params, _params_cls("ca_flow")):
+        return dataclasses.replace(params, n_grains=20, max_steps=5, settle_steps=5)
+    return dataclasses.replace(params, n_grains=2, t_settle=0.01, t_run=0.01)
+
+
 def _params_cls(name: str):
+    if name == "ca_flow":
+        from clog.ca.flow import CAFlowParams
+
+        return CAFlowParams
+    if name == "dem_flow":
+        from clog.dem.flow import FlowScene
+
+        return FlowScene
     if name == "ca":
         from clog.ca import CAParams
 
@@ -128,7 +176,14 @@ def params_dict(params) -> dict:
     return {f.name: getattr(params, f.name) for f in dataclasses.fields(params)}
 
 
-MODELS = {"ca": ModelSpec("ca", chunk=200), "dem": ModelSpec("dem", chunk=1)}
+MODELS = {
+    "ca": ModelSpec("ca", chunk=200),
+    "dem": ModelSpec("dem", chunk=1),
+    "ca_flow": ModelSpec("ca_flow", chunk=1),
+    "dem_flow": ModelSpec("dem_flow", chunk=1),
+}
+"""The models a study can hold: the single discharges (the screen's CA, the refine's DEM) and
+the recirculating experiments of ``clog avalanche`` (one long run of many avalanches each)."""
 
 
 def get_model(name: str) -> ModelSpec:

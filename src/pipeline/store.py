@@ -115,7 +115,6 @@ def _hash_head(fp: str, model: str) -> str:
     return f'{{"fingerprint": {json.dumps(fp)}, "model": {json.dumps(model)}, "params": '
 
 
-
 def grid_params_json(base: Mapping, D, mu) -> list[str]:
     """:func:`params_json` of ``base`` with D = D[i] and mu = mu[i] (finite floats), for every
     i: the sorted-key text is assembled once, D and mu filled in per point."""
