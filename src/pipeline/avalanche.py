@@ -22,6 +22,7 @@ import dataclasses
 import itertools
 import json
 import math
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -82,7 +83,15 @@ class AvalancheSpec:
                 if not (math.isfinite(v) and v >= 0):
                     raise ClogError(f"{name} must be a non-negative number, got {v:g}")
         out = []
-        for D, mu, sigma, tap in itertools.product(self.D, self.mu, self.sigma, self.tap):
+        combos = list(itertools.product(self.D, self.mu, self.sigma, self.tap))
+        breaking = [c for c in combos if c[2] > 0 or c[3] > 0]
+        if breaking and len(breaking) < len(combos):
+            warnings.warn(
+                "points with sigma = 0 and tap = 0 are left out: nothing would break their clogs",
+                stacklevel=2,
+            )
+            combos = breaking
+        for D, mu, sigma, tap in combos:
             kw = dict(self.params, D=float(D), mu=float(mu), sigma=float(sigma), tap=float(tap))
             kw["avalanches"] = self.avalanches
             try:

@@ -553,9 +553,11 @@ def study_dem_counts(study) -> tuple[pd.DataFrame, dict]:
 def _ca_base(study) -> tuple[dict, dict]:
     """(base, start) of the study's screen: the CAParams fields that stay as screened, and the
     screened values of the calibratable ones."""
+    from clog.pipeline.store import no_screen
+
     meta = study.get_meta("screen")
     if meta is None:
-        raise ClogError(f"study {str(study.path)!r} has no CA screen; run clog screen first")
+        raise no_screen(study)
     ca = dict(meta.get("ca", {}))
     base = {k: v for k, v in ca.items() if k not in PARAMETERS}
     return base, {k: v for k, v in ca.items() if k in PARAMETERS}
@@ -585,9 +587,9 @@ def calibrate_study(
 
     path = Path(path)
     with Study.open(path) as study:
+        base, screened = _ca_base(study)
         counts, dem_params = study_dem_counts(study)
         check_counts(counts)
-        base, screened = _ca_base(study)
         check_comparable(
             dataclasses.asdict(CAParams(D=3.0, mu=0.5, **base)), dem_params, "calibrate"
         )

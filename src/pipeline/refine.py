@@ -40,7 +40,7 @@ from clog.pipeline.identity import check_comparable
 from clog.pipeline.models import get_model, params_dict
 from clog.pipeline.screen import ScreenSpec
 from clog.pipeline.stats import from_sums, point_table, wilson
-from clog.pipeline.store import Study, write_atomic
+from clog.pipeline.store import Study, no_screen, write_atomic
 from clog.pipeline.sweep import Task, execute
 from clog.pipeline.transition import ca_prior, choose_points, fit_map
 
@@ -86,7 +86,7 @@ def ca_table(study: Study, silo: Silo | None = None) -> pd.DataFrame:
     """
     meta = study.get_meta("screen")
     if meta is None:
-        raise ClogError(f"study {str(study.path)!r} has no CA screen; run clog screen first")
+        raise no_screen(study)
     spec = ScreenSpec.from_meta(meta)
     params = spec.params()
     if silo is not None:

@@ -1077,6 +1077,89 @@ class CalibrationView:
         return cv_bias(self.cv, which) if self.ok else math.nan
 
 
+# -- intermittent flow (clog avalanche) ------------------------------------------------------------
+FLOW_NAMES = {"ca_flow": "CA", "dem_flow": "DEM"}
+
+
+def avalanche_sections(study: Study, out: Path) -> list[_Section]:
+    """The intermittent-flow section (empty list when the study has no recirculating runs):
+    both models side by side, <s>(D) against D^2, size distributions, arrest-time survival,
+    alpha against sigma and D, W(D) with the Beverloo fit, and the summary table."""
+    from clog.pipeline import avalanche as avm
+    from clog.pipeline import avalanche_figures as af
+
+    tabs = {}
+    for fm in FLOW_NAMES:
+        runs = avm.runs_of(study, fm)
+        if runs.empty:
+            continue
+        av = avm.avalanche_table(study, fm, runs=runs)
+        tabs[fm] = (av, avm.summary_table(av, runs))
+    if not tabs:
+        return []
+    summary = pd.concat([t[1] for t in tabs.values()], ignore_index=True)
+    csv = out / "avalanche_summary.csv"
+    write_atomic(csv, lambda p: summary.to_csv(p, index=False))
+    unit = avm.TIME_UNIT
+
+    def panels(name, draw):
+        fig, axes = _panels(2)
+        for ax, fm in zip(axes, FLOW_NAMES, strict=True):
+            if fm in tabs:
+                draw(fm, *tabs[fm], ax)
+            else:
+                _no_data(ax, f"no {FLOW_NAMES[fm]} avalanche runs in this study")
+            ax.set_title(
+                f"{FLOW_NAMES[fm]}: {ax.get_title()}" if ax.get_title() else FLOW_NAMES[fm]
+            )
+        return _save_fig(fig, out / f"{name}.png")
+
+    first = panels("avalanche_size_vs_D2", lambda fm, av, sm, ax: af.size_vs_D2(sm, ax=ax))
+    more = [
+        ("Avalanche size distributions P(S >= s) with exponential tail fits (dashed).",
+         panels("avalanche_sizes", lambda fm, av, sm, ax: af.size_distribution(av, ax=ax))),
+        ("Arrest-time survival (Kaplan-Meier; censored: clogs unbroken at the end of a run);"
+         " a power-law tail t^(1 - alpha) is straight on these axes.",
+         panels("arrest_survival",
+                lambda fm, av, sm, ax: af.arrest_survival(av, unit[fm], ax=ax))),
+        ("Tail exponent alpha against the agitation sigma; alpha <= 2 (dotted) is the clogged"
+         " regime, where the mean arrest time diverges (Zuriguel et al., Sci. Rep. 4, 7324,"
+         " 2014).",
+         panels("alpha_vs_sigma", lambda fm, av, sm, ax: af.alpha_vs(sm, "sigma", ax=ax))),
+        ("Tail exponent alpha against D.",
+         panels("alpha_vs_D", lambda fm, av, sm, ax: af.alpha_vs(sm, "D", ax=ax))),
+        ("Flow rate W(D) at constant head from the steady window (first 10 % of each run and"
+         " all arrests left out), with the Beverloo fit W = C (D - k)^b.",
+         panels("flow_rate_vs_D",
+                lambda fm, av, sm, ax: af.flow_rate_vs_D(sm, unit[fm], ax=ax))),
+    ]  # fmt: skip
+    cols = ["model", "D", "mu", "sigma", "tap", "n_avalanches", "n_first_discarded",
+            "mean_size", "mean_size_low", "mean_size_high", "alpha", "alpha_low", "alpha_high",
+            "clogged", "flow_rate", "flow_rate_low", "flow_rate_high", "time_unit"]  # fmt: skip
+    n_runs = sum(t[0].groupby(["point_id", "realization"]).ngroups for t in tabs.values())
+    text = [
+        "Recirculating silo (grains that leave are put back above the pile, so the head stays"
+        f" steady): {n_runs} runs. An avalanche ends at a time between exits longer than the"
+        " run's gap; the first avalanche of every run starts from the settled pile and is"
+        " discarded (n_first_discarded), as is a last one cut by the end of a run.",
+        "Intervals are 95 %: <s> exact for geometric sizes, alpha from the censored power-law"
+        " likelihood (t_min by the Clauset-Shalizi-Newman scan, which costs some coverage:"
+        " docs/avalanches.md), W by batch means. CA times are in lattice steps, DEM times in"
+        " tau = sqrt(d/g).",
+    ]
+    table = summary[[c for c in cols if c in summary]]
+    return [
+        _Section(
+            "Intermittent flow: avalanches, clogs and flow rate",
+            "avalanches",
+            text,
+            first,
+            [_table("Per point (avalanche_summary.csv)", table, csv)],
+            more,
+        )
+    ]
+
+
 # -- the report -----------------------------------------------------------------------------------
 def build_report(study_path, out_dir=None) -> Path:
     """Build the report of the study at ``study_path``; returns the path of ``report.html``.
@@ -1092,18 +1175,33 @@ def build_report(study_path, out_dir=None) -> Path:
         mapping = load_mapping(study)
         meta = {k: study.get_meta(k) for k in ("created_by", "screen", "refine")}
         if df[(df["model"] == "ca") & (df["variant"] == "")].empty:
-            raise ClogError(f"study {str(study_path)!r} has no CA screen; run clog screen first")
+            if not study.get_meta("avalanche"):
+                raise ClogError(
+                    f"study {str(study_path)!r} has no CA screen; run clog screen first"
+                )
+            _mkdir(out)
+            records = [s.record() for s in avalanche_sections(study, out)]
+            return _write_page(study_path, meta, mapping, records, out, t0)
         pts = points_table(df, study.points())
         screens = {kind: screen_rows(study, pts, kind) for kind in SCREEN_KINDS}
         raw = screens["screen"][0]
         pairing = choose_sets(pts, None if raw is None else raw["point_id"])
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise ClogError(f"cannot create report folder {str(out)!r}: {exc.strerror}") from None
+        _mkdir(out)
         fits = transition_fits(pts)
         sections = _Report(study, df, pts, fits, mapping, pairing, out, screens).sections()
+        sections += avalanche_sections(study, out)
         records = [s.record() for s in sections]
+    return _write_page(study_path, meta, mapping, records, out, t0)
+
+
+def _mkdir(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ClogError(f"cannot create report folder {str(out)!r}: {exc.strerror}") from None
+
+
+def _write_page(study_path, meta, mapping, records, out: Path, t0: float) -> Path:
     context = _page(study_path, meta, mapping, records, time.perf_counter() - t0)
     html_path = out / "report.html"
     body = render(context)

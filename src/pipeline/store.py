@@ -146,6 +146,18 @@ def is_study(path: Path) -> bool:
     return (Path(path) / DB_NAME).is_file()
 
 
+def no_screen(study: Study) -> ClogError:
+    """The error of a study read as a screen that has none: one line, naming what it is when it
+    holds the recirculating runs of ``clog avalanche``."""
+    where = repr(str(study.path))
+    if study.get_meta("avalanche"):
+        return ClogError(
+            f"study {where} is an avalanche study (clog avalanche), not a screen: its tables are"
+            " avalanches.csv and avalanche_summary.csv, and clog report draws them"
+        )
+    return ClogError(f"study {where} has no CA screen; run clog screen first")
+
+
 def is_being_created(path: Path) -> bool:
     """Whether the study database at ``path`` is one another process has just begun to create:
     an empty file, or an SQLite database without tables yet (its schema not yet committed)."""

@@ -199,8 +199,9 @@ def test_export_round_trips_through_pandas(small_screen, tmp_path):
         real["outcome_code"], stored["outcome"], check_names=False, check_dtype=False
     )
     assert (real["jammed"] == (stored["outcome"] == 0)).all()
-    pd.testing.assert_frame_equal(real.drop(columns=["outcome", "outcome_code", "jammed"]),
-                                  stored.drop(columns=["outcome"]))
+    pd.testing.assert_frame_equal(
+        real.drop(columns=["outcome", "outcome_code", "jammed"]), stored.drop(columns=["outcome"])
+    )
     summ = pd.read_csv(tmp_path / "x" / "ca_points_summary.csv")
     assert (summ["runs"] >= 60).all() and set(summ["D"]) == {1.0, 2.0, 3.0}
     one_line_error(invoke("export", "--study", tmp_path / "none"), "no clog study")
@@ -225,7 +226,7 @@ def test_time_step_past_a_tenth_of_the_contact_time_warns_in_one_line(small_scre
         [
             sys.executable,
             "-m",
-        "clog",
+            "clog",
             "refine",
             "--study",
             str(study),
