@@ -19,6 +19,8 @@ orifice and vertical side walls), then open and run until ``avalanches + 1`` clo
    44002, 2008; Lozano et al., PRL 109, 068001, 2012). tap = 1 makes every arch re-form by fresh
    draws.
 
+A run draws its lattice registry once (:mod:`ca.lattice`: floor(D) or floor(D) + 1 orifice
+sites, with P = frac(D)), so a fractional D is the mix of its two orifices only over many runs.
 A clog that neither breaks lasts for ever, so one of sigma or tap must be positive. The record
 is the step of every exit (:class:`clog.flow.FlowRecord`, time in CA steps, dt = 1); a clog is a
 time between exits longer than ``gap`` steps (:func:`clog.flow.segment`). Idle steps (nothing

@@ -551,8 +551,9 @@ def convergence(D, mu, runs, seed, dt_fractions, k_ns, out, ex):
 @main.command()
 @click.option("--model", type=click.Choice(["ca", "dem"]), default="ca", show_default=True)
 @click.option(
-    "--D", "D", default="3:5:0.5", show_default=True,
-    help="orifice widths [grain diameters]: start:stop:step or a,b,c",
+    "--D", "D", default="3,4,5", show_default=True,
+    help="orifice widths [grain diameters]: start:stop:step or a,b,c (the CA: a run keeps one"
+    " lattice registry, so a fractional D needs many --runs)",
 )  # fmt: skip
 @click.option("--mu", default="0.5", show_default=True, help="friction coefficients")
 @click.option(
