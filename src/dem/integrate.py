@@ -59,7 +59,8 @@ def _advance(
 ):  # fmt: skip
     """Run n_steps velocity Verlet steps (0 steps: just build lists and forces, i.e. init).
 
-    gr rows: x, y, vx, vy, w, fx, fy, tq, rad, mass, xref, yref, vxp, vyp, wp.
+    gr rows: x, y, vx, vy, w, fx, fy, tq, rad, mass, xref, yref, vxp, vyp, wp, tout (the
+    step count, ctl[C_STEPS], just after each grain's last exit; written only at an exit).
     par: k_n, gamma_n, k_t, gamma_t, mu, g, dt, sigma, skin, rmax, y_exit.
     Returns the number of completed steps; ctl[C_STATUS] is nonzero on overflow
     (ctl[C_MID] = 1: resume mid-step) or on a blow-up.
@@ -83,6 +84,7 @@ def _advance(
     vxp = gr[12]
     vyp = gr[13]
     wp = gr[14]
+    tout = gr[15]
     k_n = par[0]
     g_n = par[1]
     k_t = par[2]
@@ -150,6 +152,7 @@ def _advance(
                         wp[i] = 0.0
                         ctl[C_NOUT] += 1
                         ctl[C_LASTEXIT] = ctl[C_STEPS] + 1
+                        tout[i] = ctl[C_STEPS] + 1
                         need = True
             if need:
                 ctl[C_NEED] = 1
@@ -226,11 +229,13 @@ class System:
     """State of one DEM system: SoA grain arrays, walls, lists, histories and control counters.
 
     Build one with :func:`make_system`, then call :func:`init` once and :func:`step` as often as
-    needed. Attributes x, y, vx, vy, w, fx, fy, tq, rad, mass are row views of ``gr``.
+    needed. Attributes x, y, vx, vy, w, fx, fy, tq, rad, mass are row views of ``gr``; ``tout``
+    is the step count just after each grain's last exit (0 if it never left; exact in float64
+    up to 2^53 steps).
     """
 
     ROWS = ("x", "y", "vx", "vy", "w", "fx", "fy", "tq", "rad", "mass", "xref", "yref",
-            "vxp", "vyp", "wp")  # fmt: skip
+            "vxp", "vyp", "wp", "tout")  # fmt: skip
 
     def __getattr__(self, name):
         rows = System.ROWS
