@@ -13,6 +13,8 @@ reference one):
   Up to REINSERT_TRIES points are drawn per grain and check; a grain that finds none waits for
   the next chunk. Its wall shear histories are cleared; its pair histories need no clearing
   (the neighbour list dropped its pairs when it left), and the list is rebuilt at the next step.
+  Its force F(t) is 0 (true at rest and out of contact, less the Brownian kick of that one
+  step, which it misses).
   So the number of grains inside is n_grains less those that left during the current chunk.
 * **Exit record.** The kernel writes the step of each exit (System.tout); every exit of the
   discharge is recorded exactly, in steps since the opening (the run's FlowRecord).
@@ -52,11 +54,12 @@ from clog._jit import jit
 from clog.dem import integrate as ig
 from clog.dem.protocol import _check_state, build_system, open_shutter, steps_of
 from clog.dem.scene import Scene, _positive
+from clog.dem.walls import FLAT, FUNNEL, silo_of
 from clog.flow import FlowRecord
 from clog.rng import uniform, ziggurat_normal
 
 CHUNK_TAU = 0.02
-"""Steps between two reinsertion checks (tau; also at most gap / 4): the reinsertion lag."""
+"""Time (tau) between two reinsertion checks (at most gap / 4): the reinsertion lag."""
 
 REINSERT_BAND = 2.0
 """Height (d) of the band under the lid where grains are put back."""
@@ -90,8 +93,14 @@ class FlowScene(Scene):
     n_grains: 1000 (the mode's minimum default); wall_height: 50 d, room for the placement
         lattice of 1000 grains at D >= 1 d (the pile settles about 38 d high at D = 5 d),
         leaving ~10 d above it for the reinserted grains to fall through.
+    silo: "funnel" (the reference scene's, default) or "flat": a flat-bottomed silo, a floor
+        along y = 0 with the orifice D in its middle and vertical side walls at x = -+width/2
+        up to wall_height (dem.walls.Silo; wall_angle_deg is then unused).
+    width: the flat silo's inner width (d; > D + 2: a grain's room on the floor on each side).
+    mu_wall: grain-wall Coulomb friction (None: mu, bit for bit the same run).
     Unused in this mode: t_max, jam_window, t_remaining (the run lasts t_run; clogs are found
-    by gap, not by the jam check).
+    by gap, not by the jam check). run_protocol accepts a FlowScene too (the reference protocol
+    in a flat silo, or with its own wall friction).
 
     A clog must be breakable: sigma > 0 or tap > 0 (else ValueError).
     """
@@ -102,6 +111,9 @@ class FlowScene(Scene):
     gap: float = 2.0
     tap: float = 0.0
     t_run: float = 2000.0
+    silo: str = FUNNEL
+    width: float = 30.0
+    mu_wall: float | None = None
 
     def __post_init__(self):
         super().__post_init__()
@@ -113,6 +125,16 @@ class FlowScene(Scene):
         _positive("t_run", self.t_run)
         if self.sigma == 0.0 and self.tap == 0.0:
             raise ValueError("a clog would never break: give sigma > 0 or tap > 0")
+        if self.silo not in (FUNNEL, FLAT):
+            raise ValueError(f"silo must be {FUNNEL!r} or {FLAT!r}, got {self.silo!r}")
+        _positive("width", self.width)
+        if self.silo == FLAT and not self.width > self.D + 2.0:
+            raise ValueError(
+                f"width must exceed D + 2 (room on the floor beside the orifice), got "
+                f"width={self.width!r} with D={self.D!r}"
+            )
+        if self.mu_wall is not None:
+            _positive("mu_wall", self.mu_wall, allow_zero=True)
 
     @property
     def gap_steps(self) -> float:
@@ -154,14 +176,6 @@ def flow_stream(state) -> np.ndarray:
     if not out.any():
         out[0] = 1
     return out
-
-
-def silo_shape(scene: Scene) -> tuple[float, float, float]:
-    """(a, b, c): the silo's inner half width at height y is a + b y (d), and a grain of radius
-    R clears a wall when |x| <= a + b y - c R. Funnel: a = D/2, b = cot(angle), c = 1/sin(angle)
-    (the distance to a wall line is (a + b y - |x|) sin(angle))."""
-    th = math.radians(scene.wall_angle_deg)
-    return 0.5 * scene.D, 1.0 / math.tan(th), 1.0 / math.sin(th)
 
 
 @jit
@@ -216,7 +230,7 @@ def reinsert(s: ig.System, scene: Scene, idx, rng) -> np.ndarray:
     placed = np.zeros(idx.size, np.uint8)
     if idx.size == 0:
         return placed.astype(bool)
-    a, b, c = silo_shape(scene)
+    a, b, c = silo_of(scene).shape()
     y_top = scene.wall_height - REINSERT_CLEAR
     m = _reinsert(
         s.gr, s.alive, s.wsx, ig.N_WALLS_MAX, idx, y_top, REINSERT_BAND, a, b, c,

@@ -49,10 +49,13 @@ def add_brownian_forces(fx, fy, alive, amp, rng):
 def accumulate_forces(
     x, y, vx, vy, w, vxp, vyp, wp, fx, fy, tq, rad, mass, alive,
     start, nbj, psx, n_wl, wl_i, wl_w, wsx, walls, n_wmax,
-    k_n, g_n, k_t, g_t, mu, dt, dt_shear, counts, obs,
+    k_n, g_n, k_t, g_t, mu, mu_w, dt, dt_shear, counts, obs,
     friction, rotation, poly,
 ):  # fmt: skip
     """Zero and accumulate fx, fy, tq. Returns 0, or OVERLAP (grain index in counts[3]).
+
+    mu: the grains' Coulomb friction; mu_w: the walls' (the same value unless a scene sets
+    mu_wall).
 
     obs[0], obs[1]: running maxima of the pair and wall overlaps (d), raised in place.
     dt_shear: the step that advances the shear (dt; 0 at init, where F(0) must use s(0), as
@@ -214,7 +217,7 @@ def accumulate_forces(
             if rotation:
                 u -= ri * w[i]
                 up -= ri * wp[i]
-            ft, sh = tangential_force(k_t, g_t, mi, mu, fn, u, up, wsx[h], dt_shear)
+            ft, sh = tangential_force(k_t, g_t, mi, mu_w, fn, u, up, wsx[h], dt_shear)
             wsx[h] = sh
             fcx -= ft * ny
             fcy += ft * nx

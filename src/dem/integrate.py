@@ -35,8 +35,9 @@ from clog.dem.neighbors import (
     rebuild,
 )
 
-N_WALLS_MAX = 4
-"""Wall slots per grain in the wall-history arrays."""
+N_WALLS_MAX = 6
+"""Wall slots per grain in the wall-history arrays (a flat-bottomed silo: two floor segments,
+two side walls, the shutter and the lid)."""
 
 # ctl: int64 control array shared between Python and the kernel
 C_STEPS, C_NOUT, C_LASTEXIT, C_STATUS, C_MID, C_NEED, C_REBUILDS = 0, 1, 2, 3, 4, 5, 6
@@ -61,7 +62,7 @@ def _advance(
 
     gr rows: x, y, vx, vy, w, fx, fy, tq, rad, mass, xref, yref, vxp, vyp, wp, tout (the
     step count, ctl[C_STEPS], just after each grain's last exit; written only at an exit).
-    par: k_n, gamma_n, k_t, gamma_t, mu, g, dt, sigma, skin, rmax, y_exit.
+    par: k_n, gamma_n, k_t, gamma_t, mu, g, dt, sigma, skin, rmax, y_exit, mu_wall.
     Returns the number of completed steps; ctl[C_STATUS] is nonzero on overflow
     (ctl[C_MID] = 1: resume mid-step) or on a blow-up.
     """
@@ -96,6 +97,7 @@ def _advance(
     skin = par[8]
     rmax = par[9]
     y_exit = par[10]
+    mu_w = par[11]
     h = 0.5 * dt
     amp = sigma / math.sqrt(dt)
     hs2 = 0.25 * skin * skin
@@ -178,7 +180,7 @@ def _advance(
         st = accumulate_forces(
             x, y, vx, vy, w, vxp, vyp, wp, fx, fy, tq, rad, mass, alive,
             start, nbj, psx, counts[K_WALL], wl_i, wl_w, wsx, walls, N_WALLS_MAX,
-            k_n, g_n, k_t, g_t, mu, dt, dt_shear, counts, obs,
+            k_n, g_n, k_t, g_t, mu, mu_w, dt, dt_shear, counts, obs,
             friction, rotation, poly,
         )  # fmt: skip
         if noise:
@@ -211,7 +213,8 @@ def _advance(
 
 @dataclass
 class Params:
-    """Contact and integration parameters (units d, m, g, tau)."""
+    """Contact and integration parameters (units d, m, g, tau); mu_wall: the grain-wall
+    friction (None: mu)."""
 
     k_n: float
     gamma_n: float
@@ -223,6 +226,11 @@ class Params:
     sigma: float = 0.0
     skin: float = 0.1
     y_exit: float = -math.inf
+    mu_wall: float | None = None
+
+    @property
+    def mu_wall_eff(self) -> float:
+        return self.mu if self.mu_wall is None else self.mu_wall
 
 
 class System:
@@ -305,9 +313,13 @@ def make_system(
             raise ValueError(f"{name} must have shape ({n},), got {np.shape(val)}")
     if not (np.all(np.asarray(rad) > 0) and np.all(np.asarray(mass) > 0)):
         raise ValueError("rad and mass must be positive")
-    if not (params.k_n > 0 and params.dt > 0 and params.mu >= 0 and params.sigma >= 0):
-        raise ValueError(f"params must have k_n > 0, dt > 0, mu >= 0, sigma >= 0, got {params}")
-    if params.mu > 0 and not params.k_t > 0:
+    mu_w = params.mu_wall_eff
+    ok = params.k_n > 0 and params.dt > 0 and params.mu >= 0 and params.sigma >= 0 and mu_w >= 0
+    if not ok:
+        raise ValueError(
+            f"params must have k_n > 0, dt > 0, mu >= 0, mu_wall >= 0, sigma >= 0, got {params}"
+        )
+    if (params.mu > 0 or mu_w > 0) and not params.k_t > 0:
         raise ValueError(f"params.k_t must be positive when mu > 0, got {params.k_t}")
     s = System()
     s.gr = np.zeros((len(System.ROWS), n), dtype=np.float64)
@@ -321,12 +333,12 @@ def make_system(
     s.geo = np.zeros(4) if geo is None else np.asarray(geo, dtype=np.float64)
     rad = np.asarray(rad, dtype=np.float64)
     s.poly = bool(np.any(rad != rad[0]) or np.any(np.asarray(mass) != mass[0]))
-    s.friction = params.mu > 0.0
+    s.friction = params.mu > 0.0 or mu_w > 0.0
     s.rotation = bool(rotation)
     s.noise = params.sigma > 0.0
     s.par = np.array(
         [params.k_n, params.gamma_n, params.k_t, params.gamma_t, params.mu, params.g, params.dt,
-         params.sigma, params.skin, float(rad.max()), params.y_exit],
+         params.sigma, params.skin, float(rad.max()), params.y_exit, mu_w],
         dtype=np.float64,
     )  # fmt: skip
     s.rng = np.zeros(4, np.uint64) if rng_state is None else rng_state

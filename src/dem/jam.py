@@ -9,7 +9,10 @@ window (To, Lai & Pak, PRL 86, 71 (2001) for arches in 2D hoppers; Zuriguel et a
 
 Geometry (units of the grain diameter d): the funnel walls are finite segments from (-D/2, 0)
 up-left and from (+D/2, 0) up-right, at ``wall_angle_deg`` to the horizontal, up to
-y = ``wall_height``. Grains are discs of radius R_i.
+y = ``wall_height``. Grains are discs of radius R_i. In a flat-bottomed silo the arch rests on
+the floor beside the orifice: pass ``supports``, the floor segments from (-D/2, 0) to the left
+side wall and from (+D/2, 0) to the right one (dem.walls.Silo.supports); "lowest" below then
+means nearest the orifice along the floor.
 
 * Contact: grains i, j touch when the gap |x_i - x_j| - (R_i + R_j) <= tol; grain i touches a
   wall when its distance to the segment (end points included) minus R_i <= tol. The default
@@ -103,8 +106,14 @@ def _angle(value) -> float:
     return v
 
 
-def _walls(D, wall_angle_deg, wall_height) -> np.ndarray:
-    """Wall end points [[axL, ayL, bxL, byL], [axR, ayR, bxR, byR]] (d)."""
+def _walls(D, wall_angle_deg, wall_height, supports=None) -> np.ndarray:
+    """Wall end points [[axL, ayL, bxL, byL], [axR, ayR, bxR, byR]] (d): the funnel's, or the
+    ``supports`` given (dem.walls.Silo.supports), each from its orifice end."""
+    if supports is not None:
+        s = np.ascontiguousarray(supports, dtype=np.float64)
+        if s.shape != (2, 4) or not np.all(np.isfinite(s)):
+            raise ValueError(f"supports must be a finite (2, 4) array of segments, got {s.shape}")
+        return s
     D = _positive("D", D)
     th = math.radians(_angle(wall_angle_deg))
     h = _positive("wall_height", wall_height)
@@ -287,7 +296,8 @@ def _spanning_arch(pos, radius, alive, walls, tol, max_height) -> np.ndarray:
 @jit
 def _arch_walk(pos, alive, walls, left, right, candidate, pi, pj):
     """Walk from the candidate (left-wall grain of a spanning cluster) whose left-wall contact
-    point is lowest; returns the chain or an empty array."""
+    point is lowest (on a level wall, a floor: nearest its orifice end); returns the chain or
+    an empty array."""
     n = pos.shape[0]
     npair = pi.size
     # CSR adjacency
@@ -306,13 +316,15 @@ def _arch_walk(pos, alive, walls, left, right, candidate, pi, pj):
         fill[pj[p]] += 1
     start = -1
     ybest = np.inf
+    level = walls[0, 1] == walls[0, 3]  # a floor: nearest the orifice, not lowest
     for i in range(n):
         if candidate[i]:
-            _, qy = closest_point(
+            qx, qy = closest_point(
                 pos[i, 0], pos[i, 1], walls[0, 0], walls[0, 1], walls[0, 2], walls[0, 3]
             )
-            if qy < ybest:
-                ybest = qy
+            key = abs(qx - walls[0, 0]) if level else qy
+            if key < ybest:
+                ybest = key
                 start = i
     if start < 0:
         return np.empty(0, dtype=np.int64)
@@ -444,15 +456,18 @@ def wall_contacts(
     wall_angle_deg: float = 60.0,
     wall_height: float = 40.0,
     tol: float = DEFAULT_TOL,
+    supports=None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Which live grains touch the left and the right funnel wall.
+    """Which live grains touch the left and the right funnel wall (or ``supports``).
 
     Grain i touches a wall when dist(x_i, segment) - R_i <= tol, the segment running from
     (-D/2, 0) (left) or (+D/2, 0) (right) outwards at wall_angle_deg to the horizontal up to
-    y = wall_height, end points included. Units of d. Returns (touch_left, touch_right), bool (n,).
+    y = wall_height, end points included; ``supports`` (2, 4), if given, are the two walls
+    instead (a flat-bottomed silo's floor on each side: dem.walls.Silo.supports). Units of d.
+    Returns (touch_left, touch_right), bool (n,).
     """
     pos, r, a = _as_state(pos, radius, alive)
-    walls = _walls(D, wall_angle_deg, wall_height)
+    walls = _walls(D, wall_angle_deg, wall_height, supports)
     return _wall_touch(pos, r, a, walls, _nonnegative("tol", tol))
 
 
@@ -465,6 +480,7 @@ def find_spanning_arch(
     wall_height: float = 40.0,
     tol: float = DEFAULT_TOL,
     max_height: float | None = None,
+    supports=None,
 ) -> np.ndarray:
     """The blocking arch at the outlet: grain indices (int64), from the left wall to the right.
 
@@ -475,10 +491,13 @@ def find_spanning_arch(
     It must block the orifice: no other live grain may have its centre below the polyline
     (left wall contact, the chain's centres, right wall contact), so a network spanning the
     funnel above grains still on their way out is not returned. Grains above max_height (d)
-    are ignored. Returns an empty array when there is no blocking arch.
+    are ignored. ``supports`` (2, 4): the two walls the arch rests on instead of the funnel's
+    (a flat-bottomed silo's floor beside the orifice, each segment from its orifice end; the
+    walk then starts at the left floor grain nearest the orifice). Returns an empty array when
+    there is no blocking arch.
     """
     pos, r, a = _as_state(pos, radius, alive)
-    walls = _walls(D, wall_angle_deg, wall_height)
+    walls = _walls(D, wall_angle_deg, wall_height, supports)
     tol = _nonnegative("tol", tol)
     if max_height is None:
         mh = np.inf
@@ -537,6 +556,7 @@ def classify_window(
     tol: float = DEFAULT_TOL,
     max_speed: float = DEFAULT_MAX_SPEED,
     max_height: float | None = None,
+    supports=None,
 ) -> tuple[bool, np.ndarray]:
     """Jam test of one window (5 tau in the reference protocol): returns (jammed, arch).
 
@@ -544,7 +564,8 @@ def classify_window(
     (n_crossed == 0), a blocking arch spans the outlet at the window's end (find_spanning_arch
     on pos_end), the same grains form it at the window's start (pos_start, same alive mask:
     grains alive at the end), and they are at rest (arch_is_stable on vel_end). arch is the end
-    arch (int64, left to right), empty when not jammed. Units: d, sqrt(g d).
+    arch (int64, left to right), empty when not jammed. Units: d, sqrt(g d). ``supports``: as
+    :func:`find_spanning_arch` (a flat-bottomed silo).
     """
     n_crossed = int(n_crossed)
     n_inside = int(n_inside)
@@ -561,8 +582,9 @@ def classify_window(
         raise ValueError(f"vel_end must have shape {pos_end.shape}, got {vel_end.shape}")
     kw = dict(D=D, wall_angle_deg=wall_angle_deg, wall_height=wall_height, tol=tol)
     kw["max_height"] = max_height
+    kw["supports"] = supports
     if n_inside == 0 or n_crossed > 0:
-        _walls(D, wall_angle_deg, wall_height)
+        _walls(D, wall_angle_deg, wall_height, supports)
         return False, _EMPTY.copy()
     arch = find_spanning_arch(pos_end, r, a, **kw)
     if arch.size == 0:

@@ -21,10 +21,12 @@ OK, PAIR_OVERFLOW, CELL_OVERFLOW, NOT_FINITE, OUTSIDE, OVER_TOP = 0, 1, 2, 3, 4,
 
 @jit(inline="always")
 def _outside(x, y, geo):
-    """Whether (x, y) lies outside the silo; geo = (enabled, D/2, cot(angle), wall_height).
+    """Whether (x, y) lies outside the silo; geo = (enabled, a, b, wall_height), the silo's
+    inner half width at height y being a + b y (funnel: a = D/2, b = cot(angle); flat-bottomed:
+    a = width/2, b = 0; dem.walls.Silo.geo).
 
-    Outside: beyond a wall's line below the wall top (it crossed the wall), higher than twice the
-    wall top, or below the orifice farther out than the funnel's top width.
+    Outside: beyond a side wall's line below the wall top (it crossed the wall), higher than
+    twice the wall top, or below the orifice farther out than the silo's top width.
     """
     if geo[0] == 0.0:
         return False

@@ -39,7 +39,7 @@ from clog._jit import jit
 from clog.dem import integrate as ig
 from clog.dem.contact import normal_force, tangential_force
 from clog.dem.scene import JITTER, LATTICE_COLUMNS, LATTICE_SPACING, LATTICE_Y0, V_INIT, Scene
-from clog.dem.walls import closest_point, funnel_half_width, funnel_walls
+from clog.dem.walls import closest_point, silo_of
 from clog.rng import next_u64, normal, uniform
 
 Y_EXIT = -2.0
@@ -187,12 +187,13 @@ def _substream(state, out):
 
 def lattice_sites(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     """Initial lattice sites (d): 10 columns centred on x = 0 from y = 12.1 upward; rows widen
-    to the funnel's width when 10 columns would not fit below the wall top. ValueError if the
+    to the silo's width when 10 columns would not fit below the wall top. ValueError if the
     grains do not fit."""
     a = LATTICE_SPACING
+    silo = silo_of(scene)
     top = scene.wall_height - 1.0
     n_rows_max = int(math.floor((top - LATTICE_Y0) / a)) + 1 if top >= LATTICE_Y0 else 0
-    hw0 = funnel_half_width(scene.D, scene.wall_angle_deg, LATTICE_Y0) - 0.6
+    hw0 = silo.half_width(LATTICE_Y0) - 0.6
     xs, ys = [], []
     if scene.n_grains <= LATTICE_COLUMNS * n_rows_max and hw0 >= 0.5 * a * (LATTICE_COLUMNS - 1):
         for k in range(scene.n_grains):
@@ -202,7 +203,7 @@ def lattice_sites(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     else:
         for r in range(n_rows_max):
             y = LATTICE_Y0 + a * r
-            hw = funnel_half_width(scene.D, scene.wall_angle_deg, y) - 0.6
+            hw = silo.half_width(y) - 0.6
             ncol = max(0, int(math.floor(2.0 * hw / a)) + 1)
             for c in range(ncol):
                 if len(xs) < scene.n_grains:
@@ -238,10 +239,11 @@ def build_system(scene: Scene, state) -> ig.System:
     p = ig.Params(
         k_n=scene.k_n, gamma_n=scene.gamma_n_eff, k_t=scene.k_t, gamma_t=scene.gamma_t,
         mu=scene.mu, g=1.0, dt=scene.dt_eff, sigma=scene.sigma, skin=scene.skin, y_exit=Y_EXIT,
+        mu_wall=getattr(scene, "mu_wall", None),
     )  # fmt: skip
-    walls = funnel_walls(scene.D, scene.wall_angle_deg, scene.wall_height, True, scene.lid)
-    cot = 1.0 / math.tan(math.radians(scene.wall_angle_deg))
-    geo = (1.0, 0.5 * scene.D, cot, scene.wall_height)
+    silo = silo_of(scene)
+    walls = silo.walls(shutter=True)
+    geo = silo.geo()
     s = ig.make_system(
         out[0], out[1], out[2], out[3], rad, mass, walls, p, rotation=scene.rotation,
         rng_state=noise_state, geo=geo,
@@ -251,10 +253,8 @@ def build_system(scene: Scene, state) -> ig.System:
 
 
 def open_shutter(s: ig.System, scene: Scene) -> None:
-    """Remove the shutter: the walls become the funnel's two walls (and the lid, if any)."""
-    ig.set_walls(
-        s, funnel_walls(scene.D, scene.wall_angle_deg, scene.wall_height, False, scene.lid)
-    )
+    """Remove the shutter: the walls become the silo's walls (and the lid, if any)."""
+    ig.set_walls(s, silo_of(scene).walls(shutter=False))
 
 
 def steps_of(t: float, dt: float) -> int:
@@ -427,6 +427,9 @@ def run_protocol(
     win_pos = np.stack([s.x, s.y], axis=1)
     win_out = s.n_out
     geo = dict(D=scene.D, wall_angle_deg=scene.wall_angle_deg, wall_height=scene.wall_height)
+    silo = silo_of(scene)
+    if silo.flat:  # the arch rests on the floor beside the orifice
+        geo["supports"] = silo.supports()
     for mark in marks:
         st = loop.advance(mark - (s.steps - s_open))
         if st:
@@ -472,7 +475,7 @@ def run_realization(
 @jit
 def _contact_forces(
     x, y, vx, vy, w, rad, mass, start, nbj, psx, wl_i, wl_w, n_wl, wsx, walls,
-    n_wmax, k_n, g_n, k_t, g_t, mu, friction_on, out_i, out_j, out_fn, out_ft,
+    n_wmax, k_n, g_n, k_t, g_t, mu, mu_w, friction_on, out_i, out_j, out_fn, out_ft,
 ):  # fmt: skip
     """Contacts now and their normal and tangential force magnitudes (the laws of dem.contact
     at the current velocities, without advancing the shear)."""
@@ -516,7 +519,9 @@ def _contact_forces(
             ft = 0.0
             if friction_on:
                 u = nx * vy[i] - ny * vx[i] - rad[i] * w[i]
-                ft, _ = tangential_force(k_t, g_t, mass[i], mu, fn, u, u, wsx[i * n_wmax + wv], 0.0)
+                ft, _ = tangential_force(
+                    k_t, g_t, mass[i], mu_w, fn, u, u, wsx[i * n_wmax + wv], 0.0
+                )
             out_i[m] = i
             out_j[m] = -1 - wv
             out_fn[m] = fn
@@ -538,7 +543,7 @@ def snapshot(s: ig.System, scene: Scene | None = None) -> dict:
     m = _contact_forces(
         s.x, s.y, s.vx, s.vy, s.w, s.rad, s.mass, s.start, s.nbj, s.psx,
         s.wl_i, s.wl_w, int(s.counts[ig.K_WALL]), s.wsx, s.walls, ig.N_WALLS_MAX,
-        p[0], p[1], p[2], p[3], p[4], s.friction, oi, oj, fn, ft,
+        p[0], p[1], p[2], p[3], p[4], p[11], s.friction, oi, oj, fn, ft,
     )  # fmt: skip
     return {
         "pos": np.stack([s.x, s.y], axis=1),

@@ -44,8 +44,8 @@ K_DT_FRACTION = 50.0
 T_ENERGY = 6.0
 """Length (tau) of the damping-free energy check run: the lattice falls onto the shutter."""
 
-P_GAMMA_N, P_GAMMA_T, P_MU, P_SIGMA = 1, 3, 4, 7
-"""Slots of gamma_n, gamma_t, mu and sigma in ``System.par`` (see dem.integrate.make_system)."""
+P_GAMMA_N, P_GAMMA_T, P_MU, P_SIGMA, P_MU_WALL = 1, 3, 4, 7, 11
+"""Slots of gamma_n, gamma_t, mu, sigma and mu_wall in ``System.par`` (integrate.make_system)."""
 
 _SCENE_FIELDS = {f.name for f in fields(Scene)}
 
@@ -173,10 +173,10 @@ def system_energy(s: ig.System) -> float:
 def energy_check(scene: Scene, state, t_run: float = T_ENERGY, samples: int = 300) -> dict:
     """Energy balance of a damping-free, frictionless copy of ``scene`` (same k_n and dt).
 
-    The grains are placed as in the protocol (build_system), then gamma_n, gamma_t, mu and sigma
-    are set to 0 in the system's parameter array (so the Coulomb cap zeroes every tangential
-    force), and they fall onto the closed shutter for ``t_run``. Without damping or friction the
-    energy is conserved, so the error is the integrator's:
+    The grains are placed as in the protocol (build_system), then gamma_n, gamma_t, mu (grains
+    and walls) and sigma are set to 0 in the system's parameter array (so the Coulomb cap zeroes
+    every tangential force), and they fall onto the closed shutter for ``t_run``. Without
+    damping or friction the energy is conserved, so the error is the integrator's:
     energy_error = max_t |E(t) - E(0)| / N in m g d per grain, sampled ``samples`` times.
     """
     if not (isinstance(samples, int) and samples > 0):
@@ -184,7 +184,7 @@ def energy_check(scene: Scene, state, t_run: float = T_ENERGY, samples: int = 30
     if not (math.isfinite(t_run) and t_run > 0):
         raise ValueError(f"t_run must be a positive finite number, got {t_run!r}")
     s = build_system(scene, state)
-    s.par[[P_GAMMA_N, P_GAMMA_T, P_MU, P_SIGMA]] = 0.0
+    s.par[[P_GAMMA_N, P_GAMMA_T, P_MU, P_SIGMA, P_MU_WALL]] = 0.0
     ig.init(s)
     e0 = system_energy(s)
     n_total = max(1, int(round(t_run / scene.dt_eff)))

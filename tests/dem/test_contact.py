@@ -11,12 +11,13 @@ from clog.dem.scene import contact_time, gamma_from_restitution, restitution
 NO_WALLS = np.zeros((0, 4))
 
 
-def params(k_n, gamma_n, mu, g=0.0, dt=None, m_eff=0.5):
+def params(k_n, gamma_n, mu, g=0.0, dt=None, m_eff=0.5, mu_wall=None):
     if dt is None:
         dt = contact_time(k_n, gamma_n, m_eff) / 50
     return ig.Params(
-        k_n=k_n, gamma_n=gamma_n, k_t=2 / 7 * k_n, gamma_t=gamma_n / 2, mu=mu, g=g, dt=dt
-    )
+        k_n=k_n, gamma_n=gamma_n, k_t=2 / 7 * k_n, gamma_t=gamma_n / 2, mu=mu, g=g, dt=dt,
+        mu_wall=mu_wall,
+    )  # fmt: skip
 
 
 def head_on(k_n, e):
@@ -92,9 +93,9 @@ def test_energy_is_conserved_without_damping_or_friction():
     assert max(abs(np.array(es) / e0 - 1.0)) < 1e-3
 
 
-def slider(v0, mu, rotation, t_end, n_out=200):
+def slider(v0, mu, rotation, t_end, n_out=200, mu_wall=None):
     k_n = 2e5
-    p = params(k_n, 50.0, mu, g=1.0, m_eff=1.0)
+    p = params(k_n, 50.0, mu, g=1.0, m_eff=1.0, mu_wall=mu_wall)
     y0 = 0.5 - 1.0 / k_n  # resting overlap m g / k_n
     floor = np.array([[-50.0, 0.0, 50.0, 0.0]])
     s = ig.make_system([0.0], [y0], [v0], [0.0], [0.5], [1.0], floor, p, rotation=rotation)
@@ -128,6 +129,23 @@ def test_sliding_disc_without_rotation_decelerates_at_mu_g():
     slope = np.polyfit(t[moving], v[moving], 1)[0]
     assert slope == pytest.approx(-mu, rel=0.01)
     assert abs(v[-1]) < 1e-3  # stopped after v0 / (mu g) = 4 tau and stays
+
+
+@pytest.mark.parametrize("mu, mu_wall", [(0.5, 0.2), (0.0, 0.3)])
+def test_wall_friction_of_its_own_decelerates_at_mu_wall_g(mu, mu_wall):
+    v0 = 2.0
+    t, v, _ = slider(v0, mu, False, 6.0, mu_wall=mu_wall)
+    moving = t < 0.9 * v0 / mu_wall
+    slope = np.polyfit(t[moving], v[moving], 1)[0]
+    assert slope == pytest.approx(-mu_wall, rel=0.01)
+
+
+def test_wall_friction_defaults_to_the_grains_bit_for_bit():
+    a = slider(2.0, 0.5, True, 1.0, n_out=20)
+    b = slider(2.0, 0.5, True, 1.0, n_out=20, mu_wall=0.5)
+    c = slider(2.0, 0.5, True, 1.0, n_out=20, mu_wall=0.25)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert not np.array_equal(a[1], c[1])
 
 
 def test_free_fall_is_exact():

@@ -10,6 +10,7 @@ import pytest
 from clog import outcomes
 from clog.dem import integrate as ig
 from clog.dem import protocol as pr
+from clog.dem import run_realization
 from clog.dem.flow import (
     REINSERT_BAND,
     REINSERT_CLEAR,
@@ -21,8 +22,9 @@ from clog.dem.flow import (
     run_flow_batch,
     tap_kick,
 )
+from clog.dem.jam import wall_contacts
 from clog.dem.scene import Scene
-from clog.dem.walls import closest_point
+from clog.dem.walls import closest_point, silo_of
 from clog.flow import segment
 from clog.rng import point_key, realization_seeds
 
@@ -245,6 +247,10 @@ def test_flow_rate_grows_with_the_orifice_and_is_of_beverloo_order():
         (dict(gap=0.0, tap=1.0), "gap must be"),
         (dict(gap=-2.0, tap=1.0), "gap must be"),
         (dict(t_run=0.0, tap=1.0), "t_run must be"),
+        (dict(silo="bowl", tap=1.0), "silo must be"),
+        (dict(silo="flat", D=4.0, width=6.0, tap=1.0), "width must exceed D"),
+        (dict(width=-1.0, tap=1.0), "width must be"),
+        (dict(mu_wall=-0.1, tap=1.0), "mu_wall must be"),
     ],
 )
 def test_bad_flow_scenes_are_refused(kwargs, match):
@@ -267,3 +273,46 @@ def test_defaults_and_bad_calls():
         run_flow_batch(sc, SEEDS[0])
     with pytest.raises(ValueError, match="n_threads"):
         run_flow_batch(sc, SEEDS[:1], n_threads=0)
+
+
+def test_flat_silo_jams_on_an_arch_resting_on_the_floor():
+    """The reference protocol in a flat-bottomed silo: the arch's ends rest on the floor."""
+    sc = FlowScene(silo="flat", width=12.0, D=2.0, n_grains=60, wall_height=20.0, t_settle=8.0,
+                   t_max=20.0, tap=1.0)  # fmt: skip
+    jammed = 0
+    for st in SEEDS[:3]:
+        r = run_realization(sc, st, snapshot=True)
+        assert r.outcome in (outcomes.JAMMED, outcomes.TIMEOUT) and 0 < r.max_overlap_d < 0.05
+        snap = r.snapshot
+        pos, alive = snap["pos"], snap["alive"]
+        assert np.all(np.abs(pos[alive, 0]) < 6.0) and np.all(pos[alive, 1] > -2.0)
+        if r.outcome != outcomes.JAMMED:
+            continue
+        jammed += 1
+        tl, tr = wall_contacts(pos, 0.5, alive, supports=silo_of(sc).supports())
+        arch = r.arch
+        assert tl[arch[0]] and tr[arch[-1]] and pos[arch, 1].max() < 4.0
+        assert pos[arch[0], 0] < -1.0 + 0.5 and pos[arch[-1], 0] > 1.0 - 0.5
+        on_floor = {int(-1 - j) for i, j in snap["contacts"] if j < 0 and i in (arch[0], arch[-1])}
+        assert on_floor & {0, 1}  # wall rows 0 and 1: the floor beside the orifice
+    assert jammed >= 2
+
+
+def test_flat_silo_recirculates_and_flows_at_beverloo_order():
+    sc = FlowScene(silo="flat", width=24.0, D=6.0, tap=1.0, n_grains=300, wall_height=34.0,
+                   t_settle=8.0, t_run=20.0)  # fmt: skip
+    w = Watcher()
+    r = run_flow(sc, SEEDS[0], observer=w)
+    check_record(r, sc)
+    assert w.inserted == r.exit_steps.size and w.lagging == 0
+    t = r.exit_steps * r.dt
+    t = t[t > 8.0]
+    rate = (t.size - 1) / (t[-1] - t[0])
+    assert 0.4 < rate / (sc.D - 1.0) ** 1.5 < 2.0
+    # the same silo with a wall of its own friction: the default is the grains' mu, bit for bit
+    short = dict(t_run=3.0, n_grains=150, wall_height=22.0)
+    a = run_flow(replace(sc, **short), SEEDS[1])
+    b = run_flow(replace(sc, **short, mu_wall=sc.mu), SEEDS[1])
+    c = run_flow(replace(sc, **short, mu_wall=0.1), SEEDS[1])
+    assert np.array_equal(a.exit_steps, b.exit_steps) and a.max_overlap_d == b.max_overlap_d
+    assert not np.array_equal(a.exit_steps, c.exit_steps)

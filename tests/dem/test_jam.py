@@ -328,3 +328,35 @@ def test_jammed_dem_realizations_end_on_a_wall_to_wall_chain_at_the_outlet():
         assert tl[arch[0]] and tr[arch[-1]]
         assert pos[arch, 1].max() < 3.0  # at the outlet, not up in the pile
     assert n_jammed >= 3  # D = 2 d: narrow orifice, jams within the first windows
+
+
+def flat_arch(D: float = 1.6) -> tuple[np.ndarray, np.ndarray]:
+    """A flat floor's arch: L on the floor left of the orifice, two grains 60 degrees up and
+    across, R on the floor on the right (all gaps 0), two floor grains in a row left of L and
+    a pile above; returns (pos, supports) with the floor segments from the orifice edges."""
+    h = math.sqrt(3.0) / 2.0
+    arch = [(-1.0, 0.5), (-0.5, 0.5 + h), (0.5, 0.5 + h), (1.0, 0.5)]
+    row = [(-3.0, 0.5), (-2.0, 0.5), (2.0, 0.5), (3.0, 0.5)]
+    above = [(0.0, 0.5 + 2 * h), (-1.0, 0.5 + 2 * h), (1.0, 0.5 + 2 * h)]
+    supports = np.array([[-D / 2, 0.0, -6.0, 0.0], [D / 2, 0.0, 6.0, 0.0]])
+    return np.array(arch + row + above), supports
+
+
+def test_flat_floor_arch_rests_on_the_floor_beside_the_orifice():
+    pos, sup = flat_arch()
+    arch = find_spanning_arch(pos, 0.5, None, supports=sup)
+    assert arch.tolist() == [0, 1, 2, 3]  # the floor rows beside it are not part of it
+    tl, tr = wall_contacts(pos, 0.5, None, supports=sup)
+    assert np.flatnonzero(tl).tolist() == [0, 4, 5] and np.flatnonzero(tr).tolist() == [3, 6, 7]
+    # a grain under the arch, in the orifice: the arch does not block
+    below = np.vstack([pos, [(0.0, 0.2)]])
+    assert find_spanning_arch(below, 0.5, None, supports=sup).size == 0
+    # a broken arch (one grain lifted away) spans nothing
+    broken = pos.copy()
+    broken[2] += (0.0, 0.05)
+    assert find_spanning_arch(broken, 0.5, None, supports=sup).size == 0
+    vel = np.zeros_like(pos)
+    jammed, a = classify_window(pos, pos, vel, 0.5, None, 0, len(pos), D=1.6, supports=sup)
+    assert jammed and a.tolist() == [0, 1, 2, 3]
+    with pytest.raises(ValueError, match="supports must be"):
+        find_spanning_arch(pos, 0.5, None, supports=sup[:1])
