@@ -78,7 +78,7 @@ _FLOW_TAG = 0x666C6F77  # "flow": the entropy word that sets the flow stream apa
 
 @dataclass(frozen=True)
 class FlowScene(Scene):
-    """A recirculating funnel silo (units d, m, g, tau; the Scene's fields, with these defaults).
+    """A recirculating silo, funnel or flat-bottomed (units d, m, g, tau; Scene's fields and:
 
     avalanches: avalanches to record after the first (which starts from the settled pile and is
         discarded): the run stops once avalanches + 1 arrests have ended.
@@ -96,7 +96,8 @@ class FlowScene(Scene):
     silo: "funnel" (the reference scene's, default) or "flat": a flat-bottomed silo, a floor
         along y = 0 with the orifice D in its middle and vertical side walls at x = -+width/2
         up to wall_height (dem.walls.Silo; wall_angle_deg is then unused).
-    width: the flat silo's inner width (d; > D + 2: a grain's room on the floor on each side).
+    width: the flat silo's inner width (d; > D + 2: a grain's room on the floor on each side);
+        the default 36 d holds the placement lattice of 1000 grains below wall_height = 50 d.
     mu_wall: grain-wall Coulomb friction (None: mu, bit for bit the same run).
     Unused in this mode: t_max, jam_window, t_remaining (the run lasts t_run; clogs are found
     by gap, not by the jam check). run_protocol accepts a FlowScene too (the reference protocol
@@ -112,7 +113,7 @@ class FlowScene(Scene):
     tap: float = 0.0
     t_run: float = 2000.0
     silo: str = FUNNEL
-    width: float = 30.0
+    width: float = 36.0
     mu_wall: float | None = None
 
     def __post_init__(self):

@@ -262,6 +262,7 @@ def test_defaults_and_bad_calls():
     sc = FlowScene(tap=1.0)
     assert (sc.n_grains, sc.avalanches, sc.gap, sc.t_run) == (1000, 100, 2.0, 2000.0)
     assert pr.lattice_sites(sc)[0].size == 1000  # the placement fits below the raised walls
+    assert pr.lattice_sites(replace(sc, silo="flat"))[0].size == 1000
     assert sc.tap_period == math.floor(sc.gap / sc.dt_eff) + 1
     with pytest.raises(ValueError, match="FlowScene"):
         run_flow(Scene(), SEEDS[0])
