@@ -58,8 +58,7 @@ SETTINGS = {
         "alpha": dict(D=(3.0,), sigma=(0.5, 1.0), tap=(0.0,), avalanches=40),
     },
 }
-"""Per model and measurement: the AvalancheSpec fields (mu = 0.5 and tap = 1 CA / 2 DEM unless
-given). The CA's sizes are at whole D: a run draws its lattice registry once (ca.flow), so a
+"""Per model and measurement: the AvalancheSpec fields (mu = 0.5 and tap = 1 unless given). The CA's sizes are at whole D: a run draws its lattice registry once (ca.flow), so a
 fractional D is the mix of its two orifices only over many runs."""
 
 QUICK_DEM = {
@@ -74,7 +73,7 @@ QUICK_DEM = {
 def _spec(model: str, what: dict, seed: int) -> AvalancheSpec:
     kw = dict(what)
     kw.setdefault("mu", (0.5,))
-    kw.setdefault("tap", (1.0,) if model == "ca" else (2.0,))
+    kw.setdefault("tap", (1.0,))
     kw["params"] = dict(kw.get("params", {}))
     return AvalancheSpec(model=model, seed=seed, **kw)
 

@@ -183,7 +183,7 @@ def avalanche_table(
     parts = []
     for run in runs.itertuples(index=False):
         p = run.params
-        a = segment(run.exits, run.end_step, float(p["gap"]))
+        a = segment(run.exits, run.end_step, float(p["gap"]) / run.dt)  # gap: model time
         if not len(a):
             continue
         kept = a.complete.copy()
@@ -250,7 +250,8 @@ def _flow_rate(runs: pd.DataFrame) -> dict:
     parts = []
     for run in runs.itertuples(index=False):
         try:
-            w = fs.flow_rate(run.exits * run.dt, run.end_step * run.dt, run.params["gap"] * run.dt)
+            t = run.exits * run.dt  # model time (the gap's unit too: CA steps, DEM tau)
+            w = fs.flow_rate(t, run.end_step * run.dt, float(run.params["gap"]))
         except ValueError:  # too few exits for its blocks
             continue
         parts.append(w)

@@ -564,7 +564,7 @@ def convergence(D, mu, runs, seed, dt_fractions, k_ns, out, ex):
 @click.option(
     "--tap", default=None,
     help="tap after each clog: CA, probability that a tap frees a held grain, in [0, 1]; DEM,"
-    " the kick [d/tau] (see docs/avalanches.md); 0: none  [default: CA 1, DEM 2]",
+    " the kick [d/tau] (see docs/avalanches.md); 0: none  [default: 1]",
 )  # fmt: skip
 @click.option(
     "--avalanches", "K", type=int, default=None,
@@ -576,7 +576,7 @@ def convergence(D, mu, runs, seed, dt_fractions, k_ns, out, ex):
     "--silo", type=click.Choice(["funnel", "flat"]), default="funnel", show_default=True,
     help="the 60 degree funnel or a flat-bottomed silo (floor and vertical walls)",
 )  # fmt: skip
-@click.option("--width", type=float, default=None, help="the flat silo's width [d]  [30]")
+@click.option("--width", type=float, default=None, help="the flat silo's width [d]  [36]")
 @click.option(
     "--gap", type=float, default=None,
     help="a time between exits above this is a clog: CA steps [20], DEM tau [2]",
@@ -595,7 +595,7 @@ def avalanche(model, D, mu, sigma, tap, K, runs, seed, silo, width, gap, grains,
 
     params = {"silo": silo}
     if silo == "flat":
-        params["width"] = 30.0 if width is None else width
+        params["width"] = 36.0 if width is None else width
     elif width is not None:
         raise ClogError("--width is the flat silo's (give --silo flat)")
     if gap is not None:
@@ -603,7 +603,7 @@ def avalanche(model, D, mu, sigma, tap, K, runs, seed, silo, width, gap, grains,
     if grains is not None:
         params["n_grains"] = grains
     if tap is None:
-        tap = "1" if model == "ca" else "2"
+        tap = "1"
     if K is None:
         K = 1000 if model == "ca" else 100
     spec = AvalancheSpec(
