@@ -58,8 +58,9 @@ SETTINGS = {
         "alpha": dict(D=(3.0,), sigma=(0.5, 1.0), tap=(0.0,), avalanches=40),
     },
 }
-"""Per model and measurement: the AvalancheSpec fields (mu = 0.5 and tap = 1 unless given). The CA's sizes are at whole D: a run draws its lattice registry once (ca.flow), so a
-fractional D is the mix of its two orifices only over many runs."""
+"""Per model and measurement: the AvalancheSpec fields (mu = 0.5 and tap = 1 unless given).
+The CA's sizes are at whole D: a run draws its lattice registry once (ca.flow), so a fractional
+D is the mix of its two orifices only over many runs."""
 
 QUICK_DEM = {
     "beverloo": dict(D=(5.0, 7.0, 9.0, 12.0), params={"t_run": 20.0, "n_grains": 600},
