@@ -43,7 +43,7 @@ from clog.ca.params import CAParams, _finite, _integer, row_hold_probabilities
 from clog.ca.rules import hold_threshold, row_thresholds, sweep
 from clog.flow import FlowRecord
 from clog.outcomes import Outcome
-from clog.rng import next_u64, uniform
+from clog.rng import check_states, next_u64, uniform
 
 SILOS = ("funnel", "flat")
 """Silo shapes: the reference funnel (walls at 60 degrees from the orifice's edges) and the
@@ -317,11 +317,7 @@ def run_flow(params: CAFlowParams, state, chunk: int = 1 << 16) -> FlowRecord:
 def run_flow_batch(params: CAFlowParams, states, n_threads: int | None = 1) -> list[FlowRecord]:
     """:func:`run_flow` for each row of ``states`` ((n, 4) uint64) on ``n_threads`` threads
     (None: all cores); the records do not depend on the number of threads."""
-    st = np.asarray(states)
-    if st.dtype != np.uint64 or st.ndim != 2 or st.shape[1] != 4:
-        raise ValueError(
-            f"states must be a uint64 array of shape (n, 4), got {st.dtype} {st.shape}"
-        )
+    st = check_states(states)
     n_threads = n_threads or os.cpu_count() or 1
     if n_threads == 1 or st.shape[0] < 2:
         return [run_flow(params, row) for row in st]

@@ -48,6 +48,7 @@ from clog.ca.lattice import (
 from clog.ca.params import CAParams, row_hold_probabilities, row_hold_table
 from clog.ca.rules import HOLD_SCALE, hold_threshold, row_thresholds, sweep
 from clog.outcomes import Outcome
+from clog.rng import check_states as _check_states
 from clog.rng import uniform
 
 FLOWED = int(Outcome.FLOWED)  # plain integers inside the compiled kernels
@@ -334,17 +335,6 @@ def _check_params(params) -> CAParams:
     if not isinstance(params, CAParams):
         raise ValueError(f"params must be a CAParams, got {type(params).__name__}")
     return params
-
-
-def _check_states(states) -> np.ndarray:
-    states = np.asarray(states)
-    if states.dtype != np.uint64 or states.ndim != 2 or states.shape[1] != 4:
-        raise ValueError(
-            f"states must be a uint64 array of shape (n, 4), got {states.dtype} {states.shape}"
-        )
-    if states.shape[0] and not states.any(axis=1).all():
-        raise ValueError("states must not contain the all-zero xoshiro state")
-    return np.ascontiguousarray(states)
 
 
 RESULT_KEYS = ("outcome", "n_out", "n_steps", "t_jam_steps", "remaining", "arch_size", "cpu_s")

@@ -219,6 +219,19 @@ def grid_seeding_keys(model: str, base, D, mu) -> np.ndarray:
     return np.frombuffer(digests, dtype="<u4").reshape(-1, 4).astype(np.int64)
 
 
+def check_states(states) -> np.ndarray:
+    """``states`` as a C-contiguous uint64 array (n, 4) of xoshiro states; ValueError for any
+    other shape or type, or an all-zero (forbidden) state."""
+    states = np.asarray(states)
+    if states.dtype != np.uint64 or states.ndim != 2 or states.shape[1] != 4:
+        raise ValueError(
+            f"states must be a uint64 array of shape (n, 4), got {states.dtype} {states.shape}"
+        )
+    if states.shape[0] and not states.any(axis=1).all():
+        raise ValueError("states must not contain the all-zero xoshiro state")
+    return np.ascontiguousarray(states)
+
+
 def seeds(model: str, params, seed: int, start: int, stop: int | None = None) -> np.ndarray:
     """The xoshiro states of realizations ``start .. stop-1`` (or just ``start``) of a point.
 

@@ -56,7 +56,7 @@ from clog.dem.protocol import _check_state, build_system, open_shutter, steps_of
 from clog.dem.scene import Scene, _positive
 from clog.dem.walls import FLAT, FUNNEL, silo_of
 from clog.flow import FlowRecord
-from clog.rng import uniform, ziggurat_normal
+from clog.rng import check_states, uniform, ziggurat_normal
 
 CHUNK_TAU = 0.02
 """Time (tau) between two reinsertion checks (at most gap / 4): the reinsertion lag."""
@@ -385,11 +385,7 @@ def run_flow_batch(scene: FlowScene, states, n_threads: int | None = None) -> li
     (n_threads: None -> os.cpu_count()). Each run depends only on (scene, its state), so the
     records do not depend on n_threads; returned in the order of ``states``."""
     _check_flow_scene(scene)
-    st = np.asarray(states)
-    if st.dtype != np.uint64 or st.ndim != 2 or st.shape[1] != 4:
-        raise ValueError(
-            f"states must be a uint64 array of shape (n, 4), got {st.dtype} {st.shape}"
-        )
+    st = check_states(states)
     if n_threads is None:
         n_threads = os.cpu_count() or 1
     if not isinstance(n_threads, int) or isinstance(n_threads, bool) or n_threads < 1:

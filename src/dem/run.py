@@ -29,6 +29,7 @@ from clog.dem.protocol import (
 )
 from clog.dem.scene import Scene
 from clog.outcomes import RESULT_SCHEMA
+from clog.rng import check_states
 
 __all__ = [
     "BATCH_KEYS", "DEMResult", "Y_EXIT", "build_system", "lattice_sites", "open_shutter",
@@ -67,11 +68,7 @@ def run_batch(
     Each realization depends only on (scene, its state), so results do not depend on n_threads.
     Returns a dict of arrays (keys and dtypes of :data:`BATCH_KEYS`), row r for states[r].
     """
-    st = np.asarray(states)
-    if st.dtype != np.uint64 or st.ndim != 2 or st.shape[1] != 4:
-        raise ValueError(
-            f"states must be a uint64 array of shape (n, 4), got {st.dtype} {st.shape}"
-        )
+    st = check_states(states)
     if n_threads is None:
         n_threads = os.cpu_count() or 1
     if not isinstance(n_threads, int) or n_threads < 1:
