@@ -6,7 +6,8 @@ Each realization is one recirculating run (:mod:`clog.ca.flow`, :mod:`clog.dem.f
 survives SIGKILL and runs on Dask as a screen does, and every table is recomputed from the
 stored exits. Tables (written into the study folder):
 
-- ``avalanches.csv``: one row per avalanche: point_id, model, D, mu, sigma, tap, realization,
+- ``avalanches.csv``: one row per avalanche: point_id, model, D, mu, sigma, tap, gap (the clog
+  threshold, model time), realization,
   index (0 is the first after opening), size, arrest_time (model time: tau for the DEM, CA
   steps for the CA; NaN if the run ended in the avalanche), censored (the clog was unbroken at
   the end), kept (False for the first avalanche after opening, which starts from the settled
@@ -145,7 +146,7 @@ def run_avalanche(
 
 
 AVALANCHE_COLUMNS = (
-    "point_id", "model", "D", "mu", "sigma", "tap", "realization", "index", "size",
+    "point_id", "model", "D", "mu", "sigma", "tap", "gap", "realization", "index", "size",
     "arrest_time", "censored", "kept",
 )  # fmt: skip
 
@@ -192,7 +193,7 @@ def avalanche_table(
             "point_id": run.point_id, "model": flow_model, "D": run.D, "mu": run.mu,
             "sigma": float(p["sigma"]), "tap": float(p["tap"]), "realization": run.r,
             "index": np.arange(len(a)), "size": a.size, "arrest_time": a.arrest * run.dt,
-            "censored": a.censored, "kept": kept,
+            "censored": a.censored, "kept": kept, "gap": float(p["gap"]),
         }))  # fmt: skip
     if not parts:
         return pd.DataFrame({c: [] for c in AVALANCHE_COLUMNS})
@@ -205,10 +206,11 @@ def summary_table(av: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.Data
     (:func:`flowstats.mean_size`), the exponential tail's scale size_scale
     (:func:`flowstats.exponential_tail`), the arrest times' tail exponent alpha with its
     interval, t_min, n_tail and the clogged verdict (alpha <= 2;
-    :func:`flowstats.power_law_tail`, censored maximum likelihood), and the flow rate W with
+    :func:`flowstats.power_law_tail`, censored maximum likelihood; t_min as
+    :data:`SCAN_ARRESTS` says), and the flow rate W with
     its interval (:func:`flowstats.flow_rate` of each run's steady window, pooled), in grains
-    per ``time_unit``. A statistic without enough data (2 kept avalanches, 20 arrest times, 50
-    exits) is NaN."""
+    per ``time_unit``. A statistic without enough data (2 kept avalanches,
+    :data:`MIN_ARRESTS` arrest times, 5 exits per batch-means block) is NaN."""
     from clog.pipeline import flowstats as fs
 
     rows = []
@@ -227,9 +229,13 @@ def summary_table(av: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.Data
             tail = fs.exponential_tail(sizes, n_boot=0)
             row.update(size_scale=tail.value, size_scale_low=tail.low, size_scale_high=tail.high)
         t = g[g["index"] > 0].dropna(subset=["arrest_time"])
-        if len(t) >= 20:
+        if len(t) >= MIN_ARRESTS:
+            times, cens = t["arrest_time"].to_numpy(), t["censored"].to_numpy(bool)
+            # t_min by the Clauset scan with enough arrests for it, else the clog threshold
+            # itself (every arrest is longer than the gap)
+            t_min = None if len(t) >= SCAN_ARRESTS else float(g_gap(g)) * (1 - 1e-12)
             try:
-                pl = fs.power_law_tail(t["arrest_time"].to_numpy(), t["censored"].to_numpy(bool))
+                pl = fs.power_law_tail(times, cens, t_min=t_min)
             except ValueError:  # too few distinct times for a tail
                 pl = None
             if pl is not None:
@@ -239,6 +245,19 @@ def summary_table(av: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.Data
             row.update(_flow_rate(runs[runs["point_id"] == row["point_id"]]))
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+MIN_ARRESTS = 10
+"""Arrest times a point needs for its tail exponent alpha."""
+SCAN_ARRESTS = 40
+"""From this many arrests on, alpha's t_min comes from the Clauset-Shalizi-Newman scan (at
+least 20 in the tail); below it t_min is the gap, the clog threshold, and every arrest is in
+the tail (the interval then has its nominal coverage: docs/avalanches.md)."""
+
+
+def g_gap(g: pd.DataFrame) -> float:
+    """The gap (model time) of an avalanche table's point."""
+    return float(g["gap"].iloc[0])
 
 
 def _flow_rate(runs: pd.DataFrame) -> dict:
