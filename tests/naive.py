@@ -91,9 +91,10 @@ def fill(lat: np.ndarray, k0: int, n0: int, n_grains: int, phi_thr: int, rng: Xo
     return pos
 
 
-def step(lat, pos, held, rng: Xoshiro, thr_row):
+def step(lat, pos, held, rng: Xoshiro, thr_row, thr_wall=None):
     """One random-sequential step (the rules of ca.rules, written out). ``held`` is a 2D array of
-    per-site flags like ``lat``. Mutates lat, pos, held; returns (exits, moves)."""
+    per-site flags like ``lat``; a grain wedged against a wall holds below ``thr_wall`` (default:
+    ``thr_row``). Mutates lat, pos, held; returns (exits, moves)."""
     exits = moves = 0
     for i in range(len(pos) - 1, -1, -1):
         x = rng.next()
@@ -130,7 +131,9 @@ def step(lat, pos, held, rng: Xoshiro, thr_row):
         if wedged:
             if held[site]:
                 continue
-            if ((x & 0xFFFFFFFF) >> 1) < thr_row[r]:
+            on_wall = not (free_ll and free_lr) or WALL in (lat[left], lat[right])
+            thr = thr_wall if (on_wall and thr_wall is not None) else thr_row
+            if ((x & 0xFFFFFFFF) >> 1) < thr[r]:
                 held[site] = 1
                 continue
         if free_ll and free_lr:
@@ -227,8 +230,8 @@ def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     return max(0.0, mid - half), min(1.0, mid + half)
 
 
-def flow(lat, pos, held, rng: Xoshiro, thr_row, top, kl_top, m_top, sig_thr, tap_thr, gap,
-         max_steps, max_arrests):  # fmt: skip
+def flow(lat, pos, held, rng: Xoshiro, thr_row, thr_wall, top, kl_top, m_top, sig_thr, tap_thr,
+         gap, max_steps, max_arrests):  # fmt: skip
     """The recirculating discharge of ca.flow (from an opened, settled silo), written out: each
     step :func:`step`, then each exit's grain back on a random empty site of row ``top``
     (at most 2 m_top tries a step), agitation and taps releasing held grains (31-bit uniforms
@@ -244,7 +247,7 @@ def flow(lat, pos, held, rng: Xoshiro, thr_row, top, kl_top, m_top, sig_thr, tap
                 held[site] = 0
 
     while t < max_steps:
-        ex, moves = step(lat, pos, held, rng, thr_row)
+        ex, moves = step(lat, pos, held, rng, thr_row, thr_wall)
         t += 1
         if ex:
             exits += [t] * ex

@@ -29,6 +29,7 @@ moves, no agitation) are skipped to the next tap: they cannot change the lattice
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
@@ -78,6 +79,10 @@ class CAFlowParams(CAParams):
         the flat silo's width [d], at least D + 2; 0 for the funnel (its rows widen to the top).
     headroom:
         rows above the fill, the top one of which receives the recirculated grains, >= 2.
+    mu_wall:
+        the walls' friction coefficient, >= 0 (None: the grains' mu). A grain wedged against a
+        wall (the orifice's edge, a side wall, or hanging between a grain and a wall) holds
+        with the friction law at mu_wall, p_hold(mu_wall) g(S_r), instead of at mu.
     """
 
     n_grains: int = 1000
@@ -89,6 +94,7 @@ class CAFlowParams(CAParams):
     silo: str = "funnel"
     width: float = 0.0
     headroom: int = 6
+    mu_wall: float | None = None
 
     def __post_init__(self):
         super().__post_init__()  # its last check, _check_fits, validates this class's fields
@@ -99,6 +105,8 @@ class CAFlowParams(CAParams):
         _finite("tap", self.tap, lo=0.0, hi=1.0)
         _finite("sigma", self.sigma, lo=0.0, hi=1.0)
         _integer("headroom", self.headroom, 2)
+        if self.mu_wall is not None:
+            _finite("mu_wall", self.mu_wall, lo=0.0)
         if self.tap == 0.0 and self.sigma == 0.0:
             raise ValueError("a clog would never break: give sigma > 0 or tap > 0")
         if self.silo not in SILOS:
@@ -169,7 +177,7 @@ def _release(pos, n, held, thr, s):
 
 @jit
 def _flow_steps(
-    s, lat, n_cols, top, kl_top, m_top, pos, held, thr_row, sig_thr, tap_thr, gap,
+    s, lat, n_cols, top, kl_top, m_top, pos, held, thr_row, thr_wall, sig_thr, tap_thr, gap,
     max_steps, max_arrests, ctl, exits, taps,
 ):  # fmt: skip
     """Run the recirculating discharge from the state in ``ctl`` until it is done, out of time,
@@ -194,7 +202,7 @@ def _flow_steps(
             status = BUFFER_FULL
             break
         work += n
-        n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr_row)
+        n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr_row, thr_wall)
         step += 1
         if ex > 0:
             for _ in range(ex):
@@ -245,17 +253,28 @@ def _flow_steps(
 
 @jit
 def _fill_and_settle(s, lat, n_rows, n_cols, k0, n0, kl, m, n_grains, phi_thr, settle_steps,
-                     pos, held, buf, thr_row):  # fmt: skip
+                     pos, held, buf, thr_row, thr_wall):  # fmt: skip
     """The closed silo filled and settled (until a step moves nothing); returns the grains."""
     build_rows(lat, n_rows, n_cols, k0, n0, kl, m, True)
     n = fill_rows(lat, n_rows, n_cols, kl, m, n_grains, phi_thr, s, pos, buf)
     held[:] = 0
     for _ in range(settle_steps):
-        n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr_row)
+        n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr_row, thr_wall)
         if mv == 0:
             break
     set_exit(lat, n_cols, k0, n0, False)
     return n
+
+
+def flow_thresholds(params: CAFlowParams, n_rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """The rows' holding thresholds of a grain wedged between grains (the grains' mu) and of
+    one wedged against a wall (the friction law at ``mu_wall``; the same array when it is None).
+    A wedge against a wall has a grain-wall contact, which slips first when mu_wall < mu."""
+    thr_row = row_thresholds(row_hold_probabilities(params, n_rows))
+    if params.mu_wall is None or params.mu_wall == params.mu:
+        return thr_row, thr_row
+    wall = dataclasses.replace(params, mu=float(params.mu_wall))
+    return thr_row, row_thresholds(row_hold_probabilities(wall, n_rows))
 
 
 def _buffers(g: FlowGeometry, n_grains: int):
@@ -280,11 +299,12 @@ def run_flow(params: CAFlowParams, state, chunk: int = 1 << 16) -> FlowRecord:
     n_lo, n_hi, frac = orifice_sites(params.D)
     n0 = n_hi if uniform(s) < frac else n_lo
     g = flow_geometry(params, n0)
-    thr_row = row_thresholds(row_hold_probabilities(params, g.n_rows))
+    thr_row, thr_wall = flow_thresholds(params, g.n_rows)
     lat, pos, held, buf = _buffers(g, params.n_grains)
     n = _fill_and_settle(
         s, lat, g.n_rows, g.n_cols, g.k0, n0, g.kl, g.m, params.n_grains,
         hold_threshold(params.fill_fraction), params.settle_steps, pos, held, buf, thr_row,
+        thr_wall,
     )  # fmt: skip
     ctl = np.zeros(10, np.int64)
     ctl[S_N] = n
@@ -294,7 +314,7 @@ def run_flow(params: CAFlowParams, state, chunk: int = 1 << 16) -> FlowRecord:
     got_e, got_t = [], []
     while True:
         _flow_steps(
-            s, lat, g.n_cols, top, int(g.kl[top]), int(g.m[top]), pos, held, thr_row,
+            s, lat, g.n_cols, top, int(g.kl[top]), int(g.m[top]), pos, held, thr_row, thr_wall,
             hold_threshold(params.sigma), hold_threshold(params.tap), params.gap,
             params.max_steps, params.avalanches + 1, ctl, exits, taps,
         )  # fmt: skip

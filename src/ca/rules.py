@@ -20,7 +20,10 @@ at site s, with lower-left a, lower-right b, left neighbour L and right neighbou
    angle arctan(mu) < 60 degrees for every mu <= tan 60 = 1.73, so it slides or rolls on.
 3. Holding. A wedged grain in row r holds its place with probability ``p_hold(mu) g(S_r)``
    (:func:`ca.params.row_hold_probabilities`: the friction law times the span factor of the row's
-   continuum width S_r; g = 1 unless the span limit is on). The draw is made once per wedged
+   continuum width S_r; g = 1 unless the span limit is on); a grain wedged against a wall (one
+   of its supports is a wall) with the law at the wall's friction, its own threshold row
+   (``thr_wall``; the screen's walls have the grains' mu, so there it is ``thr_row``). The
+   draw is made once per wedged
    configuration: a grain that holds sets a ``held`` flag on its site and stays, without new
    draws, for as long as the configuration lasts. The flag clears at once when a lateral
    neighbour (left or right) leaves its site, since the wedge has lost a support, and when the
@@ -77,13 +80,14 @@ def row_thresholds(p_rows) -> np.ndarray:
 
 
 @jit
-def sweep(lat, n_cols, pos, held, n, s, thr_row):
+def sweep(lat, n_cols, pos, held, n, s, thr_row, thr_wall):
     """One random-sequential step over the grains ``pos[:n]`` (flat indices into ``lat``).
 
     ``held`` (uint8, one per lattice cell) carries the holding flags; ``s`` is the xoshiro
     state; ``thr_row[r]`` is the holding threshold of a wedged grain in lattice row r (row 1 is
-    the orifice row; see :func:`ca.params.row_hold_probabilities`). Grains that leave are removed
-    from the list in place. Returns (n, exits, moves).
+    the orifice row; see :func:`ca.params.row_hold_probabilities`), ``thr_wall[r]`` that of a
+    grain wedged against a wall (the same array unless the wall's friction differs). Grains
+    that leave are removed from the list in place. Returns (n, exits, moves).
     """
     exits = 0
     moves = 0
@@ -128,7 +132,9 @@ def sweep(lat, n_cols, pos, held, n, s, thr_row):
         if wedged:
             if held[p] != 0:
                 continue
-            if np.int64((x & np.uint64(0xFFFFFFFF)) >> np.uint64(1)) < thr_row[p // n_cols]:
+            on_wall = not (fa and fb) or lat[p - 2] == WALL or lat[p + 2] == WALL
+            thr = thr_wall[p // n_cols] if on_wall else thr_row[p // n_cols]
+            if np.int64((x & np.uint64(0xFFFFFFFF)) >> np.uint64(1)) < thr:
                 held[p] = 1
                 continue
         if fa and fb:

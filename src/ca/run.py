@@ -75,7 +75,7 @@ def realize(
     work = np.int64(0)
     for _ in range(settle_steps):
         work += n
-        n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr_row)
+        n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr_row, thr_row)
         if mv == 0:
             break
     set_exit(lat, n_cols, k0, n0, False)
@@ -92,7 +92,7 @@ def realize(
     last_exit = 0
     while step < max_steps:
         work += n
-        n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr_row)
+        n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr_row, thr_row)
         step += 1
         if ex > 0:
             last_exit = step
@@ -127,7 +127,7 @@ def realize(
         # for the pictures only: let the grains still falling onto the arch come to rest (the
         # arch is held, so nothing leaves); the recorded observables are those above
         for _ in range(settle_steps):
-            n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr_row)
+            n, ex, mv = sweep(lat, n_cols, pos, held, n, s, thr_row, thr_row)
             if mv == 0:
                 break
             if n_frames < cap:

@@ -578,6 +578,10 @@ def convergence(D, mu, runs, seed, dt_fractions, k_ns, out, ex):
 )  # fmt: skip
 @click.option("--width", type=float, default=None, help="the flat silo's width [d]  [36]")
 @click.option(
+    "--mu-wall", "mu_wall", type=float, default=None,
+    help="the walls' friction coefficient  [default: the grains' mu]",
+)  # fmt: skip
+@click.option(
     "--gap", type=float, default=None,
     help="a time between exits above this is a clog: CA steps [20], DEM tau [2]",
 )  # fmt: skip
@@ -588,7 +592,9 @@ def convergence(D, mu, runs, seed, dt_fractions, k_ns, out, ex):
 )  # fmt: skip
 @_yes_opt
 @_workers_opt
-def avalanche(model, D, mu, sigma, tap, K, runs, seed, silo, width, gap, grains, out, yes, ex):
+def avalanche(
+    model, D, mu, sigma, tap, K, runs, seed, silo, width, mu_wall, gap, grains, out, yes, ex
+):
     """Intermittent flow in a recirculating silo: avalanche sizes, clog durations, flow rate."""
     from clog.pipeline.avalanche import AvalancheSpec, run_avalanche
     from clog.pipeline.grid import parse_range
@@ -598,6 +604,8 @@ def avalanche(model, D, mu, sigma, tap, K, runs, seed, silo, width, gap, grains,
         params["width"] = 36.0 if width is None else width
     elif width is not None:
         raise ClogError("--width is the flat silo's (give --silo flat)")
+    if mu_wall is not None:
+        params["mu_wall"] = mu_wall
     if gap is not None:
         params["gap"] = int(gap) if model == "ca" and float(gap).is_integer() else gap
     if grains is not None:

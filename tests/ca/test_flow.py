@@ -11,6 +11,7 @@ from clog.ca.flow import (
     _fill_and_settle,
     _flow_steps,
     flow_geometry,
+    flow_thresholds,
     run_flow,
     run_flow_batch,
 )
@@ -26,7 +27,7 @@ STATE = np.array([11, 22, 33, 44], dtype=np.uint64)
 def settled(p, n0):
     """A settled, opened silo of ``p``: (geometry, thresholds, lat, pos, held, state, n)."""
     g = flow_geometry(p, n0)
-    thr = row_thresholds(row_hold_probabilities(p, g.n_rows))
+    thr, thr_wall = flow_thresholds(p, g.n_rows)
     lat = np.empty(g.n_rows * g.n_cols, np.uint8)
     pos = np.empty(p.n_grains + 1, np.int64)
     held = np.zeros(g.n_rows * g.n_cols, np.uint8)
@@ -34,17 +35,22 @@ def settled(p, n0):
     n = _fill_and_settle(
         s, lat, g.n_rows, g.n_cols, g.k0, n0, g.kl, g.m, p.n_grains,
         hold_threshold(p.fill_fraction), p.settle_steps, pos, held, np.empty(200, np.int64), thr,
+        thr_wall,
     )  # fmt: skip
-    return g, thr, lat, pos, held, s, n
+    return g, (thr, thr_wall), lat, pos, held, s, n
 
 
 @pytest.mark.parametrize(
-    ("silo", "width", "sigma", "tap"),
-    [("funnel", 0.0, 0.0, 1.0), ("funnel", 0.0, 0.02, 0.0), ("flat", 12.0, 0.01, 0.5)],
-)
-def test_kernel_matches_the_written_out_reference(silo, width, sigma, tap):
+    ("silo", "width", "sigma", "tap", "mu_wall"),
+    [
+        ("funnel", 0.0, 0.0, 1.0, None), ("funnel", 0.0, 0.02, 0.0, None),
+        ("flat", 12.0, 0.01, 0.5, None), ("funnel", 0.0, 0.01, 1.0, 0.1),
+        ("flat", 12.0, 0.0, 1.0, 1.0),
+    ],
+)  # fmt: skip
+def test_kernel_matches_the_written_out_reference(silo, width, sigma, tap, mu_wall):
     p = CAFlowParams(D=3.0, mu=0.5, n_grains=150, silo=silo, width=width, sigma=sigma, tap=tap,
-                     gap=8, avalanches=6, max_steps=4000)  # fmt: skip
+                     gap=8, avalanches=6, max_steps=4000, mu_wall=mu_wall)  # fmt: skip
     g, thr, lat, pos, held, s, n = settled(p, 3)
     top = g.n_rows - 1
     lat2 = lat.reshape(g.n_rows, g.n_cols).copy()
@@ -56,10 +62,10 @@ def test_kernel_matches_the_written_out_reference(silo, width, sigma, tap):
     exits = np.empty(50_000, np.int64)
     taps = np.empty(5_000, np.int64)
     args = (hold_threshold(sigma), hold_threshold(tap), p.gap, p.max_steps, p.avalanches + 1)
-    _flow_steps(s, lat, g.n_cols, top, int(g.kl[top]), int(g.m[top]), pos, held, thr, *args[:3],
-                args[3], args[4], ctl, exits, taps)  # fmt: skip
+    _flow_steps(s, lat, g.n_cols, top, int(g.kl[top]), int(g.m[top]), pos, held, *thr,
+                *args[:3], args[3], args[4], ctl, exits, taps)  # fmt: skip
     want_e, want_t, want_end, want_arrests = naive.flow(
-        lat2, plist, held2, rng, thr, top, int(g.kl[top]), int(g.m[top]), *args
+        lat2, plist, held2, rng, *thr, top, int(g.kl[top]), int(g.m[top]), *args
     )
     assert exits[: ctl[7]].tolist() == want_e
     assert taps[: ctl[8]].tolist() == want_t
@@ -79,7 +85,7 @@ def test_recirculation_keeps_the_grains_and_the_lattice_consistent():
     top = g.n_rows - 1
     for _ in range(5):  # stop, check, go on
         end = int(ctl[0]) + 300
-        _flow_steps(s, lat, g.n_cols, top, int(g.kl[top]), int(g.m[top]), pos, held, thr, 0,
+        _flow_steps(s, lat, g.n_cols, top, int(g.kl[top]), int(g.m[top]), pos, held, *thr, 0,
                     hold_threshold(1.0), 10, end, 10**6, ctl, exits, taps)  # fmt: skip
         k = int(ctl[1])
         assert k + ctl[5] == p.n_grains  # in the silo + waiting for a free top site
@@ -171,12 +177,29 @@ def test_mean_avalanche_grows_with_D_and_agitation_shortens_clogs():
         ({"sigma": -0.1}, "sigma"), ({"tap": 1.5}, "tap"), ({"tap": 0.0}, "never break"),
         ({"avalanches": 0}, "avalanches"), ({"gap": 0}, "gap"), ({"silo": "cone"}, "silo"),
         ({"silo": "flat", "width": 4.0}, "width"), ({"width": 10.0}, "width"),
-        ({"sigma": math.nan}, "sigma"),
+        ({"sigma": math.nan}, "sigma"), ({"mu_wall": -0.1}, "mu_wall"),
     ],
 )  # fmt: skip
 def test_bad_parameters_are_refused(kw, msg):
     with pytest.raises(ValueError, match=msg):
         CAFlowParams(D=3.0, mu=0.5, **kw)
+
+
+def test_wall_friction_sets_the_wall_wedges_only():
+    p = CAFlowParams(D=3.0, mu=0.5, mu_wall=0.1)
+    thr, thr_wall = flow_thresholds(p, 10)
+    assert np.array_equal(thr, row_thresholds(row_hold_probabilities(p, 10)))
+    assert np.all(thr_wall[2:] < thr[2:])  # a smoother wall holds fewer wedges
+    same = flow_thresholds(CAFlowParams(D=3.0, mu=0.5, mu_wall=0.5), 10)
+    assert same[0] is same[1]
+    # arches rest on the orifice's edges: a slippery wall makes the avalanches longer
+    sizes = {}
+    for mw in (None, 0.05):
+        rec = run_flow(CAFlowParams(D=3.0, mu=0.5, avalanches=300, mu_wall=mw), STATE)
+        av = segment(rec.exit_steps, rec.end_step, 20)
+        x = av.size[1:-1]
+        sizes[mw] = (x.mean(), 1.96 * x.std(ddof=1) / math.sqrt(x.size))
+    assert sizes[0.05][0] - sizes[0.05][1] > sizes[None][0] + sizes[None][1]
 
 
 def test_orifice_registry_is_drawn_per_run():

@@ -79,7 +79,7 @@ def test_sweep_matches_naive_step_by_step_with_conservation_and_no_wall_overlap(
             if t == 30:
                 set_exit(lat, n_cols, k0, 3, False)
                 ref_lat[0] = lat[:n_cols]
-            n, exits, moves = sweep(lat, n_cols, pos, held, n, s, thr_row)
+            n, exits, moves = sweep(lat, n_cols, pos, held, n, s, thr_row, thr_row)
             assert (exits, moves) == naive.step(ref_lat, ref_pos, ref_held, ref_rng, thr_row)
             n_out += exits
             assert np.array_equal(lat, ref_lat.ravel())
@@ -111,7 +111,7 @@ def test_lone_grain_on_the_wall_slides_to_the_orifice_for_every_mu(side):
         s = np.array([1, 2, 3, 4], np.uint64)
         n = 1
         for t in range(1, start_row + 1):
-            n, exits, moves = sweep(lat, g.n_cols, pos, held, n, s, _rows(thr))
+            n, exits, moves = sweep(lat, g.n_cols, pos, held, n, s, _rows(thr), _rows(thr))
             assert moves == 1
             if t < start_row:
                 r, kk = divmod(int(pos[0]), g.n_cols)
@@ -133,7 +133,7 @@ def test_friction_holds_only_wedged_grains():
         s = np.array([5, 6, 7, 8], np.uint64)
         n = pos.size
         for _ in range(40):
-            n, _, _ = sweep(lat, g.n_cols, pos, held, n, s, _rows(thr))
+            n, _, _ = sweep(lat, g.n_cols, pos, held, n, s, _rows(thr), _rows(thr))
         # a keystone row spanning wall to wall stands when wedges hold; otherwise it drains
         assert n == (row.size if survives else 0)
         if survives:
@@ -156,7 +156,7 @@ def test_update_order_and_coin_have_no_left_right_bias():
         pos = np.array([a, b], np.int64)
         held = np.zeros_like(lat)
         s = rng.integers(1, 2**63, size=4, dtype=np.uint64)
-        n, _, moves = sweep(lat, n_cols, pos, held, 2, s, _rows(0))
+        n, _, moves = sweep(lat, n_cols, pos, held, 2, s, _rows(0), _rows(0))
         assert moves == 1 and lat[v] == GRAIN
         from_left += lat[a] == EMPTY
     lo, hi = naive.wilson(int(from_left), trials)
@@ -170,7 +170,7 @@ def test_update_order_and_coin_have_no_left_right_bias():
         lat[c] = GRAIN
         pos = np.array([c], np.int64)
         s = rng.integers(1, 2**63, size=4, dtype=np.uint64)
-        sweep(lat, g.n_cols, pos, np.zeros_like(lat), 1, s, _rows(0))
+        sweep(lat, g.n_cols, pos, np.zeros_like(lat), 1, s, _rows(0), _rows(0))
         left += pos[0] == c - g.n_cols - 1
     lo, hi = naive.wilson(int(left), trials)
     assert lo < 0.5 < hi
@@ -203,15 +203,15 @@ def test_grain_on_a_60_degree_step_rolls_down_it_and_on_a_30_degree_step_stays(s
     s = np.array([3, 1, 4, 1], np.uint64)
     # the top grain stands on the edge of a 60 degree step on one side only: it rolls over its
     # support into the empty lateral site, then falls to the foot of the step
-    n, _, moves = sweep(lat, g.n_cols, pos, held, 4, s, _rows(HOLD_SCALE))
+    n, _, moves = sweep(lat, g.n_cols, pos, held, 4, s, _rows(HOLD_SCALE), _rows(HOLD_SCALE))
     lateral = top - 2 if side == "left" else top + 2
     assert moves == 1 and lat[top] == EMPTY and lat[lateral] == GRAIN
-    n, _, moves = sweep(lat, g.n_cols, pos, held, n, s, _rows(HOLD_SCALE))
+    n, _, moves = sweep(lat, g.n_cols, pos, held, n, s, _rows(HOLD_SCALE), _rows(HOLD_SCALE))
     foot = _site(g, 1, mirror(1))
     assert moves == 1 and lat[foot] == GRAIN and (lat == GRAIN).sum() == 4
     # now a flat row of four: its ends are 30 degree steps and nothing moves, whatever mu
     for _ in range(5):
-        n, _, moves = sweep(lat, g.n_cols, pos, held, n, s, _rows(0))
+        n, _, moves = sweep(lat, g.n_cols, pos, held, n, s, _rows(0), _rows(0))
         assert moves == 0
     # a grain on the middle of a 4-grain row sits between two 30 degree steps: it stays
     lat = base.copy()
@@ -220,7 +220,7 @@ def test_grain_on_a_60_degree_step_rolls_down_it_and_on_a_30_degree_step_stays(s
     lat[_site(g, 2, 4)] = GRAIN
     pos = np.array([_site(g, 1, m) for m in (2, 3, 4, 5)] + [_site(g, 2, 4)], np.int64)
     before = lat.copy()
-    n, _, moves = sweep(lat, g.n_cols, pos, held, 5, s, _rows(0))
+    n, _, moves = sweep(lat, g.n_cols, pos, held, 5, s, _rows(0), _rows(0))
     assert moves == 0 and np.array_equal(lat, before)
 
 
@@ -235,7 +235,7 @@ def test_roll_side_is_a_fair_coin_and_grains_never_roll_into_walls():
         lat[_site(g, 1, 3)] = lat[_site(g, 1, 4)] = lat[top] = GRAIN
         pos = np.array([_site(g, 1, 3), _site(g, 1, 4), top], np.int64)
         s = rng.integers(1, 2**63, size=4, dtype=np.uint64)
-        _, _, moves = sweep(lat, g.n_cols, pos, np.zeros_like(lat), 3, s, _rows(0))
+        _, _, moves = sweep(lat, g.n_cols, pos, np.zeros_like(lat), 3, s, _rows(0), _rows(0))
         assert moves == 1
         left += lat[top - 2] == GRAIN
     lo, hi = naive.wilson(int(left), trials)
@@ -247,7 +247,8 @@ def test_roll_side_is_a_fair_coin_and_grains_never_roll_into_walls():
     lat[_site(g, 1, 0)] = lat[wall_grain] = GRAIN
     pos = np.array([_site(g, 1, 0), wall_grain], np.int64)
     walls = lat == WALL
-    sweep(lat, g.n_cols, pos, np.zeros_like(lat), 2, np.array([7, 7, 7, 7], np.uint64), _rows(0))
+    state = np.array([7, 7, 7, 7], np.uint64)
+    sweep(lat, g.n_cols, pos, np.zeros_like(lat), 2, state, _rows(0), _rows(0))
     assert lat[wall_grain + 2] == GRAIN and lat[wall_grain] == EMPTY
     assert not (walls & (lat == GRAIN)).any()
 
@@ -280,7 +281,7 @@ def test_heap_poured_on_the_closed_orifice_has_a_slope_near_30_not_60_degrees():
             lat[source] = GRAIN
             pos[n] = source
             n += 1
-        n, _, moves = sweep(lat, g.n_cols, pos, held, n, s, _rows(thr))
+        n, _, moves = sweep(lat, g.n_cols, pos, held, n, s, _rows(thr), _rows(thr))
         if n == n_pour and moves == 0:
             break
     assert n == n_pour and moves == 0 and (lat == GRAIN).sum() == n_pour

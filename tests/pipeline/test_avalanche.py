@@ -140,6 +140,8 @@ def test_the_report_draws_the_avalanche_section(study):
         (["--silo", "flat", "--width", "3"], ["width"]),
         (["--width", "20"], ["--silo flat"]),
         (["--runs", "0"], ["runs"]),
+        (["--mu-wall", "-0.2"], ["mu_wall"]),
+        (["--model", "dem", "--mu-wall", "nan"], ["mu_wall"]),
     ],
 )
 def test_bad_input_is_one_line_and_stores_nothing(tmp_path, args, needles):
