@@ -31,6 +31,18 @@ def _label(key) -> str:
     return f"mu={mu:g}, sigma={sigma:g}, tap={tap:g}"
 
 
+def _series(ax, s: pd.DataFrame, value: str, by: list, x: str, fmt="o", xf=None, label=_label):
+    """Per group of ``by`` (sorted by ``x``): draw ``value`` with its interval (``value_low``,
+    ``value_high``) against ``x`` (through ``xf``), and yield (key, group, line)."""
+    for key, g in s.groupby(by):
+        g = g.sort_values(x)
+        xs = g[x].to_numpy() if xf is None else xf(g[x].to_numpy())
+        y = g[value].to_numpy()
+        err = [y - g[f"{value}_low"].to_numpy(), g[f"{value}_high"].to_numpy() - y]
+        line = ax.errorbar(xs, y, yerr=err, fmt=fmt, capsize=3, label=label(key))
+        yield key, g, line
+
+
 def size_vs_D2(summary: pd.DataFrame, ax=None, title: str = ""):
     """<s> on a log scale against D^2, one line per (mu, sigma, tap), with the fit
     ln <s> = a + c D^2 (Thomas & Durian, PRL 114, 178001, 2015) where three D or more."""
@@ -38,12 +50,9 @@ def size_vs_D2(summary: pd.DataFrame, ax=None, title: str = ""):
     s = summary.dropna(subset=["mean_size"])
     if s.empty:
         return _empty(ax, "no avalanche sizes")
-    for key, g in s.groupby(["mu", "sigma", "tap"]):
-        g = g.sort_values("D")
+    for _, g, line in _series(ax, s, "mean_size", ["mu", "sigma", "tap"], "D", xf=np.square):
         x = g["D"].to_numpy() ** 2
         y = g["mean_size"].to_numpy()
-        err = [y - g["mean_size_low"].to_numpy(), g["mean_size_high"].to_numpy() - y]
-        line = ax.errorbar(x, y, yerr=err, fmt="o", capsize=3, label=_label(key))
         if len(g) >= 3:
             fit = fs.mean_size_vs_D2(
                 g["D"].to_numpy(), y, g["mean_size_low"].to_numpy(), g["mean_size_high"].to_numpy()
@@ -112,12 +121,12 @@ def alpha_vs(summary: pd.DataFrame, x: str = "sigma", ax=None, title: str = ""):
     if s.empty:
         return _empty(ax, "no arrest-time tails")
     other = [c for c in ("D", "mu", "sigma", "tap") if c != x]
-    for key, g in s.groupby(other):
-        g = g.sort_values(x)
-        y = g["alpha"].to_numpy()
-        err = [y - g["alpha_low"].to_numpy(), g["alpha_high"].to_numpy() - y]
-        lab = ", ".join(f"{c}={v:g}" for c, v in zip(other, key, strict=True))
-        ax.errorbar(g[x], y, yerr=err, fmt="o-", capsize=3, label=lab)
+
+    def lab(key):
+        return ", ".join(f"{c}={v:g}" for c, v in zip(other, key, strict=True))
+
+    for _ in _series(ax, s, "alpha", other, x, fmt="o-", label=lab):
+        pass
     ax.axhline(2.0, ls=":", color="k", lw=1)
     ax.set_xlabel(x)
     ax.set_ylabel("tail exponent alpha")
@@ -133,11 +142,9 @@ def flow_rate_vs_D(summary: pd.DataFrame, unit: str, ax=None, title: str = ""):
     s = summary.dropna(subset=["flow_rate"])
     if s.empty:
         return _empty(ax, "no flow rates")
-    for key, g in s.groupby(["mu", "sigma", "tap"]):
-        g = g.sort_values("D")
+    for _, g, line in _series(ax, s, "flow_rate", ["mu", "sigma", "tap"], "D"):
         D, W = g["D"].to_numpy(), g["flow_rate"].to_numpy()
         err = 0.5 * (g["flow_rate_high"].to_numpy() - g["flow_rate_low"].to_numpy())
-        line = ax.errorbar(D, W, yerr=err, fmt="o", capsize=3, label=_label(key))
         if len(g) >= 4:
             fit = fs.beverloo_fit(D, W, err if np.all(err > 0) else None)
             f = fit.free
