@@ -42,9 +42,10 @@ FLOW_MODELS = {"ca": "ca_flow", "dem": "dem_flow"}
 
 TIME_UNIT = {"ca_flow": "CA step", "dem_flow": "tau"}
 
-CPU_S_PER_AVALANCHE = {"ca_flow": 2e-3, "dem_flow": 30.0}
-"""CPU seconds per avalanche (about D = 4, mu = 0.5, 1000 grains), for the size estimate
-before a study has measured its own."""
+CPU_S_PER_AVALANCHE = {"ca_flow": 2e-3, "dem_flow": 15.0}
+"""CPU seconds per avalanche (mu = 0.5, 1000 grains, D = 2.5-4 with taps and D = 3 under
+agitation: bench/bench_avalanche.py, docs/avalanches.md), for the size estimate before a
+study has measured its own."""
 
 META_KEY = "avalanche"
 
