@@ -118,7 +118,6 @@ def run_avalanche(
     ``avalanches.csv`` and ``avalanche_summary.csv`` tables."""
     points = spec.points()
     model = get_model(spec.flow_model)
-    Study.check_target(out)
     with Study.create(out) as study:
         pl = plan(study, model, points, spec.runs, spec.seed)
         if confirm is not None:
@@ -234,7 +233,7 @@ def summary_table(av: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.Data
             times, cens = t["arrest_time"].to_numpy(), t["censored"].to_numpy(bool)
             # t_min by the Clauset scan with enough arrests for it, else the clog threshold
             # itself (every arrest is longer than the gap)
-            t_min = None if len(t) >= SCAN_ARRESTS else float(g_gap(g)) * (1 - 1e-12)
+            t_min = None if len(t) >= SCAN_ARRESTS else float(g["gap"].iloc[0]) * (1 - 1e-12)
             try:
                 pl = fs.power_law_tail(times, cens, t_min=t_min)
             except ValueError:  # too few distinct times for a tail
@@ -254,11 +253,6 @@ SCAN_ARRESTS = 40
 """From this many arrests on, alpha's t_min comes from the Clauset-Shalizi-Newman scan (at
 least 20 in the tail); below it t_min is the gap, the clog threshold, and every arrest is in
 the tail (the interval then has its nominal coverage: docs/avalanches.md)."""
-
-
-def g_gap(g: pd.DataFrame) -> float:
-    """The gap (model time) of an avalanche table's point."""
-    return float(g["gap"].iloc[0])
 
 
 def _flow_rate(runs: pd.DataFrame) -> dict:

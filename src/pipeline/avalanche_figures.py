@@ -31,6 +31,12 @@ def _label(key) -> str:
     return f"mu={mu:g}, sigma={sigma:g}, tap={tap:g}"
 
 
+def _points(df: pd.DataFrame):
+    """(label, rows) of each point (D, mu, sigma, tap) of a table."""
+    for (D, mu, sigma, tap), g in df.groupby(["D", "mu", "sigma", "tap"]):
+        yield f"D={D:g}, " + _label((mu, sigma, tap)), g
+
+
 def _series(ax, s: pd.DataFrame, value: str, by: list, x: str, fmt="o", xf=None, label=_label):
     """Per group of ``by`` (sorted by ``x``): draw ``value`` with its interval (``value_low``,
     ``value_high``) against ``x`` (through ``xf``), and yield (key, group, line)."""
@@ -75,10 +81,10 @@ def size_distribution(av: pd.DataFrame, ax=None, title: str = ""):
     k = av[av["kept"]]
     if k.empty:
         return _empty(ax, "no avalanches")
-    for (D, mu, sigma, tap), g in k.groupby(["D", "mu", "sigma", "tap"]):
+    for lab, g in _points(k):
         s = np.sort(g["size"].to_numpy())
         ccdf = 1.0 - np.arange(s.size) / s.size
-        line = ax.step(s, ccdf, where="post", label=f"D={D:g}, " + _label((mu, sigma, tap)))
+        line = ax.step(s, ccdf, where="post", label=lab)
         if s.size >= 10:
             tail = fs.exponential_tail(s, n_boot=0)
             xx = np.linspace(tail.s_min, s.max(), 50)
@@ -100,10 +106,10 @@ def arrest_survival(av: pd.DataFrame, unit: str, ax=None, title: str = ""):
     a = av[av["index"] > 0].dropna(subset=["arrest_time"])
     if a.empty:
         return _empty(ax, "no arrests")
-    for (D, mu, sigma, tap), g in a.groupby(["D", "mu", "sigma", "tap"]):
+    for lab, g in _points(a):
         sv = fs.survival(g["arrest_time"].to_numpy(), g["censored"].to_numpy(bool))
         ok = sv.S > 0
-        ax.step(sv.t[ok], sv.S[ok], where="post", label=f"D={D:g}, " + _label((mu, sigma, tap)))
+        ax.step(sv.t[ok], sv.S[ok], where="post", label=lab)
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel(f"arrest time t [{unit}]")

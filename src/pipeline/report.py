@@ -1078,7 +1078,11 @@ class CalibrationView:
 
 
 # -- intermittent flow (clog avalanche) ------------------------------------------------------------
-FLOW_NAMES = {"ca_flow": "CA", "dem_flow": "DEM"}
+def _flow_names() -> dict:
+    """Each recirculating model of a study and its model's name in the report (CA, DEM)."""
+    from clog.pipeline.avalanche import FLOW_MODELS
+
+    return {flow: MODEL_NAMES[m] for m, flow in FLOW_MODELS.items()}
 
 
 def avalanche_sections(study: Study, out: Path) -> list[_Section]:
@@ -1088,8 +1092,9 @@ def avalanche_sections(study: Study, out: Path) -> list[_Section]:
     from clog.pipeline import avalanche as avm
     from clog.pipeline import avalanche_figures as af
 
+    names = _flow_names()
     tabs = {}
-    for fm in FLOW_NAMES:
+    for fm in names:
         runs = avm.runs_of(study, fm)
         if runs.empty:
             continue
@@ -1104,14 +1109,12 @@ def avalanche_sections(study: Study, out: Path) -> list[_Section]:
 
     def panels(name, draw):
         fig, axes = _panels(2)
-        for ax, fm in zip(axes, FLOW_NAMES, strict=True):
+        for ax, fm in zip(axes, names, strict=True):
             if fm in tabs:
                 draw(fm, *tabs[fm], ax)
             else:
-                _no_data(ax, f"no {FLOW_NAMES[fm]} avalanche runs in this study")
-            ax.set_title(
-                f"{FLOW_NAMES[fm]}: {ax.get_title()}" if ax.get_title() else FLOW_NAMES[fm]
-            )
+                _no_data(ax, f"no {names[fm]} avalanche runs in this study")
+            ax.set_title(f"{names[fm]}: {ax.get_title()}" if ax.get_title() else names[fm])
         return _save_fig(fig, out / f"{name}.png")
 
     first = panels("avalanche_size_vs_D2", lambda fm, av, sm, ax: af.size_vs_D2(sm, ax=ax))
