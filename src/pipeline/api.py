@@ -20,12 +20,14 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 from pathlib import Path
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from clog.pipeline import config as _config
 from clog.pipeline.config import MAX_RUNS, MAX_SEED, StudyConfig
 from clog.pipeline.errors import ClogError
+
+if TYPE_CHECKING:  # pandas loads off the start-up path (clog.pipeline.screen)
+    import pandas as pd
 
 
 def load_config(config=None) -> StudyConfig:
@@ -141,11 +143,12 @@ def screen(
 def screen_spec(s, calibration=None):
     """The ScreenSpec of screen settings ``s`` and its kind: the raw CA, or the calibrated CA
     of the study ``calibration`` (its fitted fields replace the screen's)."""
-    from clog.pipeline.calibrate import calibrated_ca
     from clog.pipeline.screen import ScreenSpec
 
     if calibration is None:
         return ScreenSpec(D=s.D, mu=s.mu, runs=s.runs, seed=s.seed, ca=s.ca), "screen"
+    from clog.pipeline.calibrate import calibrated_ca  # scipy.optimize: half a second to import
+
     cal = calibrated_ca(Path(calibration))
     if int(cal.get("n_grains", 200)) != int(s.ca.get("n_grains", 200)):
         raise ClogError(

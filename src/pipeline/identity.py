@@ -14,10 +14,12 @@ from __future__ import annotations
 import dataclasses
 import json
 from collections.abc import Iterable, Mapping
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from clog.pipeline.errors import ClogError
+
+if TYPE_CHECKING:  # pandas loads off the start-up path (config imports this module)
+    import pandas as pd
 
 CA_WALL_ANGLE_DEG = 60.0
 """The lattice CA's funnel walls are lattice lines at 60 degrees to the horizontal."""
@@ -71,6 +73,8 @@ def varying_columns(points: pd.DataFrame, exclude: Iterable[str] = ()) -> pd.Dat
     Returns a frame indexed like ``points`` with one column per parameter (other than D, mu and
     ``exclude``) whose value is not the same on every row; an empty frame if none varies.
     """
+    import pandas as pd
+
     if points.empty:
         return pd.DataFrame(index=points.index)
     p = pd.DataFrame([json.loads(s) for s in points["params"]], index=points.index)

@@ -6,9 +6,9 @@ import dataclasses
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from clog.fingerprint import fingerprint
 from clog.pipeline.errors import ClogError
@@ -16,6 +16,9 @@ from clog.pipeline.models import get_model, params_dict
 from clog.pipeline.store import Study, grid_params_json, is_being_created, is_study, write_atomic
 from clog.pipeline.sweep import PointsTask, SweepSize, _missing_ranges, execute, sweep_size
 from clog.rng import grid_seeding_keys
+
+if TYPE_CHECKING:  # pandas loads off the start-up path (clog.pipeline.screen)
+    import pandas as pd
 
 DEFAULT_D = "1:6:0.25"
 DEFAULT_MU = "0:1:0.05"
@@ -93,7 +96,7 @@ def screen_size(out: Path, spec: ScreenSpec) -> SweepSize:
     return sweep_size("ca", n_points, spec.runs, n_grains)
 
 
-BATCH_POINTS = 4096
+BATCH_POINTS = 16384
 """Grid points registered, checked and planned at a time: memory holds one batch, not the grid."""
 
 
@@ -104,6 +107,27 @@ def _grid_batches(n_D: int, n_mu: int, size: int = BATCH_POINTS):
     for a in range(0, total, size):
         idx = np.arange(a, min(a + size, total))
         yield idx // n_mu, idx % n_mu
+
+
+class _Warm(threading.Thread):
+    """``model.warm(params)`` on a thread of its own; :meth:`wait` joins it and raises what it
+    raised."""
+
+    def __init__(self, model, params):
+        super().__init__(name="clog-warm", daemon=True)
+        self.model, self.params, self.error = model, params, None
+        self.start()
+
+    def run(self) -> None:
+        try:
+            self.model.warm(self.params)
+        except BaseException as exc:  # re-raised in the planning thread by wait()
+            self.error = exc
+
+    def wait(self) -> None:
+        self.join()
+        if self.error is not None:
+            raise self.error
 
 
 class _ScreenPlan:
@@ -125,7 +149,10 @@ class _ScreenPlan:
         self.point_ids: list[int] = []
         self.fingerprint: str | None = None
         self.others: dict[str, int] = {}
-        self.warmed = False
+        # points of older code can only predate this screen: one look, not one per batch
+        self.check_others = study.has_other_fingerprints("ca")
+        # the kernels load from Numba's cache (a quarter second) while the first batch is planned
+        self._warm = _Warm(self.model, first)
 
     def __iter__(self):
         spec, runs, chunk = self.spec, self.spec.runs, self.chunk
@@ -146,11 +173,10 @@ class _ScreenPlan:
                 self.on_stored(stored)
             if stored == len(ids) * runs:
                 continue
-            for fp, n in self.study.other_fingerprints("ca", (), jsons=jsons).items():
-                self.others[fp] = self.others.get(fp, 0) + n
-            if not self.warmed:
-                self.model.warm(self.base_params)
-                self.warmed = True
+            if self.check_others:
+                for fp, n in self.study.other_fingerprints("ca", (), jsons=jsons).items():
+                    self.others[fp] = self.others.get(fp, 0) + n
+            self._warm.wait()
             keys = grid_seeding_keys("ca", self.base, Ds, mus)
             for k, pid in enumerate(ids):
                 for rg in _missing_ranges(done.get(pid, ()), runs):
@@ -230,11 +256,11 @@ def run_screen(
 
 
 def _preload_outputs() -> None:
-    """Import what :func:`write_outputs` needs (matplotlib, the parquet engine): about a second
-    of a small screen's wall time when done at the end."""
+    """Import what :func:`screen_table` and :func:`write_outputs` need (pandas, matplotlib, the
+    parquet engine): about a second of a small screen's wall time when done at the end."""
     import pyarrow.parquet  # noqa: F401
 
-    from clog.pipeline import figures  # noqa: F401
+    from clog.pipeline import figures, stats  # noqa: F401
 
 
 def screen_table(

@@ -27,14 +27,17 @@ import sqlite3
 import time
 from collections.abc import Iterable, Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from clog import __version__
 from clog.fingerprint import fingerprint
 from clog.outcomes import RESULT_COLUMNS
 from clog.pipeline.errors import ClogError
+
+if TYPE_CHECKING:  # pandas loads off the start-up path (clog.pipeline.screen)
+    import pandas as pd
 
 DB_NAME = "study.sqlite"
 SCHEMA_VERSION = 2
@@ -365,10 +368,7 @@ class Study:
         how many realizations each *other* code fingerprint holds (kept, never pooled with this
         code's)."""
         fp = fingerprint(model)
-        any_other = self._conn.execute(
-            "SELECT 1 FROM points WHERE model = ? AND fingerprint != ? LIMIT 1", (model, fp)
-        ).fetchone()
-        if any_other is None:
+        if not self.has_other_fingerprints(model):
             return {}
         want = set(jsons) if jsons is not None else {params_json(p) for p in params_list}
         rows = self._conn.execute(
@@ -381,6 +381,15 @@ class Study:
             if params in want and n:
                 out[other] = out.get(other, 0) + int(n)
         return out
+
+    def has_other_fingerprints(self, model: str) -> bool:
+        """Whether any point of ``model`` was registered by other code (another physics
+        fingerprint): one scan of the points, so a sweep asks once, not per batch."""
+        row = self._conn.execute(
+            "SELECT 1 FROM points WHERE model = ? AND fingerprint != ? LIMIT 1",
+            (model, fingerprint(model)),
+        ).fetchone()
+        return row is not None
 
     def done_all(self, point_ids: Iterable[int], seed: int) -> dict[int, set[int]]:
         """:meth:`done` for many points in one query: point_id -> stored realization indices."""
@@ -492,6 +501,8 @@ class Study:
 
     def points(self, model: str | None = None) -> pd.DataFrame:
         """Every point: point_id, model, D, mu, variant, params (JSON), fingerprint."""
+        import pandas as pd
+
         q = "SELECT point_id, model, D, mu, variant, params, fingerprint FROM points"
         args: tuple = ()
         if model:
@@ -501,6 +512,8 @@ class Study:
 
     def realizations(self, model: str | None = None) -> pd.DataFrame:
         """All stored realizations, joined with their point's model, D, mu and variant."""
+        import pandas as pd
+
         q = (
             "SELECT p.model, p.D, p.mu, p.variant, p.fingerprint, r.point_id, r.seed, r.r, "
             + ", ".join(f"r.{c}" for c in COLUMNS)
@@ -527,6 +540,8 @@ class Study:
         over the non-unstable realizations n_ok, sums and sums of squares of n_out and
         remaining, and the CPU seconds of all of them.
         """
+        import pandas as pd
+
         where, args = ["p.model = ?"], [model]
         if seed is not None:
             where.append("r.seed = ?")

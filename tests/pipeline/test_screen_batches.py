@@ -1,6 +1,7 @@
 """A screen's batched planning: many points per task, batches of points, resumption."""
 
 import numpy as np
+import pytest
 
 from clog.ca import CAParams, run_batch
 from clog.pipeline import screen as screen_mod
@@ -57,3 +58,19 @@ def test_a_resumed_screen_runs_only_what_is_missing_and_counts_the_rest_as_store
     assert (table["runs"] == 5).all()
     with Study.open(tmp_path / "s") as st:
         assert st.count("ca") == 30
+
+
+def test_a_kernel_that_fails_to_load_stops_the_screen_with_its_error(tmp_path, monkeypatch):
+    """The kernels load on a thread of their own (``screen._Warm``); its error reaches the
+    caller before any task runs, and nothing is recorded."""
+    from clog.pipeline.models import get_model
+
+    def broken(self, params):
+        raise RuntimeError("no kernel")
+
+    monkeypatch.setattr(type(get_model("ca")), "warm", broken)
+    spec = ScreenSpec(D=(1.5, 2.5), mu=(0.2,), runs=2, seed=1)
+    with LocalExecutor(2) as ex, pytest.raises(RuntimeError, match="^no kernel$"):
+        run_screen(tmp_path / "s", spec, ex)
+    with Study.open(tmp_path / "s") as st:
+        assert st.count("ca") == 0
