@@ -52,6 +52,9 @@ DEFAULT_POINTS = (
 LAMMPS_ROOT = 7
 """Root seed of the LAMMPS realizations."""
 
+WINDOW_TAU = 5.0
+"""The jam test's window (tau), ``win`` of bench/lammps/fidelity.in (dt = 1e-4 there)."""
+
 RECORD_KEYS = ("code", "walls", "D", "mu", "run", "seed", "outcome", "count_outcome",
                "slide_outcome", "windows", "n_out", "rate", "arch_size", "end_contacts",
                "settled_y", "cpu_s", "wall_s")  # fmt: skip
@@ -92,24 +95,36 @@ def _read_dump(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return a[:, 0].astype(np.int64), a[:, 1:3], a[:, 3:5]
 
 
-def _thermo_rows(log: str) -> tuple[np.ndarray, np.ndarray]:
-    """(steps, nin) of the discharge's thermo rows (step v_nin v_nlow), duplicates dropped."""
+def _thermo_rows(log: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(steps, nin, nlow) of the discharge's thermo rows (step v_nin v_nlow), duplicates
+    dropped."""
     body = log.split("PHASE discharge", 1)[1]
-    seen: dict[int, int] = {}
+    seen: dict[int, tuple[int, int]] = {}
     for ln in body.splitlines():
         f = ln.split()
         if len(f) == 3 and all(x.lstrip("-").isdigit() for x in f):
-            seen[int(f[0])] = int(f[1])
+            seen[int(f[0])] = (int(f[1]), int(f[2]))
     steps = np.array(sorted(seen))
-    return steps, np.array([seen[s] for s in steps])
+    return steps, np.array([seen[s][0] for s in steps]), np.array([seen[s][1] for s in steps])
+
+
+def _window_state(tmp: Path, k: int, n_grains: int):
+    """Positions, velocities and the alive mask (ids present) of the dump win_<k>.txt."""
+    ids, p, v = _read_dump(tmp / f"win_{k}.txt")
+    pos, vel = np.zeros((n_grains, 2)), np.zeros((n_grains, 2))
+    alive = np.zeros(n_grains, dtype=bool)
+    pos[ids - 1], vel[ids - 1], alive[ids - 1] = p, v, True
+    return pos, vel, alive
 
 
 def run_lammps(D: float, mu: float, run: int, walls: str = "prism", n_grains: int = 200) -> dict:
     """One LAMMPS realization of bench/lammps/fidelity.in, reduced to a record.
 
-    The count-only stop (no exit, no grain below y = 0 in a window) is confirmed as a jam by
-    clog.dem.jam.classify_window on the window's start and end dumps (ids alive at the end);
-    a count-only stop without a stable blocking arch is a 'leftover' (counted as not jammed).
+    Every window that passes the count-only test (no exit, no grain below y = 0 in it, grains
+    left) is put to clog.dem.jam.classify_window on its start and end dumps (ids alive at the
+    end), in order, as our protocol does at every window: the first that passes is the jam
+    (its n_out). LAMMPS stops after two count-only windows in a row; a stop whose windows both
+    fail the arch test is a 'leftover' (counted as not jammed; our protocol would go on).
     """
     lmp = shutil.which("lmp")
     if lmp is None:
@@ -127,24 +142,31 @@ def run_lammps(D: float, mu: float, run: int, walls: str = "prism", n_grains: in
         if m is None:
             raise RuntimeError(f"LAMMPS run D={D} mu={mu} seed={seed} printed no RESULT")
         kind, k = m.group(1), int(m.group(2))
-        steps, nin = _thermo_rows(log)
+        steps, nin, nlow = _thermo_rows(log)
         _, p0, _ = _read_dump(Path(tmp) / "win_0.txt")
         outcome, arch_size, ends = {"flowed": "flowed", "timeout": "timeout"}.get(kind), 0, 0
-        if kind == "countjam":
-            ids_e, pos_e, vel_e = _read_dump(Path(tmp) / f"win_{k}.txt")
-            ids_s, pos_s, _ = _read_dump(Path(tmp) / f"win_{k - 1}.txt")
-            pos = np.zeros((n_grains, 2))
-            pos_start = np.zeros((n_grains, 2))
-            vel = np.zeros((n_grains, 2))
-            alive = np.zeros(n_grains, dtype=bool)
-            pos[ids_e - 1], vel[ids_e - 1], alive[ids_e - 1] = pos_e, vel_e, True
-            pos_start[ids_s - 1] = pos_s
+        n_win = round(WINDOW_TAU / 1e-4)
+        at = {int(st): i for i, st in enumerate(steps)}
+        n_end = None
+        for j in range(1, k + 1):
+            a, b = at[(j - 1) * n_win], at[j * n_win]
+            if nin[b] == 0 or nin[a] - nin[b] + nlow[b] != 0:
+                continue
+            pos_start, _, _ = _window_state(Path(tmp), j - 1, n_grains)
+            pos, vel, alive = _window_state(Path(tmp), j, n_grains)
             jammed, arch = classify_window(
                 pos_start, pos, vel, 0.5, alive, 0, int(alive.sum()), D=D
             )
-            outcome = "jammed" if jammed else "leftover"
-            arch_size = int(arch.size)
-            ends = fd.end_contacts(pos, arch, D) if jammed else 0
+            if jammed:
+                outcome, k, n_end = "jammed", j, int(nin[b])
+                arch_size = int(arch.size)
+                ends = fd.end_contacts(pos, arch, D)
+                break
+        if outcome is None:
+            outcome = "leftover"
+        if n_end is not None:  # the records stop at the jam, as ours
+            keep = steps <= k * n_win
+            steps, nin = steps[keep], nin[keep]
     t = (steps - steps[0]) * 1e-4
     n_out = n_grains - int(nin[-1])
     sub = fd.EXIT_EVERY // 100
@@ -178,7 +200,7 @@ def provenance(walls: str, points: str, runs: int) -> dict:
         "the window's dumps; 'leftover' = a stop without a stable blocking arch",
         "rate": "grains/tau while 170 -> 50 grains remain, samples every 500 steps",
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "command": " ".join(["nice -n 10 python bench/bench_fidelity.py", *sys.argv[1:]]),
+        "command": " ".join(["python bench/bench_fidelity.py", *sys.argv[1:]]),
         "points": points,
         "runs": runs,
     }
@@ -216,10 +238,11 @@ def report(points, ours: dict, lam: dict, label: str) -> tuple[float, bool]:
     print(f"{'D':>5} {'mu':>5} | {'P_jam ours':>24} {'P_jam ' + label:>24} ovl | "
           f"{'N_out ours':>11} {'N_out ' + label:>11} | {'rate ours':>11} {'rate ' + label:>11}"
           f" | ends/jam ours {label}")  # fmt: skip
-    pairs, all_ovl = [], True
+    pairs, sums, all_ovl = [], [], True
     for D, mu in points:
         a = fd.point_summary(ours[(D, mu)])
         b = fd.point_summary(lam[(D, mu)])
+        sums.append((a, b))
         ovl = fd.intervals_overlap(a, b)
         all_ovl &= ovl
         pairs.append((a["k"], a["n"], b["k"], b["n"]))
@@ -237,6 +260,9 @@ def report(points, ours: dict, lam: dict, label: str) -> tuple[float, bool]:
           f"P_jam ours - {label} averaged over points = {diff:+.3f} "
           f"(all runs: {ka:.3f} vs {kb:.3f}); intervals overlap at every point: "
           f"{'yes' if all_ovl else 'NO'}")  # fmt: skip
+    x, rdf, rp, rd, rse = fd.rate_test(sums)
+    print(f"discharge rate (170 -> 50 left): sum of z^2 = {x:.2f}, df = {rdf}, p = {rp:.3f}; "
+          f"ours - {label} = {rd:+.3f} +- {rse:.3f} grains/tau (inverse-variance mean)")
     return p, all_ovl
 
 

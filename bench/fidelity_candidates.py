@@ -12,6 +12,12 @@ same runs, without new ones, it re-analyses:
   region walls, which have no contact at the end, cannot hold);
 * the placement: the mean grain height after settling.
 
+Variant ``lammps-dampers``: the dampers see v(t + dt/2), as LAMMPS ``nve/sphere`` (ours: the
+predicted full-step velocity; dem.integrate.Params.damper_predict). Its runs start from the
+reference runs' own states, so the two are paired: the difference is counted on the discordant
+pairs (b: only the reference jams, c: only the variant jams), diff = (c - b) / n with the paired
+standard error sqrt(b + c - (c - b)^2 / n) / n, and McNemar's exact test (binomial on b + c).
+
 Variant ``mass2/3``: LAMMPS's ``set density 1.2732395`` on discs gives m = 2/3 (the sphere
 volume), not 1; with the same k_n, gamma_n, g that system is exactly ours at m = 1 with
 k_n = 3e5 (accelerations per unit mass are the same: k_n delta / m, gamma_n (m_eff / m) v_n, g;
@@ -23,9 +29,11 @@ k_t = 2/7 k_n, gamma_t = gamma_n / 2 and the Coulomb cap scale alike), at LAMMPS
 from __future__ import annotations
 
 import csv
+import math
 import time
 
 import click
+from scipy import stats
 
 from clog.dem import fidelity as fd
 
@@ -33,6 +41,7 @@ VARIANTS = {
     "reference": {},
     "dt=1e-4": {"dt": 1e-4},
     "mass2/3": {"k_n": 3e5, "dt": 1e-4},
+    "lammps-dampers": {"damper_predict": False},
 }
 """Scene overrides of each variant (see the module doc)."""
 
@@ -66,7 +75,17 @@ def main(points, runs, variants, threads, write):
                     f"N_out {s['n_out']:.1f}; rate {s['rate']:.3f}+-{s['rate_se']:.3f}"
                     )  # fmt: skip
             if base is None:
-                base = s
+                base, base_rr = s, rr
+            elif VARIANTS[name].get("damper_predict") is False:  # paired with the reference
+                ja = [a["outcome"] == "jammed" for a in base_rr]
+                jv = [v["outcome"] == "jammed" for v in rr]
+                b = sum(x and not y for x, y in zip(ja, jv, strict=True))
+                c = sum(y and not x for x, y in zip(ja, jv, strict=True))
+                n = len(rr)
+                se = math.sqrt(max(b + c - (c - b) ** 2 / n, 0.0)) / n
+                p = stats.binomtest(min(b, c), b + c, 0.5).pvalue if b + c else 1.0
+                line += (f"; paired minus reference {(c - b) / n:+.3f} +- {se:.3f} "
+                         f"(discordant {b} / {c}, McNemar p = {p:.3f})")  # fmt: skip
             else:
                 g, df, p = fd.pooled_lr_test([(base["k"], base["n"], s["k"], s["n"])])
                 line += f"; minus reference {s['p'] - base['p']:+.3f} (LR p = {p:.3f})"

@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import stats
@@ -154,16 +155,29 @@ class ExitRecorder:
             self.end_contacts = end_contacts(pos, ev.result.arch, self.scene.D)
 
 
+@dataclass(frozen=True)
+class CandidateScene(Scene):
+    """The reference scene with the dampers of LAMMPS (``damper_predict=False``: they see
+    v(t + dt/2), not the predicted full-step velocity; dem.integrate.Params), for the candidate
+    causes of docs/dem.md. Not a user option: the default is the second-order choice."""
+
+    damper_predict: bool = True
+
+
 def our_point(D: float, mu: float, runs: int, start: int = 0, n_threads: int | None = None,
-              root: int = ROOT_SEED, **scene_kw) -> list[dict]:  # fmt: skip
+              root: int = ROOT_SEED, damper_predict: bool = True,
+              **scene_kw) -> list[dict]:  # fmt: skip
     """Realizations start .. start+runs-1 of Scene(D, mu, **scene_kw) with root seed ``root``,
     one record each (module doc), realizations spread over n_threads (None: os.cpu_count()).
 
     The states are clog.rng.seeds("dem", scene, root, start, start + runs); a record is a pure
-    function of (scene, root, realization index), whatever the threads.
+    function of (scene, root, realization index), whatever the threads. ``damper_predict=False``
+    runs the :class:`CandidateScene` from the same states as the scene itself, so that its runs
+    pair with the reference ones (same placement and noise streams).
     """
-    scene = Scene(D=D, mu=mu, **scene_kw)
-    states = seeds("dem", scene, root, start, start + runs)
+    base = Scene(D=D, mu=mu, **scene_kw)
+    states = seeds("dem", base, root, start, start + runs)
+    scene = base if damper_predict else CandidateScene(D=D, mu=mu, damper_predict=False, **scene_kw)
     n_threads = n_threads or os.cpu_count() or 1
 
     def one(r):
@@ -245,3 +259,28 @@ def pooled_lr_test(pairs) -> tuple[float, int, float]:
 def intervals_overlap(a: dict, b: dict) -> bool:
     """Whether two :func:`point_summary` Wilson intervals overlap."""
     return a["low"] <= b["high"] and b["low"] <= a["high"]
+
+
+def rate_test(summaries, min_runs: int = 3) -> tuple[float, int, float, float, float]:
+    """Pooled test of equal discharge rates: z_i = (r_a - r_b) / sqrt(se_a^2 + se_b^2) at every
+    point where both sides measured the rate in at least ``min_runs`` runs, X = sum z_i^2 ~
+    chi^2 with one degree of freedom per point under equal rates.
+
+    summaries: iterable of (a, b) :func:`point_summary` pairs. Returns (X, df, p, the
+    inverse-variance weighted mean of r_a - r_b, its standard error); NaN where no point counts.
+    """
+    x, df, sw, swd = 0.0, 0, 0.0, 0.0
+    for a, b in summaries:
+        if a["rate_n"] < min_runs or b["rate_n"] < min_runs:
+            continue
+        var = a["rate_se"] ** 2 + b["rate_se"] ** 2
+        if not var > 0:
+            continue
+        d = a["rate"] - b["rate"]
+        x += d * d / var
+        df += 1
+        sw += 1.0 / var
+        swd += d / var
+    if not df:
+        return math.nan, 0, math.nan, math.nan, math.nan
+    return x, df, float(stats.chi2.sf(x, df)), swd / sw, 1.0 / math.sqrt(sw)

@@ -62,7 +62,8 @@ def _advance(
 
     gr rows: x, y, vx, vy, w, fx, fy, tq, rad, mass, xref, yref, vxp, vyp, wp, tout (the
     step count, ctl[C_STEPS], just after each grain's last exit; written only at an exit).
-    par: k_n, gamma_n, k_t, gamma_t, mu, g, dt, sigma, skin, rmax, y_exit, mu_wall.
+    par: k_n, gamma_n, k_t, gamma_t, mu, g, dt, sigma, skin, rmax, y_exit, mu_wall, c_damp
+    (the dampers see v(t + dt/2) + c_damp (dt/2) F(t)/m: 1 predicted, 0 as LAMMPS).
     Returns the number of completed steps; ctl[C_STATUS] is nonzero on overflow
     (ctl[C_MID] = 1: resume mid-step) or on a blow-up.
     """
@@ -98,6 +99,7 @@ def _advance(
     rmax = par[9]
     y_exit = par[10]
     mu_w = par[11]
+    c_damp = par[12]
     h = 0.5 * dt
     amp = sigma / math.sqrt(dt)
     hs2 = 0.25 * skin * skin
@@ -125,8 +127,8 @@ def _advance(
                     vyi = vy[i] + ay
                     vx[i] = vxi
                     vy[i] = vyi
-                    vxp[i] = vxi + ax
-                    vyp[i] = vyi + ay
+                    vxp[i] = vxi + c_damp * ax
+                    vyp[i] = vyi + c_damp * ay
                     if rotation:
                         if poly:
                             ii = 2.0 * im / (rad[i] * rad[i])
@@ -135,7 +137,7 @@ def _advance(
                         aw = h * tq[i] * ii
                         wi = w[i] + aw
                         w[i] = wi
-                        wp[i] = wi + aw
+                        wp[i] = wi + c_damp * aw
                     xi = x[i] + dt * vxi
                     yi = y[i] + dt * vyi
                     x[i] = xi
@@ -214,7 +216,9 @@ def _advance(
 @dataclass
 class Params:
     """Contact and integration parameters (units d, m, g, tau); mu_wall: the grain-wall
-    friction (None: mu)."""
+    friction (None: mu). damper_predict: the dampers see the predicted v(t + dt/2) +
+    (dt/2) F(t)/m (second order, the default); False: v(t + dt/2), as LAMMPS (first order;
+    kept to measure the difference, docs/dem.md "Against LAMMPS")."""
 
     k_n: float
     gamma_n: float
@@ -227,6 +231,7 @@ class Params:
     skin: float = 0.1
     y_exit: float = -math.inf
     mu_wall: float | None = None
+    damper_predict: bool = True
 
     @property
     def mu_wall_eff(self) -> float:
@@ -338,7 +343,8 @@ def make_system(
     s.noise = params.sigma > 0.0
     s.par = np.array(
         [params.k_n, params.gamma_n, params.k_t, params.gamma_t, params.mu, params.g, params.dt,
-         params.sigma, params.skin, float(rad.max()), params.y_exit, mu_w],
+         params.sigma, params.skin, float(rad.max()), params.y_exit, mu_w,
+         1.0 if params.damper_predict else 0.0],
         dtype=np.float64,
     )  # fmt: skip
     s.rng = np.zeros(4, np.uint64) if rng_state is None else rng_state

@@ -11,19 +11,19 @@ from clog.dem.scene import contact_time, gamma_from_restitution, restitution
 NO_WALLS = np.zeros((0, 4))
 
 
-def params(k_n, gamma_n, mu, g=0.0, dt=None, m_eff=0.5, mu_wall=None):
+def params(k_n, gamma_n, mu, g=0.0, dt=None, m_eff=0.5, mu_wall=None, damper_predict=True):
     if dt is None:
         dt = contact_time(k_n, gamma_n, m_eff) / 50
     return ig.Params(
         k_n=k_n, gamma_n=gamma_n, k_t=2 / 7 * k_n, gamma_t=gamma_n / 2, mu=mu, g=g, dt=dt,
-        mu_wall=mu_wall,
+        mu_wall=mu_wall, damper_predict=damper_predict,
     )  # fmt: skip
 
 
-def head_on(k_n, e):
+def head_on(k_n, e, dt=None, damper_predict=True, gamma_n=None):
     """Two unit discs approaching at relative speed 2: measured (e, t_c) and analytic (e, t_c)."""
-    g = gamma_from_restitution(e, k_n, 0.5)
-    p = params(k_n, g, 0.0)
+    g = gamma_from_restitution(e, k_n, 0.5) if gamma_n is None else gamma_n
+    p = params(k_n, g, 0.0, dt=dt, damper_predict=damper_predict)
     s = ig.make_system([-0.6, 0.6], [0.0, 0.0], [1.0, -1.0], [0.0, 0.0], [0.5, 0.5], [1.0, 1.0],
                        NO_WALLS, p)  # fmt: skip
     ig.init(s)
@@ -55,6 +55,25 @@ def test_head_on_collision_restitution_and_contact_time(k_n, e):
     assert e_th == pytest.approx(e, rel=1e-12)
     assert e_meas == pytest.approx(e_th, rel=0.01)
     assert tc_meas == pytest.approx(tc_th, rel=0.01)
+
+
+def test_lammps_dampers_give_lammps_restitution_and_first_order_contact_time():
+    """With the dampers on v(t + dt/2) (``damper_predict=False``, LAMMPS nve/sphere), the
+    reference contact (k_n = 2e5, gamma_n = 50, dt = 1e-4) rebounds with LAMMPS's own e =
+    0.88627 (LAMMPS 29 Sep 2021, bench/fidelity_checks.py check 1; ours with the predicted
+    velocity: 0.88641). The contact time's error is first order in dt with LAMMPS's dampers and
+    second order with ours (time steps that divide the approach time 0.1 tau, so that the
+    contact begins on a step at every dt)."""
+    e_l, *_ = head_on(2e5, None, dt=1e-4, damper_predict=False, gamma_n=50.0)
+    e_o, *_ = head_on(2e5, None, dt=1e-4, gamma_n=50.0)
+    assert e_l == pytest.approx(0.88627, abs=1e-5)
+    assert e_o == pytest.approx(0.88641, abs=1e-5)
+    k = round(0.1 / (contact_time(2e5, 50.0, 0.5) / 50))
+    for predict, order in ((False, 1), (True, 2)):
+        err = [(lambda r: r[1] - r[3])(head_on(2e5, None, 0.1 / (k * m), predict, 50.0))
+               for m in (1, 2, 4)]  # fmt: skip
+        ratios = [err[0] / err[1], err[1] / err[2]]
+        assert ratios == pytest.approx([2**order] * 2, rel=0.1), (predict, err)
 
 
 def energy(s):

@@ -22,7 +22,12 @@ from clog.dem import fidelity as fd
 DATA = Path(__file__).resolve().parents[1] / "data" / "fidelity_lammps.csv"
 
 POINTS = [(3.25, 0.5), (3.75, 0.75), (3.0, 0.25), (3.5, 0.5)]
-"""The stored points, at the three frictions (both points of the old excess among them)."""
+"""The points this test runs our DEM at, at the three frictions (both points of the old excess
+among them)."""
+
+STORED = [(2.75, 0.25), (3.0, 0.25), (3.25, 0.25), (3.0, 0.5), (3.25, 0.5), (3.5, 0.5),
+          (3.75, 0.5), (3.5, 0.75), (3.75, 0.75), (4.0, 0.75)]  # fmt: skip
+"""The stored LAMMPS points: bench/bench_fidelity.py's default points."""
 
 RUNS = 24
 """Our realizations per point (4 x 24 runs: about 3.5 CPU minutes, 2 minutes on 2 cores)."""
@@ -44,10 +49,13 @@ def test_stored_lammps_data_has_its_provenance():
         assert prov[key]
     assert "LAMMPS" in prov["code"] and prov["walls"] == "prism"
     recs = lammps_records()
-    for p in POINTS:
+    assert sorted(recs) == sorted(STORED)
+    for p in STORED:
         assert len(recs[p]) >= 30
         seeds = [r["seed"] for r in recs[p]]
         assert len(set(seeds)) == len(seeds)
+        # every count-only stop was confirmed by the arch test (none left over)
+        assert {r["outcome"] for r in recs[p]} <= {"jammed", "flowed", "timeout"}
 
 
 def test_pooled_lr_test_and_rate_between():
@@ -61,6 +69,14 @@ def test_pooled_lr_test_and_rate_between():
     assert fd.rate_between(t, nin) == pytest.approx(20.0, rel=0.02)
     assert math.isnan(fd.rate_between(t[:50], nin[:50]))
     assert fd.count_only(t, nin) == "flowed"
+    # rates: z = 2 at one point, 0 at another, a point without rates skipped
+    a = {"rate": 4.2, "rate_se": 0.06, "rate_n": 10}
+    b = {"rate": 4.0, "rate_se": 0.08, "rate_n": 10}
+    none = {"rate": math.nan, "rate_se": math.nan, "rate_n": 0}
+    x, df, p, d, se = fd.rate_test([(a, b), (b, b), (a, none)])
+    assert df == 2 and x == pytest.approx(4.0) and p == pytest.approx(math.exp(-2.0))
+    w1, w2 = 1 / (0.06**2 + 0.08**2), 1 / (2 * 0.08**2)
+    assert d == pytest.approx(0.2 * w1 / (w1 + w2)) and se == pytest.approx((w1 + w2) ** -0.5)
     stall = np.where(t < 3, 200 - np.floor(20 * t), 140).astype(int)
     assert fd.count_only(t, stall) == "jammed"
 
