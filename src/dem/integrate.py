@@ -8,8 +8,9 @@
     v(t + dt)   = v(t + dt/2) + (dt/2) F(t + dt)/m - (dt/2) g e_y, and the same for w
 
 Swope et al., J. Chem. Phys. 76, 637 (1982). The whole time loop runs inside one compiled call
-(:func:`_advance`), specialised at compile time on the flags (friction, rotation, noise, poly): a
-scene without friction carries no tangential history, one with sigma = 0 draws no random number.
+(:func:`_advance`), specialised at compile time on the flags (friction, rotation, noise, poly,
+lammps_damp): a scene without friction carries no tangential history, one with sigma = 0 draws
+no random number.
 Grains falling below ``y_exit`` are removed. A neighbour-list overflow returns to Python in the
 middle of the step; :func:`step` grows the arrays and resumes the same step, bit for bit.
 """
@@ -56,14 +57,16 @@ STATUS_TEXT = {
 def _advance(
     gr, alive, walls, n_walls, geo, par, rng, ctl, counts, obs,
     start, nbj, psx, nstart, nnbj, nsx, head, nxt, wl_i, wl_w, wsx,
-    n_steps, friction, rotation, noise, poly,
+    n_steps, friction, rotation, noise, poly, lammps_damp,
 ):  # fmt: skip
     """Run n_steps velocity Verlet steps (0 steps: just build lists and forces, i.e. init).
 
     gr rows: x, y, vx, vy, w, fx, fy, tq, rad, mass, xref, yref, vxp, vyp, wp, tout (the
     step count, ctl[C_STEPS], just after each grain's last exit; written only at an exit).
-    par: k_n, gamma_n, k_t, gamma_t, mu, g, dt, sigma, skin, rmax, y_exit, mu_wall, c_damp
-    (the dampers see v(t + dt/2) + c_damp (dt/2) F(t)/m: 1 predicted, 0 as LAMMPS).
+    par: k_n, gamma_n, k_t, gamma_t, mu, g, dt, sigma, skin, rmax, y_exit, mu_wall.
+    lammps_damp: the dampers see v(t + dt/2), as LAMMPS, instead of the predicted
+    v(t + dt/2) + (dt/2) F(t)/m (a compile-time flag, like the others: the default code is
+    untouched by it).
     Returns the number of completed steps; ctl[C_STATUS] is nonzero on overflow
     (ctl[C_MID] = 1: resume mid-step) or on a blow-up.
     """
@@ -71,6 +74,7 @@ def _advance(
     numba.literally(rotation)
     numba.literally(noise)
     numba.literally(poly)
+    numba.literally(lammps_damp)
     x = gr[0]
     y = gr[1]
     vx = gr[2]
@@ -99,7 +103,6 @@ def _advance(
     rmax = par[9]
     y_exit = par[10]
     mu_w = par[11]
-    c_damp = par[12]
     h = 0.5 * dt
     amp = sigma / math.sqrt(dt)
     hs2 = 0.25 * skin * skin
@@ -127,8 +130,12 @@ def _advance(
                     vyi = vy[i] + ay
                     vx[i] = vxi
                     vy[i] = vyi
-                    vxp[i] = vxi + c_damp * ax
-                    vyp[i] = vyi + c_damp * ay
+                    if lammps_damp:
+                        vxp[i] = vxi
+                        vyp[i] = vyi
+                    else:
+                        vxp[i] = vxi + ax
+                        vyp[i] = vyi + ay
                     if rotation:
                         if poly:
                             ii = 2.0 * im / (rad[i] * rad[i])
@@ -137,7 +144,10 @@ def _advance(
                         aw = h * tq[i] * ii
                         wi = w[i] + aw
                         w[i] = wi
-                        wp[i] = wi + c_damp * aw
+                        if lammps_damp:
+                            wp[i] = wi
+                        else:
+                            wp[i] = wi + aw
                     xi = x[i] + dt * vxi
                     yi = y[i] + dt * vyi
                     x[i] = xi
@@ -257,8 +267,8 @@ class System:
         raise AttributeError(name)
 
     @property
-    def flags(self) -> tuple[bool, bool, bool, bool]:
-        return (self.friction, self.rotation, self.noise, self.poly)
+    def flags(self) -> tuple[bool, bool, bool, bool, bool]:
+        return (self.friction, self.rotation, self.noise, self.poly, self.lammps_damp)
 
     @property
     def max_overlap(self) -> float:
@@ -341,10 +351,10 @@ def make_system(
     s.friction = params.mu > 0.0 or mu_w > 0.0
     s.rotation = bool(rotation)
     s.noise = params.sigma > 0.0
+    s.lammps_damp = not params.damper_predict
     s.par = np.array(
         [params.k_n, params.gamma_n, params.k_t, params.gamma_t, params.mu, params.g, params.dt,
-         params.sigma, params.skin, float(rad.max()), params.y_exit, mu_w,
-         1.0 if params.damper_predict else 0.0],
+         params.sigma, params.skin, float(rad.max()), params.y_exit, mu_w],
         dtype=np.float64,
     )  # fmt: skip
     s.rng = np.zeros(4, np.uint64) if rng_state is None else rng_state
@@ -400,7 +410,8 @@ def kernel_for(s: System):
     ep = _ENTRIES.get(flags)
     if ep is None:
         args = _kernel_args(s, 0)
-        sig = tuple(numba.typeof(a) for a in args[:-4]) + tuple(types.literal(f) for f in flags)
+        nf = len(flags)
+        sig = tuple(numba.typeof(a) for a in args[:-nf]) + tuple(types.literal(f) for f in flags)
         _advance.compile(sig)
         ep = _advance.overloads[sig].entry_point
         _ENTRIES[flags] = ep
