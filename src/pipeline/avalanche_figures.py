@@ -26,6 +26,19 @@ def _empty(ax, text: str):
     return ax
 
 
+def _finish(ax, xlabel: str, ylabel: str, title: str, xlog: bool = False, ylog: bool = False):
+    """Scales, axis labels, legend and title of an avalanche figure; returns the axes."""
+    if xlog:
+        ax.set_xscale("log")
+    if ylog:
+        ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.legend(fontsize=7)
+    ax.set_title(title)
+    return ax
+
+
 def _label(key) -> str:
     mu, sigma, tap = key
     return f"mu={mu:g}, sigma={sigma:g}, tap={tap:g}"
@@ -66,12 +79,7 @@ def size_vs_D2(summary: pd.DataFrame, ax=None, title: str = ""):
             xx = np.linspace(x.min(), x.max(), 50)
             ax.plot(xx, np.exp(fit.a.value + fit.c.value * xx), "--", color=line[0].get_color(),
                     label=f"ln<s> = {fit.a.value:.2f} + {fit.c.value:.3f} D^2")  # fmt: skip
-    ax.set_yscale("log")
-    ax.set_xlabel("D^2 [d^2]")
-    ax.set_ylabel("mean avalanche size <s> [grains]")
-    ax.legend(fontsize=7)
-    ax.set_title(title)
-    return ax
+    return _finish(ax, "D^2 [d^2]", "mean avalanche size <s> [grains]", title, ylog=True)
 
 
 def size_distribution(av: pd.DataFrame, ax=None, title: str = ""):
@@ -91,12 +99,7 @@ def size_distribution(av: pd.DataFrame, ax=None, title: str = ""):
             frac = np.mean(s >= tail.s_min)
             ax.plot(xx, frac * np.exp(-(xx - tail.s_min) / tail.value), "--",
                     color=line[0].get_color(), lw=0.8)  # fmt: skip
-    ax.set_yscale("log")
-    ax.set_xlabel("avalanche size s [grains]")
-    ax.set_ylabel("P(S >= s)")
-    ax.legend(fontsize=7)
-    ax.set_title(title)
-    return ax
+    return _finish(ax, "avalanche size s [grains]", "P(S >= s)", title, ylog=True)
 
 
 def arrest_survival(av: pd.DataFrame, unit: str, ax=None, title: str = ""):
@@ -110,13 +113,8 @@ def arrest_survival(av: pd.DataFrame, unit: str, ax=None, title: str = ""):
         sv = fs.survival(g["arrest_time"].to_numpy(), g["censored"].to_numpy(bool))
         ok = sv.S > 0
         ax.step(sv.t[ok], sv.S[ok], where="post", label=lab)
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel(f"arrest time t [{unit}]")
-    ax.set_ylabel("survival P(T > t) (Kaplan-Meier)")
-    ax.legend(fontsize=7)
-    ax.set_title(title)
-    return ax
+    return _finish(ax, f"arrest time t [{unit}]", "survival P(T > t) (Kaplan-Meier)", title,
+                   xlog=True, ylog=True)  # fmt: skip
 
 
 def alpha_vs(summary: pd.DataFrame, x: str = "sigma", ax=None, title: str = ""):
@@ -134,11 +132,7 @@ def alpha_vs(summary: pd.DataFrame, x: str = "sigma", ax=None, title: str = ""):
     for _ in _series(ax, s, "alpha", other, x, fmt="o-", label=lab):
         pass
     ax.axhline(2.0, ls=":", color="k", lw=1)
-    ax.set_xlabel(x)
-    ax.set_ylabel("tail exponent alpha")
-    ax.legend(fontsize=7)
-    ax.set_title(title)
-    return ax
+    return _finish(ax, x, "tail exponent alpha", title)
 
 
 def flow_rate_vs_D(summary: pd.DataFrame, unit: str, ax=None, title: str = ""):
@@ -158,8 +152,4 @@ def flow_rate_vs_D(summary: pd.DataFrame, unit: str, ax=None, title: str = ""):
             lab = f"Beverloo b = {f.b.value:.2f} [{f.b.low:.2f}, {f.b.high:.2f}]"
             W_fit = f.C.value * np.clip(xx - f.k.value, 0, None) ** f.b.value
             ax.plot(xx, W_fit, "--", color=line[0].get_color(), label=lab)
-    ax.set_xlabel("D [d]")
-    ax.set_ylabel(f"flow rate W [grains / {unit}]")
-    ax.legend(fontsize=7)
-    ax.set_title(title)
-    return ax
+    return _finish(ax, "D [d]", f"flow rate W [grains / {unit}]", title)
