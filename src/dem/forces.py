@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from clog._jit import jit
@@ -48,11 +49,20 @@ def add_brownian_forces(fx, fy, alive, amp, rng):
 @jit
 def accumulate_forces(
     x, y, vx, vy, w, vxp, vyp, wp, fx, fy, tq, rad, mass, alive,
-    start, nbj, psx, n_wl, wl_i, wl_w, wsx, walls, n_wmax,
-    k_n, g_n, k_t, g_t, mu, mu_w, dt, dt_shear, counts, obs,
+    nbi, nbj, n_pairs, psx, n_wl, wl_i, wl_w, wsx, walls, n_wmax,
+    k_n, g_n, k_t, g_t, mu, mu_w, dt_shear, counts, obs,
     friction, rotation, poly,
 ):  # fmt: skip
     """Zero and accumulate fx, fy, tq. Returns 0, or OVERLAP (grain index in counts[3]).
+
+    Pairs: listed pair k is (nbi[k], nbj[k]), nbi[k] < nbj[k], k < n_pairs, sorted by nbi as
+    the neighbour list stores them. One flat loop over the pairs: a loop over grains with an
+    inner loop over each grain's two or three pairs costs a mispredicted branch at every inner
+    loop's end. The partner j gets -F in place (F_j -= F, in pair order); the first grain i sums
+    its own pairs in registers (fxi), which restart, by a select rather than a branch, when i
+    changes. F_i is then complete as a partner (every pair (h, i) has h < i, so it came
+    earlier), and F_i = (partner sum) + fxi is stored at each of i's pairs, the last store
+    being the one that stays: bit for bit the sums of a grain-by-grain loop.
 
     mu: the grains' Coulomb friction; mu_w: the walls' (the same value unless a scene sets
     mu_wall).
@@ -67,6 +77,9 @@ def accumulate_forces(
     vp, wp: predicted full-step velocities v(t+dt/2) + (dt/2) a(t) (they enter the dampers), so
     that the dissipative forces are second-order accurate in dt.
     """
+    numba.literally(friction)
+    numba.literally(rotation)
+    numba.literally(poly)
     n = x.size
     r0 = rad[0]
     m0 = mass[0]
@@ -80,93 +93,88 @@ def accumulate_forces(
     status = 0
     omax = obs[0]
     hs = 0.5 * dt_shear
-    for i in range(n):
-        k0 = start[i]
-        k1 = start[i + 1]
-        if k0 == k1:
-            continue
+    cur = np.uint32(n)  # the grain whose own sums fxi, fyi, tqi hold (none yet)
+    fxi = fyi = tqi = 0.0  # its own sums
+    bx = by = bt = 0.0  # its partner sums
+    for k in range(n_pairs):
+        i = np.uint32(nbi[k])  # unsigned: no negative-index wraparound code
+        j = np.uint32(nbj[k])
         xi = x[i]
         yi = y[i]
-        vxi = vx[i]
-        vyi = vy[i]
-        pxi = vxp[i]
-        pyi = vyp[i]
+        dx = xi - x[j]
+        dy = yi - y[j]
+        rsq = dx * dx + dy * dy
         if poly:
             ri = rad[i]
-            mi = mass[i]
+            rj = rad[j]
+            radsum = ri + rj
         else:
             ri = r0
-            mi = m0
-        if rotation:
-            wi = w[i] * ri
-            pwi = wp[i] * ri
-        fxi = 0.0
-        fyi = 0.0
-        tqi = 0.0
-        for k in range(k0, k1):
-            j = np.uint32(nbj[k])  # unsigned: no negative-index wraparound code
-            dx = xi - x[j]
-            dy = yi - y[j]
-            rsq = dx * dx + dy * dy
-            if poly:
-                rj = rad[j]
-                radsum = ri + rj
-            else:
-                rj = r0
-                radsum = 2.0 * r0
-            if rsq >= radsum * radsum:
-                if friction:
-                    psx[k] = 0.0
-                continue
-            r = math.sqrt(rsq)
-            rinv = 1.0 / r
-            nx = dx * rinv
-            ny = dy * rinv
-            overlap = radsum - r
-            if overlap > omax:
-                omax = overlap
-            if poly:
-                mj = mass[j]
-                meff = mi * mj / (mi + mj)
-                if overlap > 0.1 * radsum:
-                    status = OVERLAP
-                    counts[3] = i
-            else:
-                meff = meff0
-                if overlap > lim0:
-                    status = OVERLAP
-                    counts[3] = i
-            prx = pxi - vxp[j]
-            pry = pyi - vyp[j]
-            pn = prx * nx + pry * ny
-            fn = normal_force(k_n, g_n, meff, overlap, pn)
-            fcx = fn * nx
-            fcy = fn * ny
+            rj = r0
+            radsum = 2.0 * r0
+        if rsq >= radsum * radsum:
             if friction:
-                # the shear advances along the tangent at the step's midpoint x - (dt/2) v
-                mx = dx - hs * (vxi - vx[j])
-                my = dy - hs * (vyi - vy[j])
-                mr = 1.0 / math.sqrt(mx * mx + my * my)
-                u = (my * (vx[j] - vxi) + mx * (vyi - vy[j])) * mr
-                up = ny * (vxp[j] - pxi) + nx * (pyi - vyp[j])
-                if rotation:
-                    u -= wi + rj * w[j]
-                    up -= pwi + rj * wp[j]
-                ft, sh = tangential_force(k_t, g_t, meff, mu, fn, u, up, psx[k], dt_shear)
-                psx[k] = sh
-                fcx -= ft * ny
-                fcy += ft * nx
-                if rotation:
-                    tqi -= ri * ft
-                    tq[j] -= rj * ft
-            fxi += fcx
-            fyi += fcy
-            fx[j] -= fcx
-            fy[j] -= fcy
-        fx[i] += fxi
-        fy[i] += fyi
-        if rotation:
-            tq[i] += tqi
+                psx[k] = 0.0
+            continue
+        # i's sums run on in registers while i stays (selects, no branch)
+        same = i == cur
+        cur = i
+        bx = bx if same else fx[i]
+        by = by if same else fy[i]
+        r = math.sqrt(rsq)
+        rinv = 1.0 / r
+        nx = dx * rinv
+        ny = dy * rinv
+        overlap = radsum - r
+        if overlap > omax:
+            omax = overlap
+        if poly:
+            mi = mass[i]
+            mj = mass[j]
+            meff = mi * mj / (mi + mj)
+            if overlap > 0.1 * radsum:
+                status = OVERLAP
+                counts[3] = i
+        else:
+            meff = meff0
+            if overlap > lim0:
+                status = OVERLAP
+                counts[3] = i
+        pxi = vxp[i]
+        pyi = vyp[i]
+        prx = pxi - vxp[j]
+        pry = pyi - vyp[j]
+        pn = prx * nx + pry * ny
+        fn = normal_force(k_n, g_n, meff, overlap, pn)
+        fcx = fn * nx
+        fcy = fn * ny
+        if friction:
+            vxi = vx[i]
+            vyi = vy[i]
+            # the shear advances along the tangent at the step's midpoint x - (dt/2) v
+            mx = dx - hs * (vxi - vx[j])
+            my = dy - hs * (vyi - vy[j])
+            mr = 1.0 / math.sqrt(mx * mx + my * my)
+            u = (my * (vx[j] - vxi) + mx * (vyi - vy[j])) * mr
+            up = ny * (vxp[j] - pxi) + nx * (pyi - vyp[j])
+            if rotation:
+                u -= w[i] * ri + rj * w[j]
+                up -= wp[i] * ri + rj * wp[j]
+            ft, sh = tangential_force(k_t, g_t, meff, mu, fn, u, up, psx[k], dt_shear)
+            psx[k] = sh
+            fcx -= ft * ny
+            fcy += ft * nx
+            if rotation:
+                bt = bt if same else tq[i]
+                tqi = (tqi if same else 0.0) - ri * ft
+                tq[i] = bt + tqi
+                tq[j] -= rj * ft
+        fxi = (fxi if same else 0.0) + fcx
+        fyi = (fyi if same else 0.0) + fcy
+        fx[i] = bx + fxi
+        fy[i] = by + fyi
+        fx[j] -= fcx
+        fy[j] -= fcy
     obs[0] = omax
     wmax = obs[1]
     for k in range(n_wl):

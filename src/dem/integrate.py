@@ -54,9 +54,95 @@ STATUS_TEXT = {
 
 
 @jit
+def _kick_drift(gr, alive, h, dt, g, hs2, y_exit, rotation, poly, lammps_damp):
+    """The first half kick and the drift of every grain (rows of gr as in :func:`_advance`),
+    the dead ones' values kept by selects: no branch, so the loop is vectorised. Returns
+    (need, gone): some grain moved more than skin / 2 since the list was built, some live grain
+    is below y_exit (it is removed by the caller).
+    """
+    numba.literally(rotation)
+    numba.literally(poly)
+    numba.literally(lammps_damp)
+    n = gr.shape[1]
+    invm0 = 1.0 / gr[9, 0]
+    invi0 = 2.0 / (gr[9, 0] * gr[8, 0] * gr[8, 0])
+    need = 0
+    gone = 0
+    for i in range(n):
+        a = alive[i] != 0
+        if poly:
+            im = 1.0 / gr[9, i]
+        else:
+            im = invm0
+        ax = h * gr[5, i] * im
+        ay = h * (gr[6, i] * im - g)
+        vxi = gr[2, i] + ax
+        vyi = gr[3, i] + ay
+        if lammps_damp:
+            pxi = vxi
+            pyi = vyi
+        else:
+            pxi = vxi + ax
+            pyi = vyi + ay
+        xi = gr[0, i] + dt * vxi
+        yi = gr[1, i] + dt * vyi
+        gr[2, i] = vxi if a else gr[2, i]
+        gr[3, i] = vyi if a else gr[3, i]
+        gr[12, i] = pxi if a else gr[12, i]
+        gr[13, i] = pyi if a else gr[13, i]
+        if rotation:
+            if poly:
+                ii = 2.0 * im / (gr[8, i] * gr[8, i])
+            else:
+                ii = invi0
+            aw = h * gr[7, i] * ii
+            wi = gr[4, i] + aw
+            if lammps_damp:
+                pwi = wi
+            else:
+                pwi = wi + aw
+            gr[4, i] = wi if a else gr[4, i]
+            gr[14, i] = pwi if a else gr[14, i]
+        gr[0, i] = xi if a else gr[0, i]
+        gr[1, i] = yi if a else gr[1, i]
+        dx = xi - gr[10, i]
+        dy = yi - gr[11, i]
+        need |= a & (not (dx * dx + dy * dy <= hs2))
+        gone |= a & (yi < y_exit)
+    return need, gone
+
+
+@jit
+def _kick(gr, alive, h, g, rotation, poly):
+    """The second half kick of every live grain (selects, vectorised as :func:`_kick_drift`)."""
+    numba.literally(rotation)
+    numba.literally(poly)
+    n = gr.shape[1]
+    invm0 = 1.0 / gr[9, 0]
+    invi0 = 2.0 / (gr[9, 0] * gr[8, 0] * gr[8, 0])
+    for i in range(n):
+        a = alive[i] != 0
+        if poly:
+            im = 1.0 / gr[9, i]
+        else:
+            im = invm0
+        vxi = gr[2, i] + h * gr[5, i] * im
+        vyi = gr[3, i] + h * (gr[6, i] * im - g)
+        gr[2, i] = vxi if a else gr[2, i]
+        gr[3, i] = vyi if a else gr[3, i]
+        if rotation:
+            if poly:
+                ii = 2.0 * im / (gr[8, i] * gr[8, i])
+            else:
+                ii = invi0
+            wi = gr[4, i] + h * gr[7, i] * ii
+            gr[4, i] = wi if a else gr[4, i]
+
+
+@jit
 def _advance(
     gr, alive, walls, n_walls, geo, par, rng, ctl, counts, obs,
-    start, nbj, psx, nstart, nnbj, nsx, head, nxt, wl_i, wl_w, wsx,
+    start, nbj, nbi, psx, nstart, nnbj, nnbi, nsx, head, nxt, wl_i, wl_w, wsx,
     n_steps, friction, rotation, noise, poly, lammps_damp,
 ):  # fmt: skip
     """Run n_steps velocity Verlet steps (0 steps: just build lists and forces, i.e. init).
@@ -107,8 +193,6 @@ def _advance(
     amp = sigma / math.sqrt(dt)
     hs2 = 0.25 * skin * skin
     n = x.size
-    invm0 = 1.0 / mass[0]
-    invi0 = 2.0 / (mass[0] * rad[0] * rad[0])
     ctl[C_STATUS] = 0
     done = 0
     init = n_steps == 0
@@ -117,46 +201,10 @@ def _advance(
         dt_shear = 0.0
     while done < n_steps or init:
         if ctl[C_MID] == 0 and not init:
-            need = False
-            for i in range(n):
-                if alive[i]:
-                    if poly:
-                        im = 1.0 / mass[i]
-                    else:
-                        im = invm0
-                    ax = h * fx[i] * im
-                    ay = h * (fy[i] * im - g)
-                    vxi = vx[i] + ax
-                    vyi = vy[i] + ay
-                    vx[i] = vxi
-                    vy[i] = vyi
-                    if lammps_damp:
-                        vxp[i] = vxi
-                        vyp[i] = vyi
-                    else:
-                        vxp[i] = vxi + ax
-                        vyp[i] = vyi + ay
-                    if rotation:
-                        if poly:
-                            ii = 2.0 * im / (rad[i] * rad[i])
-                        else:
-                            ii = invi0
-                        aw = h * tq[i] * ii
-                        wi = w[i] + aw
-                        w[i] = wi
-                        if lammps_damp:
-                            wp[i] = wi
-                        else:
-                            wp[i] = wi + aw
-                    xi = x[i] + dt * vxi
-                    yi = y[i] + dt * vyi
-                    x[i] = xi
-                    y[i] = yi
-                    dx = xi - xref[i]
-                    dy = yi - yref[i]
-                    if not (dx * dx + dy * dy <= hs2):
-                        need = True
-                    if yi < y_exit:
+            need, gone = _kick_drift(gr, alive, h, dt, g, hs2, y_exit, rotation, poly, lammps_damp)
+            if gone:
+                for i in range(n):
+                    if alive[i] and y[i] < y_exit:
                         alive[i] = 0
                         vx[i] = 0.0
                         vy[i] = 0.0
@@ -167,14 +215,14 @@ def _advance(
                         ctl[C_NOUT] += 1
                         ctl[C_LASTEXIT] = ctl[C_STEPS] + 1
                         tout[i] = ctl[C_STEPS] + 1
-                        need = True
+                need = 1
             if need:
                 ctl[C_NEED] = 1
         ctl[C_MID] = 0
         if ctl[C_NEED] != 0 or init:
             st = rebuild(
                 x, y, rad, alive, skin, rmax, walls, n_walls, geo,
-                start, nbj, psx, nstart, nnbj, nsx, head, nxt, wl_i, wl_w,
+                start, nbj, nbi, psx, nstart, nnbj, nnbi, nsx, head, nxt, wl_i, wl_w,
                 xref, yref, counts, friction,
             )  # fmt: skip
             if st != OK:
@@ -191,8 +239,8 @@ def _advance(
                 wp[i] = w[i]
         st = accumulate_forces(
             x, y, vx, vy, w, vxp, vyp, wp, fx, fy, tq, rad, mass, alive,
-            start, nbj, psx, counts[K_WALL], wl_i, wl_w, wsx, walls, N_WALLS_MAX,
-            k_n, g_n, k_t, g_t, mu, mu_w, dt, dt_shear, counts, obs,
+            nbi, nbj, counts[K_PAIRS], psx, counts[K_WALL], wl_i, wl_w, wsx, walls,
+            N_WALLS_MAX, k_n, g_n, k_t, g_t, mu, mu_w, dt_shear, counts, obs,
             friction, rotation, poly,
         )  # fmt: skip
         if noise:
@@ -201,20 +249,7 @@ def _advance(
             if st != 0:
                 ctl[C_STATUS] = st
             return 0
-        for i in range(n):
-            if alive[i]:
-                if poly:
-                    im = 1.0 / mass[i]
-                else:
-                    im = invm0
-                vx[i] += h * fx[i] * im
-                vy[i] += h * (fy[i] * im - g)
-                if rotation:
-                    if poly:
-                        ii = 2.0 * im / (rad[i] * rad[i])
-                    else:
-                        ii = invi0
-                    w[i] += h * tq[i] * ii
+        _kick(gr, alive, h, g, rotation, poly)
         done += 1
         ctl[C_STEPS] += 1
         if st != 0:
@@ -364,9 +399,11 @@ def make_system(
     s.start = np.zeros(n + 1, dtype=np.int32)
     cap = pair_capacity if pair_capacity is not None else 4 * n + 16
     s.nbj = np.zeros(cap, dtype=np.int32)
+    s.nbi = np.zeros(cap, dtype=np.int32)
     s.psx = np.zeros(cap)
     s.nstart = np.zeros(n + 1, dtype=np.int32)
     s.nnbj = np.zeros(cap, dtype=np.int32)
+    s.nnbi = np.zeros(cap, dtype=np.int32)
     s.nsx = np.zeros(cap)
     s.head = np.zeros(cell_capacity if cell_capacity is not None else 4 * n + 16, dtype=np.int32)
     s.nxt = np.zeros(n, dtype=np.int32)
@@ -399,7 +436,7 @@ _ENTRIES: dict = {}
 def _kernel_args(s: System, n_steps: int):
     return (
         s.gr, s.alive, s.walls, s.n_walls, s.geo, s.par, s.rng, s.ctl, s.counts, s.obs,
-        s.start, s.nbj, s.psx, s.nstart, s.nnbj, s.nsx, s.head, s.nxt,
+        s.start, s.nbj, s.nbi, s.psx, s.nstart, s.nnbj, s.nnbi, s.nsx, s.head, s.nxt,
         s.wl_i, s.wl_w, s.wsx, n_steps, *s.flags,
     )  # fmt: skip
 
@@ -422,11 +459,11 @@ def _grow(s: System) -> None:
     needed = int(s.counts[K_NEEDED])
     if s.ctl[C_STATUS] == PAIR_OVERFLOW:
         cap = max(needed + needed // 2, 2 * s.nbj.size)
-        k = s.nbj.size
-        for name in ("nbj", "psx", "nnbj", "nsx"):
+        for name in ("nbj", "nbi", "psx", "nnbj", "nnbi", "nsx"):
             old = getattr(s, name)
             new = np.zeros(cap, dtype=old.dtype)
-            new[:k] = old
+            k = min(old.size, cap)
+            new[:k] = old[:k]
             setattr(s, name, new)
     else:
         s.head = np.zeros(max(needed + needed // 2, 2 * s.head.size), dtype=np.int32)

@@ -42,12 +42,13 @@ def _outside(x, y, geo):
 @jit
 def rebuild(
     x, y, rad, alive, skin, rmax, walls, n_walls, geo,
-    start, nbj, psx, nstart, nnbj, nsx, head, nxt, wl_i, wl_w, xref, yref, counts,
+    start, nbj, nbi, psx, nstart, nnbj, nnbi, nsx, head, nxt, wl_i, wl_w, xref, yref, counts,
     friction,
 ):  # fmt: skip
     """Rebuild the pair and wall lists at the current positions.
 
-    Old list: (start, nbj, psx) with counts[0] pairs; scratch: (nstart, nnbj, nsx).
+    Old list: (start, nbj, psx) with counts[0] pairs, nbi[k] the first grain of pair k (the
+    force loop's flat index); scratch: (nstart, nnbj, nnbi, nsx).
     On success the new list (with carried-over shear history) is copied into the old arrays,
     counts[0] / counts[1] hold the pair / wall-contact counts, xref/yref the reference positions.
     counts[2] receives the capacity a failed build needed. Returns OK or an error code.
@@ -114,6 +115,7 @@ def rebuild(
                         if dx * dx + dy * dy < rc * rc:
                             if k < cap:
                                 nnbj[k] = j
+                                nnbi[k] = i
                                 if friction:
                                     sx = 0.0
                                     for o in range(o0, o1):
@@ -129,6 +131,7 @@ def rebuild(
         return PAIR_OVERFLOW
     start[:] = nstart
     nbj[:k] = nnbj[:k]
+    nbi[:k] = nnbi[:k]
     if friction:
         psx[:k] = nsx[:k]
     counts[0] = k

@@ -110,12 +110,12 @@ def _grid_batches(n_D: int, n_mu: int, size: int = BATCH_POINTS):
 
 
 class _Warm(threading.Thread):
-    """``model.warm(params)`` on a thread of its own; :meth:`wait` joins it and raises what it
-    raised."""
+    """``model.warm(params)`` on a thread of its own, then ``then()`` (if given); :meth:`wait`
+    joins it and raises what it raised."""
 
-    def __init__(self, model, params):
+    def __init__(self, model, params, then: Callable[[], None] | None = None):
         super().__init__(name="clog-warm", daemon=True)
-        self.model, self.params, self.error = model, params, None
+        self.model, self.params, self.then, self.error = model, params, then, None
         self.start()
 
     def run(self) -> None:
@@ -123,6 +123,9 @@ class _Warm(threading.Thread):
             self.model.warm(self.params)
         except BaseException as exc:  # re-raised in the planning thread by wait()
             self.error = exc
+        finally:
+            if self.then is not None:
+                self.then()
 
     def wait(self) -> None:
         self.join()
@@ -137,7 +140,7 @@ class _ScreenPlan:
     small). Per point this is two hashes and a little string work; seeding keys, seeds, kernel
     arguments and results move as arrays."""
 
-    def __init__(self, study: Study, spec: ScreenSpec, chunk: int, on_stored):
+    def __init__(self, study: Study, spec: ScreenSpec, chunk: int, on_stored, then=None):
         self.study, self.spec, self.chunk, self.on_stored = study, spec, chunk, on_stored
         self.model = get_model("ca")
         self.D = np.asarray(spec.D, dtype=np.float64)
@@ -151,8 +154,10 @@ class _ScreenPlan:
         self.others: dict[str, int] = {}
         # points of older code can only predate this screen: one look, not one per batch
         self.check_others = study.has_other_fingerprints("ca")
-        # the kernels load from Numba's cache (a quarter second) while the first batch is planned
-        self._warm = _Warm(self.model, first)
+        # the kernels load from Numba's cache (a quarter second) while the first batch is
+        # planned; then ``then`` (the outputs' imports: they wait, so as not to hold the
+        # kernels' loading up on the interpreter's lock)
+        self._warm = _Warm(self.model, first, then)
 
     def __iter__(self):
         spec, runs, chunk = self.spec, self.spec.runs, self.chunk
@@ -234,7 +239,6 @@ def run_screen(
     cb = progress(total, 0) if progress else None
     # the outputs' libraries load on a thread of their own while the realizations run
     preload = threading.Thread(target=_preload_outputs, name="clog-preload", daemon=True)
-    preload.start()
 
     def on_stored(n: int) -> None:
         if cb is not None:
@@ -242,7 +246,7 @@ def run_screen(
 
     with Study.create(out) as study:
         chunk = executor.chunk(get_model("ca").chunk)
-        tasks = _ScreenPlan(study, spec, chunk, on_stored)
+        tasks = _ScreenPlan(study, spec, chunk, on_stored, then=preload.start)
         execute(study, tasks, executor, cb)
         table = screen_table(study, tasks.point_ids, spec, tasks.base)
         meta = spec.as_meta()
@@ -250,6 +254,7 @@ def run_screen(
         study.set_meta("screens", [*screens, meta])
         study.set_meta(kind, meta)
     table.attrs["other_fingerprints"] = tasks.others
+    tasks._warm.join()  # it starts the preload
     preload.join()
     write_outputs(Path(out), table, kind)
     return table
@@ -291,7 +296,9 @@ def write_outputs(out: Path, table: pd.DataFrame, kind: str = "screen") -> dict[
     if len(table):
         from clog.pipeline import figures
 
-        ax = figures.pjam_heatmap(table, title=KINDS[kind] + r": $P_\mathrm{jam}(D, \mu)$")
+        ax = figures.pjam_heatmap(
+            table, ax=figures.fixed_axes(), title=KINDS[kind] + r": $P_\mathrm{jam}(D, \mu)$"
+        )
         figures.save(ax, paths["png"])
     return paths
 

@@ -96,9 +96,7 @@ def test_overflow_reallocates_and_redoes_the_step_exactly():
     assert np.array_equal(big.gr, small.gr)
     # an overflow in the middle of a run resumes the same step
     tight, _ = both(3)
-    tight.nnbj = tight.nnbj[: tight.counts[ig.K_PAIRS]].copy()
-    tight.nbj = tight.nbj[: tight.counts[ig.K_PAIRS]].copy()
-    for name in ("psx", "nsx"):
+    for name in ("nbj", "nnbj", "nbi", "nnbi", "psx", "nsx"):
         setattr(tight, name, getattr(tight, name)[: tight.counts[ig.K_PAIRS]].copy())
     ig.step(tight, 300)
     assert tight.regrows >= 1

@@ -255,8 +255,8 @@ def test_frictionless_splash_escapes_over_the_walls_unless_there_is_a_lid():
 
 
 # -- observers and chunked stepping ----------------------------------------------------------------
-STATE_ARRAYS = ("gr", "alive", "ctl", "counts", "obs", "rng", "start", "nbj", "psx", "wl_i",
-                "wl_w", "wsx", "walls")  # fmt: skip
+STATE_ARRAYS = ("gr", "alive", "ctl", "counts", "obs", "rng", "start", "nbj", "nbi", "psx",
+                "wl_i", "wl_w", "wsx", "walls")  # fmt: skip
 
 
 def test_stepping_in_chunks_is_bit_identical_to_one_call():
