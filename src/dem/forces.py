@@ -49,11 +49,15 @@ def add_brownian_forces(fx, fy, alive, amp, rng):
 @jit
 def accumulate_forces(
     x, y, vx, vy, w, vxp, vyp, wp, fx, fy, tq, rad, mass, alive,
-    nbi, nbj, n_pairs, psx, n_wl, wl_i, wl_w, wsx, walls, n_wmax,
-    k_n, g_n, k_t, g_t, mu, mu_w, dt_shear, counts, obs,
+    nbi, nbj, psx, wl_i, wl_w, wsx, walls, par, dt_shear, counts, obs,
     friction, rotation, poly,
 ):  # fmt: skip
     """Zero and accumulate fx, fy, tq. Returns 0, or OVERLAP (grain index in counts[3]).
+
+    par: the parameters of :func:`dem.integrate._advance` (k_n, gamma_n, k_t, gamma_t, mu at 0-4,
+    mu_wall at 11); counts[0], counts[1]: the listed pairs and wall contacts; wsx holds
+    wsx.size // n wall slots per grain. Under 30 arguments: Python compiles a call with more
+    through a tuple, and the tuple's reference counting cost a third of a microsecond a step.
 
     Pairs: listed pair k is (nbi[k], nbj[k]), nbi[k] < nbj[k], k < n_pairs, sorted by nbi as
     the neighbour list stores them. One flat loop over the pairs: a loop over grains with an
@@ -81,6 +85,10 @@ def accumulate_forces(
     numba.literally(rotation)
     numba.literally(poly)
     n = x.size
+    k_n, g_n, k_t, g_t, mu, mu_w = par[0], par[1], par[2], par[3], par[4], par[11]
+    n_pairs = counts[0]
+    n_wl = counts[1]
+    n_wmax = wsx.size // n
     r0 = rad[0]
     m0 = mass[0]
     meff0 = 0.5 * m0

@@ -177,18 +177,12 @@ def _advance(
     vyp = gr[13]
     wp = gr[14]
     tout = gr[15]
-    k_n = par[0]
-    g_n = par[1]
-    k_t = par[2]
-    g_t = par[3]
-    mu = par[4]
     g = par[5]
     dt = par[6]
     sigma = par[7]
     skin = par[8]
     rmax = par[9]
     y_exit = par[10]
-    mu_w = par[11]
     h = 0.5 * dt
     amp = sigma / math.sqrt(dt)
     hs2 = 0.25 * skin * skin
@@ -239,8 +233,7 @@ def _advance(
                 wp[i] = w[i]
         st = accumulate_forces(
             x, y, vx, vy, w, vxp, vyp, wp, fx, fy, tq, rad, mass, alive,
-            nbi, nbj, counts[K_PAIRS], psx, counts[K_WALL], wl_i, wl_w, wsx, walls,
-            N_WALLS_MAX, k_n, g_n, k_t, g_t, mu, mu_w, dt_shear, counts, obs,
+            nbi, nbj, psx, wl_i, wl_w, wsx, walls, par, dt_shear, counts, obs,
             friction, rotation, poly,
         )  # fmt: skip
         if noise:
