@@ -298,13 +298,26 @@ def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats):
             f"ours: settle, mu={mu:g} sigma={sigma:g} (noise on)": replace(ref, sigma=sigma),
         }
         goals = ["rate ratio; goal >= 2", "rate ratio; goal >= 0.8 (cost <= 1.25x)"]
+        # each variant beside the reference scene, seed by seed (the same seed, one after the
+        # other): the ratio of two runs a second apart, not of runs a minute apart
+        for sc in variants.values():
+            our_settle_rates(replace(sc, t_settle=0.01), seeds[:1])  # compile / load
+        paired = {name: ([], []) for name in variants}
+        for r in range(repeats):
+            for name, sc in variants.items():
+                base = our_settle_rates(ref, seeds[r : r + 1])[0][0]
+                paired[name][0].append(our_settle_rates(sc, seeds[r : r + 1])[0][0])
+                paired[name][1].append(paired[name][0][-1] / base)
         for (name, sc), goal in zip(variants.items(), goals, strict=True):
-            rv = [r[0] for r in our_settle_rates(sc, seeds)]
+            rv, ratios = paired[name]
             stops = EARLY_STOPS.get(repr((sc.mu, sc.sigma)), 0)
             extra = f"; {stops} of {len(rv)} stopped early" if stops else ""
             rows.append((name, _fmt(np.median(rv)), _spread(rv, note) + extra))
-            ratio = np.median(rv) / ref_rate
-            rows.append((f"  RATIO to mu={mu:g} sigma=0", f"{ratio:.2f}", goal))
+            ratio = float(np.median(ratios))
+            rows.append(
+                (f"  RATIO to mu={mu:g} sigma=0", f"{ratio:.2f}",
+                 _spread(ratios, f"{goal}; median of {repeats} seeds, each run beside it"))
+            )  # fmt: skip
             if sc.sigma > 0:
                 rows.append(("  RATIO cost, noise on / off", f"{1 / ratio:.2f}", "goal <= 1.25"))
         n_real = 4 if quick else 2 * (os.cpu_count() or 1)
