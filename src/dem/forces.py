@@ -49,7 +49,7 @@ def add_brownian_forces(fx, fy, alive, amp, rng):
 @jit
 def accumulate_forces(
     x, y, vx, vy, w, vxp, vyp, wp, fx, fy, tq, rad, mass, alive,
-    nbi, nbj, psx, wl_i, wl_w, wsx, walls, par, dt_shear, counts, obs,
+    nbi, nbj, psx, own, wl_i, wl_w, wsx, walls, par, dt_shear, counts, obs,
     friction, rotation, poly,
 ):  # fmt: skip
     """Zero and accumulate fx, fy, tq. Returns 0, or OVERLAP (grain index in counts[3]).
@@ -59,14 +59,13 @@ def accumulate_forces(
     wsx.size // n wall slots per grain. Under 30 arguments: Python compiles a call with more
     through a tuple, and the tuple's reference counting cost a third of a microsecond a step.
 
-    Pairs: listed pair k is (nbi[k], nbj[k]), nbi[k] < nbj[k], k < n_pairs, sorted by nbi as
-    the neighbour list stores them. One flat loop over the pairs: a loop over grains with an
-    inner loop over each grain's two or three pairs costs a mispredicted branch at every inner
-    loop's end. The partner j gets -F in place (F_j -= F, in pair order); the first grain i sums
-    its own pairs in registers (fxi), which restart, by a select rather than a branch, when i
-    changes. F_i is then complete as a partner (every pair (h, i) has h < i, so it came
-    earlier), and F_i = (partner sum) + fxi is stored at each of i's pairs, the last store
-    being the one that stays: bit for bit the sums of a grain-by-grain loop.
+    Pairs: listed pair k is (nbi[k], nbj[k]), nbi[k] < nbj[k], k < counts[0], sorted by nbi as
+    the neighbour list stores them. One flat loop over the pairs, with no branch on the grain:
+    a loop over grains with an inner loop over each grain's two or three pairs costs a
+    mispredicted branch at every inner loop's end, and so does a test of whether the pair's
+    first grain changed. The partner j gets -F in place (F_j -= F, in pair order), the first
+    grain i adds F to its own sums ``own`` (3, n: x, y, torque), and F_i = (partner sum) +
+    (own sum) at the end: bit for bit the sums of a grain-by-grain loop with a local sum.
 
     mu: the grains' Coulomb friction; mu_w: the walls' (the same value unless a scene sets
     mu_wall).
@@ -96,14 +95,14 @@ def accumulate_forces(
     for i in range(n):
         fx[i] = 0.0
         fy[i] = 0.0
+        own[0, i] = 0.0
+        own[1, i] = 0.0
         if rotation:
             tq[i] = 0.0
+            own[2, i] = 0.0
     status = 0
     omax = obs[0]
     hs = 0.5 * dt_shear
-    cur = np.uint32(n)  # the grain whose own sums fxi, fyi, tqi hold (none yet)
-    fxi = fyi = tqi = 0.0  # its own sums
-    bx = by = bt = 0.0  # its partner sums
     for k in range(n_pairs):
         i = np.uint32(nbi[k])  # unsigned: no negative-index wraparound code
         j = np.uint32(nbj[k])
@@ -124,11 +123,6 @@ def accumulate_forces(
             if friction:
                 psx[k] = 0.0
             continue
-        # i's sums run on in registers while i stays (selects, no branch)
-        same = i == cur
-        cur = i
-        bx = bx if same else fx[i]
-        by = by if same else fy[i]
         r = math.sqrt(rsq)
         rinv = 1.0 / r
         nx = dx * rinv
@@ -173,16 +167,17 @@ def accumulate_forces(
             fcx -= ft * ny
             fcy += ft * nx
             if rotation:
-                bt = bt if same else tq[i]
-                tqi = (tqi if same else 0.0) - ri * ft
-                tq[i] = bt + tqi
+                own[2, i] -= ri * ft
                 tq[j] -= rj * ft
-        fxi = (fxi if same else 0.0) + fcx
-        fyi = (fyi if same else 0.0) + fcy
-        fx[i] = bx + fxi
-        fy[i] = by + fyi
+        own[0, i] += fcx
+        own[1, i] += fcy
         fx[j] -= fcx
         fy[j] -= fcy
+    for i in range(n):
+        fx[i] += own[0, i]
+        fy[i] += own[1, i]
+        if rotation:
+            tq[i] += own[2, i]
     obs[0] = omax
     wmax = obs[1]
     for k in range(n_wl):

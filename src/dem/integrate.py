@@ -142,7 +142,7 @@ def _kick(gr, alive, h, g, rotation, poly):
 @jit
 def _advance(
     gr, alive, walls, n_walls, geo, par, rng, ctl, counts, obs,
-    start, nbj, nbi, psx, nstart, nnbj, nnbi, nsx, head, nxt, wl_i, wl_w, wsx,
+    start, nbj, nbi, psx, nstart, nnbj, nnbi, nsx, head, nxt, wl_i, wl_w, wsx, own,
     n_steps, friction, rotation, noise, poly, lammps_damp,
 ):  # fmt: skip
     """Run n_steps velocity Verlet steps (0 steps: just build lists and forces, i.e. init).
@@ -233,7 +233,7 @@ def _advance(
                 wp[i] = w[i]
         st = accumulate_forces(
             x, y, vx, vy, w, vxp, vyp, wp, fx, fy, tq, rad, mass, alive,
-            nbi, nbj, psx, wl_i, wl_w, wsx, walls, par, dt_shear, counts, obs,
+            nbi, nbj, psx, own, wl_i, wl_w, wsx, walls, par, dt_shear, counts, obs,
             friction, rotation, poly,
         )  # fmt: skip
         if noise:
@@ -398,6 +398,7 @@ def make_system(
     s.nnbj = np.zeros(cap, dtype=np.int32)
     s.nnbi = np.zeros(cap, dtype=np.int32)
     s.nsx = np.zeros(cap)
+    s.own = np.zeros((3, n))  # the force loop's own sums per grain (dem.forces)
     s.head = np.zeros(cell_capacity if cell_capacity is not None else 4 * n + 16, dtype=np.int32)
     s.nxt = np.zeros(n, dtype=np.int32)
     s.wl_i = np.zeros(n * N_WALLS_MAX, dtype=np.int32)
@@ -430,7 +431,7 @@ def _kernel_args(s: System, n_steps: int):
     return (
         s.gr, s.alive, s.walls, s.n_walls, s.geo, s.par, s.rng, s.ctl, s.counts, s.obs,
         s.start, s.nbj, s.nbi, s.psx, s.nstart, s.nnbj, s.nnbi, s.nsx, s.head, s.nxt,
-        s.wl_i, s.wl_w, s.wsx, n_steps, *s.flags,
+        s.wl_i, s.wl_w, s.wsx, s.own, n_steps, *s.flags,
     )  # fmt: skip
 
 
