@@ -177,7 +177,9 @@ def params_dict(params) -> dict:
 
 
 MODELS = {
-    "ca": ModelSpec("ca", chunk=200),
+    # 1000 CA realizations (about 0.1 s): with 200 a task, the default screen took 1 s more wall
+    # and 1.5 more CPU s on 2 cores (441 tasks, not 89), the CA's own CPU seconds included
+    "ca": ModelSpec("ca", chunk=1000),
     "dem": ModelSpec("dem", chunk=1),
     "ca_flow": ModelSpec("ca_flow", chunk=1),
     "dem_flow": ModelSpec("dem_flow", chunk=1),
