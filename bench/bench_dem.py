@@ -6,7 +6,9 @@ One invocation measures, one after the other on the same machine:
   3. realizations per second of a batch on all cores;
   4. LAMMPS single-core (OMP_NUM_THREADS=1, no mpirun) on bench/lammps/reference.in, and the
      ratio ours / LAMMPS for the settling phase (and the discharge phase);
-  5. the noisy scene (sigma = 0.05) against the noiseless one (its cost ratio);
+  5. the noisy scene (sigma = 0.05) against the noiseless one (its cost ratio); the ratios of 2
+     and 5 are medians over the seeds of runs made right beside the reference scene's run of
+     the same seed (a noisy pile is another pile: the cost of noise varies with the seed);
   6. CPU seconds per realization of the full protocol, and with the early end of settling
      (settle_ke, an option) against it;
 and prints a table, with the goals of the speed issue beside the ratios.
