@@ -13,6 +13,7 @@ from clog.rng import (
     point_seeds,
     realization_seeds,
     uniform,
+    xoshiro_step,
     ziggurat_normal,
     ziggurat_normal4,
 )
@@ -22,6 +23,19 @@ def test_xoshiro256starstar_reference_vector():
     # First outputs of the authors' reference implementation for the state {1, 2, 3, 4}.
     s = np.array([1, 2, 3, 4], dtype=np.uint64)
     assert [int(next_u64(s)) for _ in range(4)] == [11520, 0, 1509978240, 1215971899390074240]
+
+
+def test_xoshiro_step_is_next_u64_on_scalars():
+    s = np.array([1, 2, 3, 4], dtype=np.uint64)
+    out = []
+    for _ in range(1000):
+        x, *words = xoshiro_step(*s)
+        out.append(int(x))
+        s = np.array(words, dtype=np.uint64)
+    ref = np.array([1, 2, 3, 4], dtype=np.uint64)
+    assert out[:4] == [11520, 0, 1509978240, 1215971899390074240]
+    assert out == [int(next_u64(ref)) for _ in range(1000)]
+    assert (s == ref).all()
 
 
 def test_uniform_and_normal_moments():

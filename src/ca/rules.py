@@ -64,7 +64,7 @@ import numpy as np
 
 from clog._jit import jit
 from clog.ca.lattice import EMPTY, GRAIN, WALL
-from clog.rng import next_u64
+from clog.rng import xoshiro_step
 
 HOLD_SCALE = 2**31
 
@@ -91,9 +91,10 @@ def sweep(lat, n_cols, pos, held, n, s, thr_row, thr_wall):
     """
     exits = 0
     moves = 0
+    s0, s1, s2, s3 = s[0], s[1], s[2], s[3]  # in registers: the stores to lat may alias s
     i = n - 1
     while i >= 0:
-        x = next_u64(s)
+        x, s0, s1, s2, s3 = xoshiro_step(s0, s1, s2, s3)
         j = np.int64(((x >> np.uint64(32)) * np.uint64(i + 1)) >> np.uint64(32))
         p = pos[j]
         pos[j] = pos[i]
@@ -155,4 +156,5 @@ def sweep(lat, n_cols, pos, held, n, s, thr_row, thr_wall):
         else:
             lat[dest] = GRAIN
             pos[i + 1] = dest
+    s[0], s[1], s[2], s[3] = s0, s1, s2, s3
     return n, exits, moves

@@ -42,6 +42,21 @@ def next_u64(s):
 
 
 @jit(inline="always")
+def xoshiro_step(s0, s1, s2, s3):
+    """:func:`next_u64` on a state held in four scalars: (output, s0, s1, s2, s3), the same
+    stream bit for bit (for loops that keep the state in registers)."""
+    result = _rotl(s1 * np.uint64(5), 7) * np.uint64(9)
+    t = s1 << np.uint64(17)
+    s2 ^= s0
+    s3 ^= s1
+    s1 ^= s2
+    s0 ^= s3
+    s2 ^= t
+    s3 = _rotl(s3, 45)
+    return result, s0, s1, s2, s3
+
+
+@jit(inline="always")
 def uniform(s):
     """A double uniform on [0, 1) with 53 random bits."""
     return np.float64(next_u64(s) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
