@@ -42,21 +42,6 @@ def next_u64(s):
 
 
 @jit(inline="always")
-def xoshiro_step(s0, s1, s2, s3):
-    """:func:`next_u64` on a state held in four scalars: (output, s0, s1, s2, s3), the same
-    stream bit for bit (for loops that keep the state in registers)."""
-    result = _rotl(s1 * np.uint64(5), 7) * np.uint64(9)
-    t = s1 << np.uint64(17)
-    s2 ^= s0
-    s3 ^= s1
-    s1 ^= s2
-    s0 ^= s3
-    s2 ^= t
-    s3 = _rotl(s3, 45)
-    return result, s0, s1, s2, s3
-
-
-@jit(inline="always")
 def uniform(s):
     """A double uniform on [0, 1) with 53 random bits."""
     return np.float64(next_u64(s) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
@@ -112,8 +97,10 @@ _ZIG_INV_R = 1.0 / ZIG_R
 
 
 @jit(inline="always")
-def _next4(s0, s1, s2, s3):
-    """:func:`next_u64` on a state held in four scalars: (output, s0, s1, s2, s3)."""
+def xoshiro_step(s0, s1, s2, s3):
+    """:func:`next_u64` on a state held in four scalars: (output, s0, s1, s2, s3), the same
+    stream bit for bit (for loops that keep the state in registers: the CA's step, the
+    ziggurat)."""
     result = _rotl(s1 * np.uint64(5), 7) * np.uint64(9)
     t = s1 << np.uint64(17)
     s2 ^= s0
@@ -127,7 +114,7 @@ def _next4(s0, s1, s2, s3):
 
 @jit(inline="always")
 def _uniform4(s0, s1, s2, s3):
-    r, s0, s1, s2, s3 = _next4(s0, s1, s2, s3)
+    r, s0, s1, s2, s3 = xoshiro_step(s0, s1, s2, s3)
     return np.float64(r >> np.uint64(11)) * (1.0 / 9007199254740992.0), s0, s1, s2, s3
 
 
@@ -145,7 +132,7 @@ def ziggurat_normal4(s0, s1, s2, s3):
     Box-Muller's log, sqrt and cos.
     """
     while True:
-        r, s0, s1, s2, s3 = _next4(s0, s1, s2, s3)
+        r, s0, s1, s2, s3 = xoshiro_step(s0, s1, s2, s3)
         idx = np.intp(r & np.uint64(0xFF))
         neg = (r >> np.uint64(8)) & np.uint64(1)
         # int64, not uint64: Numba's uint64 -> float64 conversion costs ~15 ns
