@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from clog.fingerprint import fingerprint
+from clog.outcomes import FLOWED, JAMMED, TIMEOUT, UNSTABLE
 from clog.pipeline.errors import ClogError
 from clog.pipeline.models import get_model, params_dict
 from clog.pipeline.store import Study, grid_params_json, is_being_created, is_study, write_atomic
@@ -133,6 +134,58 @@ class _Warm(threading.Thread):
             raise self.error
 
 
+SUM_COUNTS = (
+    "runs", "n_jammed", "n_flowed", "n_timeout", "n_unstable", "n_ok",
+    "s_n_out", "ss_n_out", "s_remaining", "ss_remaining",
+)  # fmt: skip
+"""The integer sums of :meth:`Study.summaries`, in its column order (cpu_s follows them)."""
+
+
+class _GridSums:
+    """The per-point sums of :meth:`Study.summaries` of the realizations a screen runs at the
+    points it registered itself (``fresh``), added up as their chunks come back: the screen's
+    table needs SQL only for the points it found already registered, which may hold stored
+    realizations. Positions are the grid's flat indices (D outer, mu inner); the memory is a
+    dozen numbers per point, the output table's order of size."""
+
+    def __init__(self, n_points: int):
+        self.pid = np.zeros(n_points, dtype=np.int64)
+        self.fresh = np.zeros(n_points, dtype=bool)
+        self.ints = np.zeros((len(SUM_COUNTS), n_points), dtype=np.int64)
+        self.cpu = np.zeros(n_points)
+
+    def add(self, where: np.ndarray, counts: np.ndarray, result: dict) -> None:
+        """Add a chunk's realizations (``counts[i]`` consecutive rows at point ``where[i]``)."""
+        at = np.repeat(where, counts)
+        keep = self.fresh[at]
+        if not keep.any():
+            return
+        at = at[keep]
+        o = np.asarray(result["outcome"])[keep]
+        ok = o != UNSTABLE
+        n_out = np.where(ok, np.asarray(result["n_out"], dtype=np.int64)[keep], 0)
+        rem = np.where(ok, np.asarray(result["remaining"], dtype=np.int64)[keep], 0)
+        values = (
+            np.ones(at.size, dtype=np.int64), o == JAMMED, o == FLOWED, o == TIMEOUT, ~ok, ok,
+            n_out, n_out * n_out, rem, rem * rem,
+        )  # fmt: skip
+        for row, v in zip(self.ints, values, strict=True):
+            np.add.at(row, at, v.astype(np.int64))
+        cpu = np.asarray(result["cpu_s"], dtype=np.float64)[keep]
+        np.add.at(self.cpu, at, np.where(np.isfinite(cpu), cpu, 0.0))  # NULL in the store
+
+    def frame(self, D: np.ndarray, mu: np.ndarray) -> pd.DataFrame:
+        """The sums of the fresh points as :meth:`Study.summaries` gives them."""
+        import pandas as pd
+
+        idx = np.flatnonzero(self.fresh)
+        cols = {"point_id": self.pid[idx], "D": D[idx // mu.size], "mu": mu[idx % mu.size]}
+        cols["variant"] = np.full(idx.size, "", dtype=object)
+        cols.update({c: self.ints[k, idx] for k, c in enumerate(SUM_COUNTS)})
+        cols["cpu_s"] = self.cpu[idx]
+        return pd.DataFrame(cols)
+
+
 class _ScreenPlan:
     """The screen's tasks, planned batch by batch as the executor asks for them: each batch of
     points is registered (one transaction), its stored realizations looked up, and its missing
@@ -150,6 +203,10 @@ class _ScreenPlan:
         self.base = params_dict(first)
         self.args = self.model.grid_args(first, self.D, self.mu)
         self.point_ids: list[int] = []
+        self.old_ids: list[int] = []  # points registered before this screen
+        # in-memory sums of the points it registers (a grid of distinct values: one point each)
+        distinct = np.unique(self.D).size == self.D.size and np.unique(self.mu).size == self.mu.size
+        self.sums = _GridSums(self.D.size * self.mu.size) if distinct else None
         self.fingerprint: str | None = None
         self.others: dict[str, int] = {}
         # points of older code can only predate this screen: one look, not one per batch
@@ -172,6 +229,11 @@ class _ScreenPlan:
             if ids and self.fingerprint is None:  # the one fingerprint they are registered under
                 self.fingerprint = self.study.fingerprint_of(ids[0])
             old = [i for i in ids if i <= known]  # only points seen before can hold runs
+            self.old_ids.extend(old)
+            flat = iD * self.mu.size + imu
+            if self.sums is not None:
+                self.sums.pid[flat] = ids
+                self.sums.fresh[flat] = np.asarray(ids) > known
             done = self.study.done_all(old, spec.seed) if old else {}
             stored = sum(sum(1 for r in done[i] if r < runs) for i in old)
             if stored:
@@ -190,18 +252,32 @@ class _ScreenPlan:
                         if size + (b - a) > chunk and pending:
                             yield self._task(pending)
                             pending, size = [], 0
-                        pending.append((pid, keys[k], a, b - a, iD[k], imu[k]))
+                        pending.append((pid, keys[k], a, b - a, iD[k], imu[k], flat[k]))
                         size += b - a
         if pending:
             yield self._task(pending)
 
     def _task(self, items) -> PointsTask:
-        pid, key, r0, counts, iD, imu = zip(*items, strict=True)
+        pid, key, r0, counts, iD, imu, flat = zip(*items, strict=True)
         return PointsTask(
             self.model, np.array(pid, np.int64), np.array(key, np.int64), np.array(r0, np.int64),
             np.array(counts, np.int64), self.args.rows(iD, imu), self.spec.seed,
-            self.fingerprint,
+            self.fingerprint, np.array(flat, np.int64),
         )  # fmt: skip
+
+    def on_result(self, task: PointsTask, result: dict) -> None:
+        """Add a recorded chunk to the in-memory sums."""
+        if self.sums is not None:
+            self.sums.add(task.where, task.counts, result)
+
+    def table(self) -> pd.DataFrame:
+        """The screen's table (:func:`screen_table`): the sums of the points this screen
+        registered from memory, those of the points it found registered from SQL."""
+        if self.sums is None:
+            return screen_table(self.study, self.point_ids, self.spec, self.base)
+        return screen_table(
+            self.study, self.old_ids, self.spec, self.base, fresh=self.sums.frame(self.D, self.mu)
+        )
 
 
 def run_screen(
@@ -247,8 +323,8 @@ def run_screen(
     with Study.create(out) as study:
         chunk = executor.chunk(get_model("ca").chunk)
         tasks = _ScreenPlan(study, spec, chunk, on_stored, then=preload.start)
-        execute(study, tasks, executor, cb)
-        table = screen_table(study, tasks.point_ids, spec, tasks.base)
+        execute(study, tasks, executor, cb, on_result=tasks.on_result)
+        table = tasks.table()
         meta = spec.as_meta()
         screens = [m for m in study.get_meta("screens", []) if m != meta]
         study.set_meta("screens", [*screens, meta])
@@ -269,14 +345,26 @@ def _preload_outputs() -> None:
 
 
 def screen_table(
-    study: Study, point_ids: Sequence[int], spec: ScreenSpec, base: dict | None = None
+    study: Study,
+    point_ids: Sequence[int],
+    spec: ScreenSpec,
+    base: dict | None = None,
+    fresh: pd.DataFrame | None = None,
 ) -> pd.DataFrame:
     """Per-point summary of this screen's realizations (its points, seed and r < runs), from SQL
     sums; the silo's grain count and every CA parameter that varies are columns (none does
-    within one screen: its points differ in D and mu alone)."""
+    within one screen: its points differ in D and mu alone). ``fresh``: the sums of further
+    points, made elsewhere (:class:`_GridSums`), in the table beside them, ordered by D, mu."""
+    import pandas as pd
+
     from clog.pipeline.stats import from_sums
 
-    sums = study.summaries("ca", seed=spec.seed, r_max=spec.runs, point_ids=point_ids)
+    if fresh is None or len(point_ids):
+        sums = study.summaries("ca", seed=spec.seed, r_max=spec.runs, point_ids=point_ids)
+    if fresh is not None:
+        sums = pd.concat([sums, fresh], ignore_index=True) if len(point_ids) else fresh
+        order = np.lexsort((sums["mu"].to_numpy(), sums["D"].to_numpy()))
+        sums = sums.iloc[order].reset_index(drop=True)
     table = from_sums(sums)
     if base is None:
         first = get_model("ca").params(D=float(spec.D[0]), mu=float(spec.mu[0]), **spec.ca)

@@ -111,6 +111,7 @@ class PointsTask:
     args: tuple
     seed: int
     fingerprint: str
+    where: np.ndarray | None = None  # the points' positions in their sweep (a screen's grid)
 
     @property
     def n(self) -> int:
@@ -203,9 +204,14 @@ def plan(
 
 
 def execute(
-    study: Study, tasks: Iterable[Task], executor, progress: Callable[[int], None] | None = None
+    study: Study,
+    tasks: Iterable[Task],
+    executor,
+    progress: Callable[[int], None] | None = None,
+    on_result: Callable[[Task | PointsTask, dict], None] | None = None,
 ) -> int:
-    """Run ``tasks`` on ``executor`` and record each chunk as it finishes; returns rows added."""
+    """Run ``tasks`` on ``executor`` and record each chunk as it finishes; returns rows added.
+    ``on_result(task, result)``, if given, sees each chunk once it is recorded."""
     added = 0
     for task, result in executor.map_unordered(run_task, tasks):
         if isinstance(task, PointsTask):
@@ -214,6 +220,8 @@ def execute(
             )
         else:
             added += study.record(task.point_id, task.seed, task.rs, result)
+        if on_result is not None:
+            on_result(task, result)
         if progress is not None:
             progress(task_size(task))
     return added

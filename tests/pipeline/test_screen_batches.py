@@ -74,3 +74,52 @@ def test_a_kernel_that_fails_to_load_stops_the_screen_with_its_error(tmp_path, m
         run_screen(tmp_path / "s", spec, ex)
     with Study.open(tmp_path / "s") as st:
         assert st.count("ca") == 0
+
+
+SCREEN_TABLE = screen_mod.screen_table
+
+
+def _sql_table(out, spec):
+    """The screen's table from the store's SQL sums alone (the path of a study read later)."""
+    with Study.open(out) as st:
+        ids = st.point_ids("ca", [screen_mod.params_dict(p) for p in spec.params()])
+        return SCREEN_TABLE(st, ids, spec, screen_mod.params_dict(spec.params()[0]))
+
+
+def _assert_same_table(a, b):
+    assert list(a.columns) == list(b.columns) and len(a) == len(b)
+    for c in a.columns:
+        if c == "cpu_s":  # summed in another order: round-off
+            np.testing.assert_allclose(a[c].to_numpy(), b[c].to_numpy(), rtol=1e-12)
+        else:
+            np.testing.assert_array_equal(a[c].to_numpy(), b[c].to_numpy(), err_msg=c)
+
+
+def test_the_sums_kept_in_memory_give_the_table_of_the_sql_sums(tmp_path, monkeypatch):
+    monkeypatch.setattr(screen_mod, "BATCH_POINTS", 5)
+    out = tmp_path / "s"
+    # a first screen, then one over a grid that overlaps it (old points, partly stored, and
+    # new ones), with more runs than a task holds (a point's sums come in several chunks),
+    # D and mu given out of order (the table is ordered by D, mu as the SQL sums are)
+    first = ScreenSpec(D=(1.0, 2.0), mu=(0.0, 0.5), runs=3, seed=2)
+    second = ScreenSpec(D=(3.0, 1.0, 2.0, 0.5), mu=(0.5, 0.0, 1.0), runs=1300, seed=2)
+    calls = []
+
+    def spy(study, point_ids, spec, base=None, fresh=None):
+        calls.append((len(point_ids), None if fresh is None else len(fresh)))
+        return SCREEN_TABLE(study, point_ids, spec, base, fresh)
+
+    monkeypatch.setattr(screen_mod, "screen_table", spy)
+    with LocalExecutor(2) as ex:
+        t1 = run_screen(out, first, ex)
+        assert calls == [(0, 4)]  # all four points from memory
+        _assert_same_table(t1, _sql_table(out, first))
+        t2 = run_screen(out, second, ex)
+        assert calls[1] == (4, 8)  # the first screen's four points from SQL, eight from memory
+        _assert_same_table(t2, _sql_table(out, second))
+        assert (t2["runs"] == 1300).all() and len(t2) == 12
+        assert t2["D"].is_monotonic_increasing
+        # a grid with a repeated value has one point twice: its sums come from SQL
+        rep = ScreenSpec(D=(1.0, 1.0), mu=(0.25,), runs=2, seed=2)
+        t3 = run_screen(out, rep, ex)
+    assert calls[2] == (2, None) and len(t3) == 1 and int(t3["runs"].iloc[0]) == 2
