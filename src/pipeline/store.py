@@ -433,24 +433,8 @@ class Study:
         """
         r = [int(x) for x in r]
         n = len(r)
-        now = time.time()
         version = self.fingerprint_of(point_id)
-        cols = [_column(results[c], n) if c in results else [None] * n for c in COLUMNS]
-        extra = results.get("extra")
-        extra = ["{}"] * n if not extra else [json.dumps(_jsonable(e)) for e in extra]
-        rows = [
-            (point_id, seed, ri, *vals, ex, version, now)
-            for ri, ex, *vals in zip(r, extra, *cols, strict=True)
-        ]
-        with _transaction(self._conn):
-            before = self._conn.total_changes
-            self._conn.executemany(
-                f"INSERT OR IGNORE INTO realizations (point_id, seed, r, {', '.join(COLUMNS)},"
-                " extra, code_version, created)"
-                f" VALUES ({', '.join('?' * (len(COLUMNS) + 6))})",
-                rows,
-            )
-            return self._conn.total_changes - before
+        return self._insert(n, [point_id] * n, int(seed), r, results, [version] * n)
 
     def record_points(
         self, point_ids, seed: int, r0, counts, results: Mapping, fingerprint: str | None = None
@@ -465,25 +449,36 @@ class Study:
         starts = np.repeat(np.asarray(r0, dtype=np.int64) - np.cumsum(counts) + counts, counts)
         rs = starts + np.arange(pids.size)
         n = pids.size
-        now = time.time()
         if fingerprint is not None:
             version = [fingerprint] * n
         else:
             fps = [self.fingerprint_of(int(p)) for p in np.asarray(point_ids)]
             version = np.repeat(np.array(fps, dtype=object), counts).tolist()
-        cols = [_column(results[c], n) if c in results else [None] * n for c in COLUMNS]
+        return self._insert(n, pids.tolist(), int(seed), rs.tolist(), results, version)
+
+    def _insert(self, n: int, pids: list, seed: int, rs: list, results: Mapping, version) -> int:
+        """Insert n realization rows (one transaction); returns rows added. A result column
+        that is absent or NULL in every row (a float column all NaN) and an absent ``extra``
+        are left to the columns' defaults (NULL, '{}'): the same rows, fewer values to bind."""
+        names, cols = [], []
+        for c in COLUMNS:
+            if c in results:
+                a = np.asarray(results[c])
+                if a.dtype.kind == "f" and a.shape == (n,) and n and np.isnan(a).all():
+                    continue
+                names.append(c)
+                cols.append(_column(a, n))
         extra = results.get("extra")
-        extra = ["{}"] * n if not extra else [json.dumps(_jsonable(e)) for e in extra]
-        rows = zip(
-            pids.tolist(), [int(seed)] * n, rs.tolist(), *cols, extra, version, [now] * n,
-            strict=True,
-        )  # fmt: skip
+        if extra:
+            names.append("extra")
+            cols.append([json.dumps(_jsonable(e)) for e in extra])
+        rows = zip(pids, [seed] * n, rs, *cols, version, [time.time()] * n, strict=True)
         with _transaction(self._conn):
             before = self._conn.total_changes
             self._conn.executemany(
-                f"INSERT OR IGNORE INTO realizations (point_id, seed, r, {', '.join(COLUMNS)},"
-                " extra, code_version, created)"
-                f" VALUES ({', '.join('?' * (len(COLUMNS) + 6))})",
+                f"INSERT OR IGNORE INTO realizations (point_id, seed, r, {', '.join(names)}"
+                f"{', ' if names else ''}code_version, created)"
+                f" VALUES ({', '.join('?' * (len(names) + 5))})",
                 rows,
             )
             return self._conn.total_changes - before

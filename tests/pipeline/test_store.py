@@ -48,6 +48,29 @@ def test_records_are_stored_once_and_read_back(tmp_path):
     assert (df["D"] == 2.0).all() and (df["mu"] == 0.3).all()
 
 
+def test_record_points_stores_the_rows_that_record_stores(tmp_path):
+    # all-NaN columns and an absent extra are left to the defaults (NULL, '{}'): the same rows
+    res = _chunk(6) | {"t_jam_steps": np.array([np.nan, 5.0, np.nan, np.inf, 7.0, np.nan])}
+    del res["n_steps"]  # absent: NULL
+    with Study.create(tmp_path / "s") as st:
+        a, b = st.point_id("ca", {"D": 2.0, "mu": 0.3}), st.point_id("ca", {"D": 3.0, "mu": 0.3})
+        assert st.record(a, 1, range(2), {k: v[:2] for k, v in res.items()}) == 2
+        assert st.record(b, 1, range(4), {k: v[2:] for k, v in res.items()}) == 4
+        assert st.record_points([a, b], 2, [0, 0], [2, 4], res, fingerprint("ca")) == 6
+        flow = {k: v[:2] for k, v in res.items()} | {"extra": [{"exits": "1,2"}, {}]}
+        assert st.record(a, 3, range(2), flow) == 2
+        df = st.realizations("ca")
+        q = "SELECT DISTINCT typeof(t_jam_tau), typeof(n_steps) FROM realizations"
+        raw = st._conn.execute(q)
+        assert raw.fetchall() == [("null", "null")]
+    cols = ["point_id", "r", *RESULT_COLUMNS, "extra", "code_version"]
+    one, many = df[df["seed"] == 1][cols], df[df["seed"] == 2][cols]
+    assert one.reset_index(drop=True).equals(many.reset_index(drop=True))
+    assert one["t_jam_steps"].isna().tolist() == [True, False, True, True, False, True]  # inf too
+    assert (one["extra"] == "{}").all()
+    assert df[df["seed"] == 3]["extra"].tolist() == ['{"exits": "1,2"}', "{}"]
+
+
 def test_reopen_keeps_everything(tmp_path):
     with Study.create(tmp_path / "s") as st:
         pid = st.point_id("dem", {"D": 3.0, "mu": 0.5})
