@@ -275,9 +275,9 @@ class _ScreenPlan:
         registered from memory, those of the points it found registered from SQL."""
         if self.sums is None:
             return screen_table(self.study, self.point_ids, self.spec, self.base)
-        return screen_table(
-            self.study, self.old_ids, self.spec, self.base, fresh=self.sums.frame(self.D, self.mu)
-        )
+        fresh = self.sums.frame(self.D, self.mu)
+        self.sums = None  # its arrays go before the table's are made
+        return screen_table(self.study, self.old_ids, self.spec, self.base, fresh=fresh)
 
 
 def run_screen(
