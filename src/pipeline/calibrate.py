@@ -29,15 +29,18 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 import warnings
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pandas as pd
 from scipy import optimize
 
-from clog.ca import CAParams, run_batch
+from clog.ca import CAParams
+from clog.ca.run import RESULT_KEYS, grid_kernel_args, run_points
 from clog.outcomes import Outcome
 from clog.pipeline.errors import ClogError
 from clog.pipeline.stats import fit_transition, interpolated_transition
@@ -164,7 +167,8 @@ class Emulator:
 
     ``base``: the CAParams fields shared by every point (the silo: n_grains). The seeds of a
     point are those of its raw CA point, ``clog.rng.seeds("ca", CAParams(D, mu, **base), seed,
-    0, runs)``, whatever the parameters tried.
+    0, runs)``, whatever the parameters tried. An evaluation runs every point's realizations
+    in one thread pool (:func:`run_points_parallel`), not one pool per point.
     """
 
     def __init__(
@@ -184,21 +188,66 @@ class Emulator:
             seeds("ca", CAParams(D=float(d), mu=float(m), **self.base), self.seed, 0, self.runs)
             for m, d in zip(self.mu, self.D, strict=True)
         ]
+        self.counts = np.full(self.mu.size, self.runs, dtype=np.int64)
+        self.first = np.arange(self.mu.size, dtype=np.int64) * self.runs
+        self.all_states = np.concatenate(self.states or [np.zeros((0, 4), np.uint64)])
         self.evaluations = 0
 
     def jams(self, values: dict) -> np.ndarray:
         """Jammed CA realizations out of ``runs`` at every point, for CA parameters ``values``."""
         self.evaluations += 1
-        out = np.empty(self.mu.size, dtype=np.int64)
-        for i, (m, d) in enumerate(zip(self.mu, self.D, strict=True)):
-            p = CAParams(D=float(d), mu=float(m), **self.base, **values)
-            res = run_batch(p, self.states[i], n_threads=self.workers)
-            out[i] = int(np.count_nonzero(res["outcome"] == int(Outcome.JAMMED)))
-        return out
+        if not self.mu.size:
+            return np.zeros(0, dtype=np.int64)
+        points = [
+            CAParams(D=float(d), mu=float(m), **self.base, **values)
+            for m, d in zip(self.mu, self.D, strict=True)
+        ]  # each point checked, as CAParams checks
+        args = grid_kernel_args(points[0], self.D, self.mu)
+        res = run_points_parallel(*args, self.counts, self.all_states, n_threads=self.workers)
+        jammed = (res["outcome"] == int(Outcome.JAMMED)).astype(np.int64)
+        return np.add.reduceat(jammed, self.first) if jammed.size else np.zeros_like(self.counts)
 
     def p_jam(self, values: dict) -> np.ndarray:
         """The smoothed estimate (j + 1/2) / (runs + 1) used by the likelihood."""
         return (self.jams(values) + 0.5) / (self.runs + 1)
+
+
+def run_points_parallel(
+    iargs, fargs, thr, counts, states: np.ndarray, n_threads: int | None = None
+) -> dict[str, np.ndarray]:
+    """:func:`clog.ca.run.run_points` with its realizations cut into about 4 ``n_threads``
+    equal ranges (a point's runs may be split between two) run on a pool of ``n_threads``
+    threads (default: all cores): one pool, and one compiled call per range, however many
+    points.
+
+    Every result but ``cpu_s`` is that of ``run_points``, bit for bit, whatever ``n_threads``
+    (a realization is a pure function of its point and its state); ``cpu_s`` is each range's
+    thread CPU time shared out by grain updates.
+    """
+    if n_threads is None:
+        n_threads = os.cpu_count() or 1
+    if not (isinstance(n_threads, int) and not isinstance(n_threads, bool) and n_threads >= 1):
+        raise ValueError(f"n_threads must be a positive integer or None, got {n_threads!r}")
+    counts = np.asarray(counts, dtype=np.int64)
+    n = len(states)
+    if counts.sum() != n or (counts < 0).any():
+        raise ValueError(f"counts must be non-negative and sum to the {n} states")
+    n_threads = min(n_threads, max(n, 1))
+    if n_threads == 1:
+        return run_points(iargs, fargs, thr, counts, states)
+    starts = np.concatenate(([0], np.cumsum(counts)))  # point p: rows starts[p]:starts[p + 1]
+    edges = np.linspace(0, n, min(n, 4 * n_threads) + 1).round().astype(np.int64)
+
+    def one(k):
+        a, b = int(edges[k]), int(edges[k + 1])
+        p0 = int(np.searchsorted(starts, a, side="right")) - 1
+        p1 = int(np.searchsorted(starts, b, side="left"))  # points p0 .. p1 - 1 overlap [a, b)
+        c = np.minimum(starts[p0 + 1 : p1 + 1], b) - np.maximum(starts[p0:p1], a)
+        return run_points(iargs[p0:p1], fargs[p0:p1], thr[p0:p1], c, states[a:b])
+
+    with ThreadPoolExecutor(n_threads) as ex:
+        parts = list(ex.map(one, range(len(edges) - 1)))
+    return {k: np.concatenate([p[k] for p in parts]) for k in RESULT_KEYS}
 
 
 def neg_log_likelihood(p: np.ndarray, k: np.ndarray, n: np.ndarray) -> float:

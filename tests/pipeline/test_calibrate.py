@@ -102,6 +102,46 @@ def test_emulator_uses_common_random_numbers():
     assert (strong >= a).all() and strong.sum() > a.sum()  # stronger holding: more jams
 
 
+def test_emulator_jams_are_each_points_run_batch_jams():
+    from clog.ca import CAParams, run_batch
+    from clog.outcomes import JAMMED
+
+    mu, D = [0.0, 0.25, 0.5, 0.5, 1.0], [1.5, 2.5, 3.0, 4.0, 3.5]
+    values = {"p_geo": 0.1, "p_rough": 0.5, "span_width": 0.3}
+    emu = cb.Emulator(mu, D, {"n_grains": 60}, runs=30, workers=2)
+    want = [
+        np.count_nonzero(run_batch(CAParams(D=d, mu=m, n_grains=60, **values), s, 1)["outcome"]
+                         == JAMMED)
+        for m, d, s in zip(mu, D, emu.states, strict=True)
+    ]  # fmt: skip
+    assert emu.jams(values).tolist() == want and 0 < sum(want) < 150
+
+
+@pytest.mark.parametrize("n_threads", [1, 2, 3, 7])
+def test_points_on_a_pool_give_the_one_call_results_whatever_the_threads(n_threads):
+    from clog.ca import CAParams
+    from clog.ca.run import grid_kernel_args, run_points
+    from clog.rng import seeds
+
+    base = CAParams(D=1.0, mu=0.0)
+    Ds, mus = np.array([1.5, 2.0, 2.75, 3.0, 4.5]), np.array([0.0, 0.3, 0.5, 0.8, 1.0])
+    counts = np.array([5, 0, 9, 1, 6])  # a point with none, and ranges that split points
+    args = grid_kernel_args(base, Ds, mus)
+    states = np.concatenate([seeds("ca", base, 4, 10 * k, 10 * k + c) for k, c in
+                             enumerate(counts.tolist())])  # fmt: skip
+    ref = run_points(*args, counts, states)
+    res = cb.run_points_parallel(*args, counts, states, n_threads=n_threads)
+    assert set(res) == set(ref) and len(res["cpu_s"]) == counts.sum()
+    for key in ref:
+        if key != "cpu_s":
+            assert res[key].dtype == ref[key].dtype
+            assert np.array_equal(ref[key], res[key], equal_nan=True), key
+    with pytest.raises(ValueError, match="counts"):
+        cb.run_points_parallel(*args, counts + 1, states, n_threads=n_threads)
+    with pytest.raises(ValueError, match="n_threads"):
+        cb.run_points_parallel(*args, counts, states, n_threads=0)
+
+
 def test_neg_log_likelihood_is_the_binomial_one():
     p = np.array([0.2, 0.7])
     k, n = np.array([1, 3]), np.array([4, 5])
