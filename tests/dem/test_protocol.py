@@ -110,11 +110,14 @@ def test_extreme_scenes_end_classified(kwargs):
 
 
 @pytest.mark.validate
-@pytest.mark.parametrize("kwargs", [{"k_n": 1e7}, {"n_grains": 2000, "wall_height": 80.0}])
-def test_extreme_full_protocol(kwargs):
-    sc = Scene(**kwargs)
-    r = run_realization(sc, SEEDS[6])
-    check_record(r, sc)
+def test_extreme_full_protocols():
+    from concurrent.futures import ThreadPoolExecutor
+
+    scenes = [Scene(k_n=1e7), Scene(n_grains=2000, wall_height=80.0)]
+    with ThreadPoolExecutor(2) as ex:  # one realization a thread: the kernels release the GIL
+        records = list(ex.map(lambda sc: run_realization(sc, SEEDS[6]), scenes))
+    for r, sc in zip(records, scenes, strict=True):
+        check_record(r, sc)
 
 
 def test_two_thousand_grains_fit_and_step():

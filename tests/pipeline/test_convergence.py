@@ -151,14 +151,24 @@ FULL = [
 ]
 
 
-def _record_cases(path, cases, runs):
+def _record_cases(path, cases, runs, threads=1):
+    """Each case's ``runs`` realizations (``dem.run``, one thread each; ``threads`` of them at a
+    time: the kernels release the GIL), recorded in the study case by case."""
+    from concurrent.futures import ThreadPoolExecutor
+
     dem = MODELS["dem"]
+    todo = [(dem.params(**kw), realization_seeds(3, point_key(case=name), 0, runs))
+            for name, kw in cases]  # fmt: skip
+    jobs = [(p, states[r : r + 1]) for p, states in todo for r in range(runs)]
+    with ThreadPoolExecutor(threads) as ex:
+        done = list(ex.map(lambda job: dem.run(*job), jobs))
     with Study.create(path) as st:
-        for name, kw in cases:
-            p = dem.params(**kw)
+        for k, ((name, _), (p, _)) in enumerate(zip(cases, todo, strict=True)):
+            part = done[k * runs : (k + 1) * runs]
+            res = {c: (sum((d[c] for d in part), []) if c == "extra" else
+                       np.concatenate([d[c] for d in part])) for c in part[0]}  # fmt: skip
             pid = st.point_id("dem", params_dict(p), variant=name)
-            states = realization_seeds(3, point_key(case=name), 0, runs)
-            st.record(pid, 3, range(runs), dem.run(p, states))
+            st.record(pid, 3, range(runs), res)
         return st.realizations("dem")
 
 
@@ -191,7 +201,7 @@ def test_extreme_scenes_end_classified_with_no_nan_in_the_study(tmp_path):
 
 @pytest.mark.validate
 def test_extreme_full_protocols_end_classified_with_no_nan_in_the_study(tmp_path):
-    rows = _record_cases(tmp_path / "extreme_full", FULL, 2)
+    rows = _record_cases(tmp_path / "extreme_full", FULL, 2, threads=2)
     got = _check_study(rows, len(FULL), 2)
     for name in ("stiff_full", "mu10_full", "two_thousand_full"):
         assert outcomes.UNSTABLE not in got[name], name
