@@ -344,7 +344,9 @@ def make_system(
 ) -> System:  # fmt: skip
     """A :class:`System` from grain arrays (length n), wall rows (ax, ay, bx, by) and parameters.
 
-    rotation: integrate spins. rng_state: the noise stream (uint64[4], used only if sigma > 0).
+    rotation: integrate spins (only with friction: without a tangential force there is no
+    torque, so the spins ``w`` keep their values and the kernel runs without them, the same
+    trajectory bit for bit). rng_state: the noise stream (uint64[4], used only if sigma > 0).
     geo: (enabled, D/2, cot(angle), wall_height) for the outside-the-silo check (None: off).
     Capacities default to sizes that rarely overflow; overflow is handled anyway.
     """
@@ -377,7 +379,7 @@ def make_system(
     rad = np.asarray(rad, dtype=np.float64)
     s.poly = bool(np.any(rad != rad[0]) or np.any(np.asarray(mass) != mass[0]))
     s.friction = params.mu > 0.0 or mu_w > 0.0
-    s.rotation = bool(rotation)
+    s.rotation = bool(rotation) and s.friction  # no friction: no torque, the spins stay put
     s.noise = params.sigma > 0.0
     s.lammps_damp = not params.damper_predict
     s.par = np.array(

@@ -162,11 +162,12 @@ def _energy(x, y, vx, vy, w, rad, mass, alive, start, nbj, n_wl, wl_i, wl_w, wal
 
 
 def system_energy(s: ig.System) -> float:
-    """Total mechanical energy (m g d) of a system at its synchronised full-step velocities."""
+    """Total mechanical energy (m g d) of a system at its synchronised full-step velocities
+    (the spins' energy too: zero for grains that do not spin, constant without friction)."""
     return _energy(
         s.x, s.y, s.vx, s.vy, s.w, s.rad, s.mass, s.alive, s.start, s.nbj,
         int(s.counts[ig.K_WALL]), s.wl_i, s.wl_w, s.walls, float(s.par[0]), float(s.par[5]),
-        s.rotation,
+        True,
     )  # fmt: skip
 
 

@@ -101,3 +101,26 @@ def test_overflow_reallocates_and_redoes_the_step_exactly():
     ig.step(tight, 300)
     assert tight.regrows >= 1
     assert np.array_equal(big.gr, tight.gr)
+
+
+def test_a_frictionless_system_keeps_its_spins_and_runs_without_them():
+    """Without friction there is no torque: the spins stay as given, and the kernel that does
+    not integrate them gives the naive reference's spinning trajectory (and energy)."""
+    from clog.dem.validation import system_energy
+
+    p0 = ig.Params(k_n=2e5, gamma_n=50.0, k_t=0.0, gamma_t=0.0, mu=0.0, g=1.0, dt=1e-4, skin=0.01)
+    x, y, vx, vy, w, rad, mass, box = packing(7)
+    s = ig.make_system(x, y, vx, vy, rad, mass, box, p0, w=w, rotation=True)
+    assert s.flags[:2] == (False, False)  # the kernel without friction and without spins
+    ig.init(s)
+    nv = naive_dem.NaiveState(x.copy(), y.copy(), vx.copy(), vy.copy(), w.copy(), rad, mass, box)
+    naive_dem.init(nv, p0, True)
+    e0 = system_energy(s)
+    for _ in range(250):
+        naive_dem.step(nv, p0, True)
+    assert ig.step(s, 250) == 0
+    assert np.array_equal(s.w, w) and np.array_equal(nv.w, w)  # no torque, ever
+    compare(s, nv, 1e-9)
+    spin_e = 0.25 * float(np.sum(mass * rad**2 * w**2))
+    assert spin_e > 1.0 and system_energy(s) < e0  # the spins' energy is counted; dampers lose
+    assert system_energy(s) > spin_e
