@@ -124,3 +124,8 @@ def test_a_frictionless_system_keeps_its_spins_and_runs_without_them():
     spin_e = 0.25 * float(np.sum(mass * rad**2 * w**2))
     assert spin_e > 1.0 and system_energy(s) < e0  # the spins' energy is counted; dampers lose
     assert system_energy(s) > spin_e
+    spun = ig.make_system(x, y, vx, vy, rad, mass, box, p0, w=w, rotation=True)
+    spun.rotation = True  # the kernel that integrates the (torque-free) spins: the same bits
+    ig.init(spun)
+    assert ig.step(spun, 250) == 0
+    assert np.array_equal(spun.gr[:5], s.gr[:5])  # x, y, vx, vy, w
