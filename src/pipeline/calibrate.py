@@ -184,13 +184,13 @@ class Emulator:
         self.D = np.asarray(D, float)
         self.base = dict(base or {})
         self.runs, self.seed, self.workers = int(runs), int(seed), workers
-        self.states = [
+        # point p's states are rows first[p] : first[p] + runs
+        self.states = np.concatenate([np.zeros((0, 4), np.uint64)] + [
             seeds("ca", CAParams(D=float(d), mu=float(m), **self.base), self.seed, 0, self.runs)
             for m, d in zip(self.mu, self.D, strict=True)
-        ]
+        ])  # fmt: skip
         self.counts = np.full(self.mu.size, self.runs, dtype=np.int64)
         self.first = np.arange(self.mu.size, dtype=np.int64) * self.runs
-        self.all_states = np.concatenate(self.states or [np.zeros((0, 4), np.uint64)])
         self.evaluations = 0
 
     def jams(self, values: dict) -> np.ndarray:
@@ -203,7 +203,7 @@ class Emulator:
             for m, d in zip(self.mu, self.D, strict=True)
         ]  # each point checked, as CAParams checks
         args = grid_kernel_args(points[0], self.D, self.mu)
-        res = run_points_parallel(*args, self.counts, self.all_states, n_threads=self.workers)
+        res = run_points_parallel(*args, self.counts, self.states, n_threads=self.workers)
         jammed = (res["outcome"] == int(Outcome.JAMMED)).astype(np.int64)
         return np.add.reduceat(jammed, self.first) if jammed.size else np.zeros_like(self.counts)
 

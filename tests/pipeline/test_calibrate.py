@@ -112,7 +112,7 @@ def test_emulator_jams_are_each_points_run_batch_jams():
     want = [
         np.count_nonzero(run_batch(CAParams(D=d, mu=m, n_grains=60, **values), s, 1)["outcome"]
                          == JAMMED)
-        for m, d, s in zip(mu, D, emu.states, strict=True)
+        for m, d, s in zip(mu, D, np.split(emu.states, len(mu)), strict=True)
     ]  # fmt: skip
     assert emu.jams(values).tolist() == want and 0 < sum(want) < 150
 
