@@ -381,6 +381,38 @@ def hessian_evaluations(m: int) -> int:
     return 1 + 2 * m + m * (m - 1)
 
 
+def calibration_realizations(
+    mu: Sequence[float],
+    runs: int = DEFAULT_RUNS,
+    max_evaluations: int = 220,
+    cv_evaluations: int = 80,
+    cv: bool = True,
+) -> int:
+    """An upper bound on the CA realizations :func:`calibrate_study` runs for DEM points at
+    frictions ``mu`` (one entry per point): the fit's likelihood evaluations (the start, at
+    most ``max_evaluations`` of Nelder-Mead and :func:`hessian_evaluations`), each of ``runs``
+    per point; then, per held-out friction, the fit on the others (the start and at most
+    ``cv_evaluations``), the two predictions at the held-out points and the raw and calibrated
+    :func:`ca_d50` (its two-stage grid at :data:`D50_RUNS`). The bound is reached where every
+    fit stops at its evaluation limit."""
+    mus = np.asarray(mu, float)
+    n = mus.size
+    if n == 0:
+        return 0
+    counts = pd.DataFrame({"mu": mus})
+    m = len(free_parameters(counts))
+    total = (1 + max_evaluations + hessian_evaluations(m)) * runs * n
+    folds = np.unique(mus)
+    if cv and folds.size >= 2:
+        coarse, fine = _D50_COARSE.size, int(np.arange(-0.75, 0.76, 1 / 32).size)
+        d50_runs = coarse * max(D50_RUNS // 4, 20) + fine * D50_RUNS
+        for f in folds:
+            held = int((mus == f).sum())
+            total += (1 + cv_evaluations) * runs * (n - held)
+            total += 2 * runs * held + 2 * d50_runs
+    return int(total)
+
+
 def _standard_errors(f: Callable, x: np.ndarray, h: float) -> np.ndarray:
     """sqrt(diag(H^-1)) of f at x, H by central differences of step h; NaN where H is not
     positive definite (a parameter the data do not pin down)."""
@@ -434,7 +466,7 @@ def ca_d50(
     which is not logistic at mu = 0). The default grid is two-stage: d/8 from 1 to 7 d with
     runs/4 realizations to find the transition, then d/32 over +- 0.75 d around it."""
     if grid is None:
-        coarse = np.arange(1.0, 7.01, 0.125)
+        coarse = _D50_COARSE
         emu = Emulator(np.full(coarse.size, mu), coarse, base, max(runs // 4, 20), seed, workers)
         centre = d50(coarse, emu.jams(values), np.full(coarse.size, emu.runs))
         if not math.isfinite(centre):
@@ -446,6 +478,7 @@ def ca_d50(
     return float(interpolated_transition(Ds, j, np.full(Ds.size, runs))["D50"])
 
 
+_D50_COARSE = np.arange(1.0, 7.01, 0.125)
 D50_RUNS = 400
 """CA realizations per D of a held-out friction's D50 (its sampling error: 0.01-0.04 d, the most
 without friction, where the raw CA's curve is shallowest)."""

@@ -248,13 +248,18 @@ def _format_calibration(cal, cv_table) -> str:
     return "\n".join(lines)
 
 
-def _do_refine(study, cfg, ex):
+def _do_refine(study, cfg, ex, stop_at=None):
     from clog.pipeline.refine import format_table, run_refine
 
     with _executor(ex) as executor:
-        table = run_refine(study, cfg, executor, progress=_progress("refine"))
+        table = run_refine(study, cfg, executor, progress=_progress("refine"), stop_at=stop_at)
     click.echo(format_table(table, table.attrs.get("transition")))
-    if table.attrs.get("budget_hit"):
+    if table.attrs.get("stopped_by") == "deadline":
+        click.echo(
+            "refine: stopped early to leave the calibration, the calibrated screen and the"
+            " report their time before the job's --deadline; rerun to continue"
+        )
+    elif table.attrs.get("budget_hit"):
         click.echo(
             "refine: budget spent before every interval reached the target; rerun to continue"
         )
@@ -446,19 +451,35 @@ def show(model, D, mu, seed, r, out):
         click.option("--target-ci", default=None, type=float, help="slice half-width  [0.2]"),
         click.option("--budget", default=None, help="refine wall-clock budget  [5m]"),
         click.option("--max-runs", default=None, type=int, help="most DEM runs per point  [48]"),
+        click.option(
+            "--deadline",
+            default="7.5m",
+            show_default=True,
+            help="the whole job's wall-clock limit: the refine stops early enough for the"
+            " calibration, the calibrated screen and the report to fit before it",
+        ),  # fmt: skip
     ]
 )
 @_grains_opt
 @_yes_opt
 @_workers_opt
 @_config_opt
-def run(out, runs, mu, target_d50, target_ci, budget, max_runs, grains, yes, ex, config_path):
+def run(
+    out, runs, mu, target_d50, target_ci, budget, max_runs, deadline, grains, yes, ex, config_path
+):
     """The main job on a small default study: screen, refine, calibrate, the calibrated screen,
-    report (under 10 min on 2 cores).
+    report (under 10 min on 2 cores, install included).
 
     Without --config: the DEM's transition at mu = 0, 0.25, 0.5, 0.6, 0.75 and 1, slices at
     D = 3, 3.5 and 4 for the friction figures, and a 10 % radius-noise variant at mu = 0.6.
     """
+    import time
+
+    from clog.pipeline.config import parse_duration
+    from clog.pipeline.job import MAIN_JOB_CALIBRATION, Deadline, screen_allowance
+
+    t0 = time.monotonic()
+    end = t0 + parse_duration("deadline", deadline)
     cfg = _api().with_grains(_config(config_path), grains)
     if config_path is None:
         refine, variants = _main_job()
@@ -467,17 +488,18 @@ def run(out, runs, mu, target_d50, target_ci, budget, max_runs, grains, yes, ex,
     cfg = _api().refine_config(
         cfg, mu, None, target_ci, budget, None, max_runs, None, target_d50, None
     )
-    _do_screen(out, scfg, ex, yes)
-    refined = _do_refine(out, cfg, ex)
+    screened = _do_screen(out, scfg, ex, yes)
+    workers = ex.get("workers") if isinstance(ex, dict) else None
+    allowance = screen_allowance(time.monotonic() - t0, screened["cpu_s"].sum(), workers)
+    stop_at = Deadline.for_study(out, end, allowance, workers, MAIN_JOB_CALIBRATION)
+    refined = _do_refine(out, cfg, ex, stop_at=stop_at)
+    if refined.attrs.get("stopped_by") == "deadline":
+        click.echo(f"run: the refine kept {stop_at.describe()}")
     if "calibration" not in refined.attrs:  # a resumed study's refine has refreshed it
         _do_calibrate(out, ex, **MAIN_JOB_CALIBRATION)
     _do_screen(out, scfg, ex, yes, calibration=out)
     _do_report(out, None)
-
-
-MAIN_JOB_CALIBRATION = {"runs": 80, "evaluations": 100, "cv_evaluations": 25}
-"""The main job's calibration: fewer CA runs and evaluations than clog calibrate's defaults
-(300, 220 and 80), so that the whole job stays within 10 minutes on 2 cores."""
+    click.echo(f"run: done in {time.monotonic() - t0:.0f} s (deadline {end - t0:.0f} s)")
 
 
 def _main_job():

@@ -16,7 +16,10 @@ Each point's allocation rule is ``n' = min(max_runs, max(n + batch, min(2 n, cei
 target)^2))))`` for a Wilson half-width h above the target (slices and the fixed design). Every
 decision of a round depends only on stored realizations of known indices (``r < n``), so an
 interrupted refine that is rerun replays the same rounds and ends with the same table as one
-that never stopped. Only the wall-clock budget cuts a refine short; rerunning continues it.
+that never stopped. Only the wall-clock budget (or a job's deadline) cuts a refine short;
+rerunning continues it. A round runs its realizations in index order across its points (every
+point's r-th before any point's (r + 1)-th), so a round cut short leaves its points evenly
+measured rather than the last frictions unmeasured.
 """
 
 from __future__ import annotations
@@ -230,13 +233,19 @@ def run_refine(
     cfg: StudyConfig,
     executor,
     progress: Callable[[int, int], Callable[[int], None]] | None = None,
+    stop_at: Callable[[list[RefinePoint]], float] | None = None,
 ) -> pd.DataFrame:
     """Run (or resume) the refinement of the study at ``path``; return and save its table.
 
     Writes ``refine.csv`` (one row per DEM point) and ``transition.csv`` (one row per model,
     variant and friction: D50 with its 95 % interval, width, bracketed, runs, CPU seconds);
     ``table.attrs["transition"]`` holds the latter and ``table.attrs["budget_hit"]`` says
-    whether the budget cut the refine short.
+    whether the budget (or ``stop_at``) cut the refine short.
+
+    ``stop_at(points)``: given each round's points with realizations to run or already run,
+    the ``time.monotonic()`` after which no realization is started (a deadline of a job that
+    has work after the refine, :mod:`clog.pipeline.job`), on top of the budget;
+    ``table.attrs["stopped_by"]`` is ``"budget"`` or ``"deadline"`` when one of them did.
     """
     rc = cfg.refine
     model = get_model("dem")
@@ -254,17 +263,20 @@ def run_refine(
             model.warm(next(p.scene for p in points.by_key.values() if p.variant == variant))
         bar = None
         budget_hit = False
+        stopped_by = None
         rounds = 0
         while True:
             df = _counts(study, rc.seed)
             done = {pid: set(g["r"]) for pid, g in df.groupby("point_id")}
             pts = list(points.by_key.values())
-            tasks = [
-                Task(model, p.point_id, p.scene, rc.seed, (r,))
-                for p in pts
+            todo = [
+                (r, i, p)
+                for i, p in enumerate(pts)
                 for r in range(targets.get(p.point_id, 0))
                 if r not in done.get(p.point_id, ())
             ]
+            todo.sort(key=lambda t: t[:2])  # every point's r-th realization before any r + 1-th
+            tasks = [Task(model, p.point_id, p.scene, rc.seed, (r,)) for r, _, p in todo]
             total = sum(targets.values())
             if progress is not None:
                 if bar is None:
@@ -273,10 +285,13 @@ def run_refine(
                     bar.total = total
             if tasks:
                 cut = []
+                t_stop = t_end
+                if stop_at is not None:
+                    t_stop = min(t_end, stop_at([p for p in pts if targets.get(p.point_id, 0)]))
 
-                def timed(ts=tasks, cut=cut):
+                def timed(ts=tasks, cut=cut, t_stop=t_stop):
                     for t in ts:
-                        if time.monotonic() >= t_end:
+                        if time.monotonic() >= t_stop:
                             cut.append(t)
                             return
                         yield t
@@ -284,6 +299,7 @@ def run_refine(
                 execute(study, timed(), executor, bar)
                 if cut:  # the budget ran out before this round's last task was started
                     budget_hit = True
+                    stopped_by = "budget" if t_stop >= t_end else "deadline"
                     break
                 continue
             new = _next(lines, points, targets, df, cfg)
@@ -330,6 +346,7 @@ def run_refine(
         )
     write_atomic(out / "refine.parquet", lambda tmp: result.to_parquet(tmp, index=False))
     result.attrs["budget_hit"] = budget_hit
+    result.attrs["stopped_by"] = stopped_by
     result.attrs["transition"] = trans
     if calibration is not None and calibration.get("ca_fingerprint") == fingerprint("ca"):
         # the DEM results changed: refresh the calibration (from its last values)

@@ -64,6 +64,7 @@ import functools
 import json
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import jinja2
@@ -348,21 +349,32 @@ def _bracket(xs: np.ndarray, x: float):
     return i0, i1, float((x - xs[i0]) / (xs[i1] - xs[i0]))
 
 
-def interpolate_grid(table: pd.DataFrame, col: str, D: float, mu: float) -> float:
-    """Bilinear value of ``col`` of a (D, mu) point table at (D, mu); NaN outside the grid.
+def grid_interpolator(table: pd.DataFrame, col: str) -> Callable[[float, float], float]:
+    """``f(D, mu)``: the bilinear value of ``col`` of a (D, mu) point table; NaN outside the grid.
 
-    The table holds one parameter set: one row per (D, mu) (a second row would be averaged).
+    The table holds one parameter set: one row per (D, mu) (a second row would be averaged). The
+    table is pivoted once, however many points ``f`` is asked for.
     """
     piv = table.pivot_table(index="mu", columns="D", values=col)
     Ds, mus, z = piv.columns.to_numpy(float), piv.index.to_numpy(float), piv.to_numpy(float)
-    bd, bm = _bracket(Ds, D), _bracket(mus, mu)
-    if bd is None or bm is None:
-        return math.nan
-    (d0, d1, wd), (m0, m1, wm) = bd, bm
-    return float(
-        (1 - wm) * ((1 - wd) * z[m0, d0] + wd * z[m0, d1])
-        + wm * ((1 - wd) * z[m1, d0] + wd * z[m1, d1])
-    )
+
+    def f(D: float, mu: float) -> float:
+        bd, bm = _bracket(Ds, D), _bracket(mus, mu)
+        if bd is None or bm is None:
+            return math.nan
+        (d0, d1, wd), (m0, m1, wm) = bd, bm
+        return float(
+            (1 - wm) * ((1 - wd) * z[m0, d0] + wd * z[m0, d1])
+            + wm * ((1 - wd) * z[m1, d0] + wd * z[m1, d1])
+        )
+
+    return f
+
+
+def interpolate_grid(table: pd.DataFrame, col: str, D: float, mu: float) -> float:
+    """Bilinear value of ``col`` of a (D, mu) point table at (D, mu); NaN outside the grid
+    (:func:`grid_interpolator` for many points)."""
+    return grid_interpolator(table, col)(D, mu)
 
 
 def pjam_comparison(ca: pd.DataFrame, dem: pd.DataFrame, mapping: Mapping) -> pd.DataFrame:
@@ -372,12 +384,11 @@ def pjam_comparison(ca: pd.DataFrame, dem: pd.DataFrame, mapping: Mapping) -> pd
     ``ca`` and ``dem`` each hold one parameter set of equal shared physics (:func:`choose_sets`).
     """
     rows = []
+    cols = ("p_jam", "p_jam_low", "p_jam_high")
+    interp = [grid_interpolator(ca, k) for k in cols] if len(dem) else []
     for _, r in dem.sort_values(["mu", "D"]).iterrows():
         Dc, mc = mapping.to_ca(r["D"], r["mu"])
-        p2, l2, u2 = (
-            interpolate_grid(ca, k, float(Dc), float(mc))
-            for k in ("p_jam", "p_jam_low", "p_jam_high")
-        )
+        p2, l2, u2 = (f(float(Dc), float(mc)) for f in interp)
         p1, l1, u1 = r["p_jam"], r["p_jam_low"], r["p_jam_high"]
         d = p1 - p2
         rows.append(
@@ -888,7 +899,8 @@ def ca_rows_at(table: pd.DataFrame, mu: float) -> pd.DataFrame | None:
     Ds = np.unique(table["D"].to_numpy(float))
     out = pd.DataFrame({"D": Ds, "mu": mu})
     for c in cols[2:]:
-        out[c] = [interpolate_grid(table, c, float(d), float(mu)) for d in Ds]
+        f = grid_interpolator(table, c)
+        out[c] = [f(float(d), float(mu)) for d in Ds]
     out = out[np.isfinite(out["p_jam"])].reset_index(drop=True)
     out.attrs["exact"] = False
     return out if len(out) else None

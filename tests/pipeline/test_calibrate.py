@@ -364,3 +364,34 @@ def test_the_start_keeps_the_raw_cas_frictionless_d50():
     raw = cb.ca_d50({}, 0.0, runs=800, seed=5, workers=2, grid=grid)
     start = cb.ca_d50(cb.start_values(), 0.0, runs=800, seed=5, workers=2, grid=grid)
     assert abs(start - raw) < 0.05, (raw, start)
+
+
+def test_calibration_realizations_count_what_a_calibration_runs(study, tmp_path, monkeypatch):
+    """Every fit stopped at its evaluation limit: the bound is the count, realization for
+    realization, of the fit, its intervals, the folds' fits, predictions and D50s."""
+    import shutil
+
+    path = tmp_path / "s"
+    shutil.copytree(study, path)
+    monkeypatch.setattr(cb, "D50_RUNS", 40)
+    ran = []
+    real = cb.run_points_parallel
+
+    def counted(iargs, fargs, thr, counts, states, n_threads=None):
+        ran.append(len(states))
+        return real(iargs, fargs, thr, counts, states, n_threads=n_threads)
+
+    monkeypatch.setattr(cb, "run_points_parallel", counted)
+    cal, cv = cb.calibrate_study(path, runs=20, workers=2, max_evaluations=4, cv_evaluations=3)
+    m = len(cal.free)
+    assert cal.evaluations == 1 + 4 + cb.hessian_evaluations(m) and not cal.converged
+    from clog.pipeline.store import Study
+
+    with Study.open(path) as st:
+        counts, _ = cb.study_dem_counts(st)
+    expected = cb.calibration_realizations(counts["mu"], 20, 4, 3)
+    assert sum(ran) == expected
+    assert cb.calibration_realizations(counts["mu"], 20, 4, 3, cv=False) == (
+        (1 + 4 + cb.hessian_evaluations(m)) * 20 * len(counts)
+    )
+    assert cb.calibration_realizations([], 20, 4, 3) == 0

@@ -281,3 +281,10 @@ def test_the_main_job_asks_for_the_seed_studys_figures():
     assert len(refine.slice_D) >= 3 and all(d % LATTICE == 0 for d in refine.slice_D)
     assert [(v.overrides, v.mu) for v in variants] == [({"radius_noise": 0.1}, (0.6,))]
     assert refine.budget <= 360  # the main job stays within 10 minutes on 2 cores
+
+
+@pytest.mark.parametrize("deadline", ["-1", "0", "soon", "nan"])
+def test_the_main_jobs_bad_deadline_is_one_clear_line_before_any_work(tmp_path, deadline):
+    out = tmp_path / "demo"
+    one_line_error(invoke("run", "--out", out, "--deadline", deadline), "deadline")
+    assert not out.exists()

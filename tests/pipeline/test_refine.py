@@ -6,6 +6,7 @@ import sqlite3
 import subprocess
 import sys
 import time
+from collections import Counter
 
 import numpy as np
 import pandas as pd
@@ -163,3 +164,61 @@ def test_sigkill_during_refine_then_resume(screened, config, refined, tmp_path):
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
     assert dem_rows(out) == dem_rows(refined[0])
+
+
+def test_a_deadline_stops_the_refine_between_rounds_and_a_rerun_finishes_it(
+    screened, config, refined, tmp_path
+):
+    """``stop_at`` is asked before each round with that round's points; a deadline already past
+    starts nothing more, and the rerun ends with the table of a refine that never stopped."""
+    import math
+
+    out = tmp_path / "study"
+    shutil.copytree(screened, out)
+    asked = []
+
+    def stop_at(points):
+        asked.append([(p.scene.D, p.scene.mu) for p in points])
+        return math.inf if len(asked) == 1 else -math.inf
+
+    with LocalExecutor(2) as ex:
+        partial = run_refine(out, load(config), ex, stop_at=stop_at)
+    assert partial.attrs["stopped_by"] == "deadline" and partial.attrs["budget_hit"]
+    assert len(asked) == 2 and len(asked[1]) >= len(asked[0]) >= 2
+    first = set(asked[0])
+    rows = dem_rows(out)
+    assert {(r[0], r[1]) for r in rows} == first  # only the first round ran
+    assert len(rows) == int(partial.set_index("D_dem").loc[[d for d, _ in first], "runs"].sum())
+    with LocalExecutor(2) as ex:
+        final = run_refine(out, load(config), ex)
+    assert final.attrs["stopped_by"] is None and not final.attrs["budget_hit"]
+    assert dem_rows(out) == dem_rows(refined[0])
+
+
+def test_a_cut_round_leaves_its_points_evenly_measured(screened, config, tmp_path, monkeypatch):
+    """A round starts every point's r-th realization before any point's (r + 1)-th: cut after
+    five of the first round's tasks (a clock that ticks once per task started), each of its
+    points has one or two realizations, not the first points all and the last none."""
+    import itertools
+    import types
+
+    from clog.pipeline import refine
+
+    out = tmp_path / "study"
+    shutil.copytree(screened, out)
+    tick = itertools.count()
+    monkeypatch.setattr(refine, "time", types.SimpleNamespace(monotonic=lambda: next(tick)))
+    asked = []
+
+    def stop_at(points):
+        asked.append(len(points))
+        return next(tick) + 6  # the clock reads now + 1 .. now + 5 at the next five tasks
+
+    with LocalExecutor(2) as ex:
+        partial = run_refine(out, load(config), ex, stop_at=stop_at)
+    assert partial.attrs["stopped_by"] == "deadline" and len(asked) == 1
+    n_points = asked[0]
+    assert n_points >= 3  # two design points and the slice
+    per_point = Counter((r[0], r[1]) for r in dem_rows(out))
+    assert sum(per_point.values()) == 5 and len(per_point) == min(n_points, 5)
+    assert max(per_point.values()) - min(per_point.values()) <= 1

@@ -1,0 +1,131 @@
+"""The main job (``clog run``) within one wall-clock deadline.
+
+The job's stages are the screen, the refine, the calibration, the calibrated screen and the
+report. All but the refine are a fixed amount of work; the refine runs until its targets are met
+or its budget is spent, so it is the stage that gives way on a slow machine. It starts no new
+DEM realization once
+
+    now + f t_CA R_cal(points) + t_screen + t_report > deadline,
+
+so that what comes after it still fits:
+
+* ``R_cal``: :func:`clog.pipeline.calibrate.calibration_realizations` of the base-physics DEM
+  points the refine has started (the variants are not calibrated on), an upper bound on the CA
+  realizations of the calibration;
+* ``t_CA``: wall seconds per CA realization at those points, measured once, before the first
+  DEM realization, by the median of three emulator evaluations of the raw CA at the refine's
+  first points; ``f`` = :data:`CA_MARGIN` for what that rate leaves out (the calibrated CA and
+  the D50 grids up to 7 d cost more per realization; the DEM realizations still running at the
+  cut);
+* ``t_screen``: the calibrated screen has the first screen's size, so its time is the first
+  screen's wall time (or the screen's CA CPU seconds over the threads, whichever is larger: a
+  resumed screen took no time);
+* ``t_report``: :data:`REPORT_S`, the report's time on a slow 2-core machine.
+
+The deadline counts from the job's start (the install is before it). A faster machine reaches
+the refine's own budget first, and the job is the same as without a deadline.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from clog.pipeline import calibrate
+
+MAIN_JOB_CALIBRATION = {"runs": 80, "evaluations": 100, "cv_evaluations": 25}
+"""The main job's calibration: fewer CA runs and evaluations than clog calibrate's defaults
+(300, 220 and 80), so that the whole job stays within 10 minutes on 2 cores."""
+
+DEADLINE_S = 450.0
+"""The main job's default deadline, 7.5 minutes from its start: with about 2 minutes of install
+on a fresh machine, the job stays within 10 minutes on 2 cores."""
+
+CA_MARGIN = 1.2
+"""The measured CA rate's margin: in three main jobs on a slow 2-core machine the calibration ran
+at 0.165-0.168 ms per CA realization, where single evaluations at the refine's first points with
+the raw CA measured 0.14-0.19 ms."""
+
+MEASUREMENTS = 3
+"""Emulator evaluations timed for t_CA (their median): one alone varied by +-15 %."""
+
+REPORT_S = 40.0
+"""Seconds reserved for the report: it took 27-38 s on a slow 2-core machine (13 figures and one
+DEM realization rerun for the arch snapshots)."""
+
+
+class Deadline:
+    """``stop_at`` of :func:`clog.pipeline.refine.run_refine` for a job that has the
+    calibration, the calibrated screen and the report still to do (module docstring).
+
+    ``end``: the job's deadline (``time.monotonic()``); ``base``: the screen's CAParams fields
+    that the calibration keeps (:func:`clog.pipeline.calibrate._ca_base`); ``screen_s``: the
+    calibrated screen's allowance; ``workers``: the calibration's threads (None: all cores).
+    """
+
+    def __init__(
+        self,
+        end: float,
+        base: dict,
+        screen_s: float,
+        workers: int | None = None,
+        calibration: dict | None = None,
+        report_s: float = REPORT_S,
+    ):
+        self.end, self.base, self.workers = float(end), dict(base), workers
+        self.screen_s, self.report_s = float(screen_s), float(report_s)
+        self.calibration = dict(MAIN_JOB_CALIBRATION if calibration is None else calibration)
+        self.ca_s: float | None = None  # wall seconds per CA realization, once measured
+        self.realizations = 0  # R_cal at the last reserve
+
+    @classmethod
+    def for_study(cls, path, end: float, screen_s: float, workers=None, calibration=None):
+        """The deadline of the study at ``path``, whose screen has been run."""
+        from clog.pipeline.store import Study
+
+        with Study.open(path) as study:
+            base, _ = calibrate._ca_base(study)
+        return cls(end, base, screen_s, workers, calibration)
+
+    def reserve(self, points) -> float:
+        """Seconds to keep for the stages after the refine, given the refine's points."""
+        base = [p for p in points if not p.variant]
+        if not base:
+            return self.screen_s + self.report_s
+        mu = np.array([p.scene.mu for p in base], float)
+        D = np.array([p.scene.D for p in base], float)
+        c = self.calibration
+        if self.ca_s is None:
+            emu = calibrate.Emulator(mu, D, self.base, c["runs"], workers=self.workers)
+            walls = []
+            for _ in range(MEASUREMENTS):
+                t0 = time.perf_counter()
+                emu.jams({})
+                walls.append(time.perf_counter() - t0)
+            self.ca_s = float(np.median(walls)) / (c["runs"] * mu.size)
+        self.realizations = calibrate.calibration_realizations(
+            mu, c["runs"], c["evaluations"], c["cv_evaluations"], cv=True
+        )
+        return CA_MARGIN * self.ca_s * self.realizations + self.screen_s + self.report_s
+
+    def describe(self) -> str:
+        """What the last reserve kept, in words."""
+        if self.ca_s is None:
+            return "no DEM point to calibrate on"
+        return (
+            f"{CA_MARGIN:g} x {self.realizations:,} CA realizations of the calibration at"
+            f" {self.ca_s * 1e3:.3f} ms each (measured), {self.screen_s:.0f} s for the calibrated"
+            f" screen and {self.report_s:.0f} s for the report"
+        )
+
+    def __call__(self, points) -> float:
+        return self.end - self.reserve(points)
+
+
+def screen_allowance(wall_s: float, ca_cpu_s: float, workers: int | None = None) -> float:
+    """The calibrated screen's allowance: the first screen's wall seconds, or its CA CPU seconds
+    over the threads where that is more (a screen resumed from the store took no time)."""
+    threads = workers or os.cpu_count() or 1
+    return max(float(wall_s), float(ca_cpu_s) / threads)

@@ -1,0 +1,59 @@
+"""clog run's deadline: what the refine keeps for the calibration, calibrated screen and report."""
+
+import types
+
+import pytest
+
+from clog.pipeline import calibrate as cb
+from clog.pipeline import job
+from clog.pipeline.executors import LocalExecutor
+from clog.pipeline.screen import ScreenSpec, run_screen
+
+CAL = {"runs": 20, "evaluations": 5, "cv_evaluations": 3}
+
+
+@pytest.fixture(scope="module")
+def screened(tmp_path_factory):
+    out = tmp_path_factory.mktemp("job") / "study"
+    spec = ScreenSpec(D=(2.0, 3.0, 4.0), mu=(0.25, 0.5), runs=10, seed=1, ca={"n_grains": 40})
+    with LocalExecutor(2) as ex:
+        run_screen(out, spec, ex)
+    return out
+
+
+def _point(D, mu, variant=""):
+    return types.SimpleNamespace(variant=variant, scene=types.SimpleNamespace(D=D, mu=mu))
+
+
+def test_the_reserve_is_the_measured_ca_time_of_the_calibration_to_come(screened, monkeypatch):
+    evaluations = []
+    real = cb.Emulator.jams
+
+    def jams(self, values):
+        evaluations.append((self.runs, self.mu.size, dict(values)))
+        return real(self, values)
+
+    monkeypatch.setattr(cb.Emulator, "jams", jams)
+    dl = job.Deadline.for_study(screened, end=1000.0, screen_s=7.0, workers=2, calibration=CAL)
+    assert dl.base == {"n_grains": 40}  # the screen's silo, as the calibration keeps it
+    assert dl.reserve([]) == 7.0 + job.REPORT_S  # no DEM point: nothing to calibrate
+    assert dl.describe() == "no DEM point to calibrate on"
+    pts = [_point(D, mu) for mu in (0.25, 0.5) for D in (2.5, 3.0, 3.5)]
+    r1 = dl.reserve(pts)
+    assert evaluations == [(20, 6, {})] * job.MEASUREMENTS  # with the raw CA at the points
+    assert dl.ca_s > 0
+    n = cb.calibration_realizations([p.scene.mu for p in pts], 20, 5, 3)
+    assert r1 == pytest.approx(job.CA_MARGIN * dl.ca_s * n + 7.0 + job.REPORT_S)
+    assert f"{n:,} CA realizations" in dl.describe()
+    more = pts + [_point(4.0, 0.5)]
+    r2 = dl.reserve(more + [_point(4.0, 0.5, variant="radius noise 10 %")])
+    assert len(evaluations) == job.MEASUREMENTS  # not measured again
+    n2 = cb.calibration_realizations([0.25] * 3 + [0.5] * 4, 20, 5, 3)
+    assert r2 == pytest.approx(job.CA_MARGIN * dl.ca_s * n2 + 7.0 + job.REPORT_S)
+    assert r2 > r1 and dl(more) == pytest.approx(1000.0 - r2)  # variants are not calibrated on
+
+
+def test_the_screen_allowance_covers_a_resumed_screen():
+    assert job.screen_allowance(12.0, 18.0, workers=2) == 12.0
+    assert job.screen_allowance(0.5, 18.0, workers=2) == 9.0  # resumed: its CA time counts
+    assert job.screen_allowance(3.0, 8.0, workers=4) == 3.0
