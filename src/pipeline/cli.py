@@ -490,7 +490,7 @@ def run(
     )
     screened = _do_screen(out, scfg, ex, yes)
     workers = ex.get("workers") if isinstance(ex, dict) else None
-    allowance = screen_allowance(time.monotonic() - t0, screened["cpu_s"].sum(), workers)
+    allowance = screen_allowance(screened["cpu_s"].sum(), workers)
     stop_at = Deadline.for_study(out, end, allowance, workers, MAIN_JOB_CALIBRATION)
     refined = _do_refine(out, cfg, ex, stop_at=stop_at)
     if refined.attrs.get("stopped_by") == "deadline":

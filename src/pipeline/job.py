@@ -12,14 +12,12 @@ so that what comes after it still fits:
 * ``R_cal``: :func:`clog.pipeline.calibrate.calibration_realizations` of the base-physics DEM
   points the refine has started (the variants are not calibrated on), an upper bound on the CA
   realizations of the calibration;
-* ``t_CA``: wall seconds per CA realization at those points, measured once, before the first
-  DEM realization, by the median of three emulator evaluations of the raw CA at the refine's
-  first points; ``f`` = :data:`CA_MARGIN` for what that rate leaves out (the calibrated CA and
-  the D50 grids up to 7 d cost more per realization; the DEM realizations still running at the
-  cut);
-* ``t_screen``: the calibrated screen has the first screen's size, so its time is the first
-  screen's wall time (or the screen's CA CPU seconds over the threads, whichever is larger: a
-  resumed screen took no time);
+* ``t_CA``: wall seconds per CA realization, measured once before the refine (:func:`ca_rate`:
+  the raw CA over the widths and frictions of the DEM's transitions); ``f`` =
+  :data:`CA_MARGIN` for what that rate leaves out (the calibrated CA and the D50 grids up to
+  7 d; the DEM realizations still running at the cut);
+* ``t_screen``: the calibrated screen has the first screen's size, so its time is
+  :func:`screen_allowance` of the first screen's CA CPU seconds;
 * ``t_report``: :data:`REPORT_S`, the report's time on a slow 2-core machine.
 
 The deadline counts from the job's start (the install is before it). A faster machine reaches
@@ -45,66 +43,70 @@ on a fresh machine, the job stays within 10 minutes on 2 cores."""
 
 CA_MARGIN = 1.2
 """The measured CA rate's margin: in three main jobs on a slow 2-core machine the calibration ran
-at 0.165-0.168 ms per CA realization, where single evaluations at the refine's first points with
-the raw CA measured 0.14-0.19 ms."""
+at 0.165-0.168 ms per CA realization, where single evaluations of the raw CA at the refine's
+first points measured 0.14-0.19 ms."""
 
 MEASUREMENTS = 3
 """Emulator evaluations timed for t_CA (their median): one alone varied by +-15 %."""
+
+RATE_RUNS = 40
+"""CA realizations per (D, mu) of each timed evaluation."""
 
 REPORT_S = 40.0
 """Seconds reserved for the report: it took 27-38 s on a slow 2-core machine (13 figures and one
 DEM realization rerun for the arch snapshots)."""
 
 
+def ca_rate(base: dict, workers: int | None = None) -> float:
+    """Wall seconds per raw-CA realization over the widths and frictions where the calibration
+    runs the CA: the median of :data:`MEASUREMENTS` emulator evaluations of :data:`RATE_RUNS`
+    realizations at each (D, mu) of D = 2, 2.5, ..., 6 and mu = 0, 0.25, ..., 1 (about 0.3 s
+    each on a slow 2-core machine)."""
+    D, mu = np.meshgrid(np.arange(2.0, 6.01, 0.5), np.arange(0.0, 1.01, 0.25))
+    emu = calibrate.Emulator(mu.ravel(), D.ravel(), base, RATE_RUNS, workers=workers)
+    walls = []
+    for _ in range(MEASUREMENTS):
+        t0 = time.perf_counter()
+        emu.jams({})
+        walls.append(time.perf_counter() - t0)
+    return float(np.median(walls)) / (RATE_RUNS * D.size)
+
+
 class Deadline:
     """``stop_at`` of :func:`clog.pipeline.refine.run_refine` for a job that has the
     calibration, the calibrated screen and the report still to do (module docstring).
 
-    ``end``: the job's deadline (``time.monotonic()``); ``base``: the screen's CAParams fields
-    that the calibration keeps (:func:`clog.pipeline.calibrate._ca_base`); ``screen_s``: the
-    calibrated screen's allowance; ``workers``: the calibration's threads (None: all cores).
+    ``end``: the job's deadline (``time.monotonic()``); ``ca_s``: wall seconds per CA
+    realization (:func:`ca_rate`); ``screen_s``: the calibrated screen's allowance.
     """
 
     def __init__(
         self,
         end: float,
-        base: dict,
+        ca_s: float,
         screen_s: float,
-        workers: int | None = None,
         calibration: dict | None = None,
         report_s: float = REPORT_S,
     ):
-        self.end, self.base, self.workers = float(end), dict(base), workers
+        self.end, self.ca_s = float(end), float(ca_s)
         self.screen_s, self.report_s = float(screen_s), float(report_s)
         self.calibration = dict(MAIN_JOB_CALIBRATION if calibration is None else calibration)
-        self.ca_s: float | None = None  # wall seconds per CA realization, once measured
         self.realizations = 0  # R_cal at the last reserve
 
     @classmethod
     def for_study(cls, path, end: float, screen_s: float, workers=None, calibration=None):
-        """The deadline of the study at ``path``, whose screen has been run."""
+        """The deadline of the study at ``path``, whose screen has been run: its CA rate is
+        measured now, with the screen's silo."""
         from clog.pipeline.store import Study
 
         with Study.open(path) as study:
             base, _ = calibrate._ca_base(study)
-        return cls(end, base, screen_s, workers, calibration)
+        return cls(end, ca_rate(base, workers), screen_s, calibration)
 
     def reserve(self, points) -> float:
         """Seconds to keep for the stages after the refine, given the refine's points."""
-        base = [p for p in points if not p.variant]
-        if not base:
-            return self.screen_s + self.report_s
-        mu = np.array([p.scene.mu for p in base], float)
-        D = np.array([p.scene.D for p in base], float)
+        mu = [p.scene.mu for p in points if not p.variant]
         c = self.calibration
-        if self.ca_s is None:
-            emu = calibrate.Emulator(mu, D, self.base, c["runs"], workers=self.workers)
-            walls = []
-            for _ in range(MEASUREMENTS):
-                t0 = time.perf_counter()
-                emu.jams({})
-                walls.append(time.perf_counter() - t0)
-            self.ca_s = float(np.median(walls)) / (c["runs"] * mu.size)
         self.realizations = calibrate.calibration_realizations(
             mu, c["runs"], c["evaluations"], c["cv_evaluations"], cv=True
         )
@@ -112,8 +114,6 @@ class Deadline:
 
     def describe(self) -> str:
         """What the last reserve kept, in words."""
-        if self.ca_s is None:
-            return "no DEM point to calibrate on"
         return (
             f"{CA_MARGIN:g} x {self.realizations:,} CA realizations of the calibration at"
             f" {self.ca_s * 1e3:.3f} ms each (measured), {self.screen_s:.0f} s for the calibrated"
@@ -124,8 +124,14 @@ class Deadline:
         return self.end - self.reserve(points)
 
 
-def screen_allowance(wall_s: float, ca_cpu_s: float, workers: int | None = None) -> float:
-    """The calibrated screen's allowance: the first screen's wall seconds, or its CA CPU seconds
-    over the threads where that is more (a screen resumed from the store took no time)."""
+SCREEN_OVERHEAD = 1.5
+"""The calibrated screen's wall time over its CA CPU seconds per thread: the main job's screens
+took 11-14 s wall for 20-23 CPU s on 2 cores (1.1-1.4)."""
+
+
+def screen_allowance(ca_cpu_s: float, workers: int | None = None) -> float:
+    """The calibrated screen's allowance: :data:`SCREEN_OVERHEAD` x the first screen's CA CPU
+    seconds over the threads (not its wall time, which holds the first compilation of the
+    kernels on a fresh machine, or nothing where the screen was resumed from the store)."""
     threads = workers or os.cpu_count() or 1
-    return max(float(wall_s), float(ca_cpu_s) / threads)
+    return SCREEN_OVERHEAD * float(ca_cpu_s) / threads

@@ -242,9 +242,10 @@ def run_refine(
     ``table.attrs["transition"]`` holds the latter and ``table.attrs["budget_hit"]`` says
     whether the budget (or ``stop_at``) cut the refine short.
 
-    ``stop_at(points)``: given each round's points with realizations to run or already run,
+    ``stop_at(points)``: given the points that have realizations, with the one about to start,
     the ``time.monotonic()`` after which no realization is started (a deadline of a job that
-    has work after the refine, :mod:`clog.pipeline.job`), on top of the budget;
+    has work after the refine, :mod:`clog.pipeline.job`), on top of the budget; asked at each
+    round's first realization and whenever a point would get its first;
     ``table.attrs["stopped_by"]`` is ``"budget"`` or ``"deadline"`` when one of them did.
     """
     rc = cfg.refine
@@ -285,21 +286,25 @@ def run_refine(
                     bar.total = total
             if tasks:
                 cut = []
-                t_stop = t_end
-                if stop_at is not None:
-                    t_stop = min(t_end, stop_at([p for p in pts if targets.get(p.point_id, 0)]))
+                by_id = {p.point_id: p for p in pts}
+                measured = {pid for pid in done if pid in by_id}
 
-                def timed(ts=tasks, cut=cut, t_stop=t_stop):
+                def timed(ts=tasks, cut=cut, measured=measured, by_id=by_id):
+                    t_stop, asked = t_end, False
                     for t in ts:
+                        if stop_at is not None and (not asked or t.point_id not in measured):
+                            measured.add(t.point_id)  # a point's first: the deadline moves up
+                            t_stop = min(t_end, stop_at([by_id[i] for i in sorted(measured)]))
+                            asked = True
                         if time.monotonic() >= t_stop:
-                            cut.append(t)
+                            cut.append((t, t_stop))
                             return
                         yield t
 
                 execute(study, timed(), executor, bar)
                 if cut:  # the budget ran out before this round's last task was started
                     budget_hit = True
-                    stopped_by = "budget" if t_stop >= t_end else "deadline"
+                    stopped_by = "budget" if cut[0][1] >= t_end else "deadline"
                     break
                 continue
             new = _next(lines, points, targets, df, cfg)

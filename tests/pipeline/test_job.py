@@ -35,13 +35,11 @@ def test_the_reserve_is_the_measured_ca_time_of_the_calibration_to_come(screened
 
     monkeypatch.setattr(cb.Emulator, "jams", jams)
     dl = job.Deadline.for_study(screened, end=1000.0, screen_s=7.0, workers=2, calibration=CAL)
-    assert dl.base == {"n_grains": 40}  # the screen's silo, as the calibration keeps it
+    # measured once, now, with the raw CA of the screen's silo over 9 widths x 5 frictions
+    assert evaluations == [(job.RATE_RUNS, 45, {})] * job.MEASUREMENTS and dl.ca_s > 0
     assert dl.reserve([]) == 7.0 + job.REPORT_S  # no DEM point: nothing to calibrate
-    assert dl.describe() == "no DEM point to calibrate on"
     pts = [_point(D, mu) for mu in (0.25, 0.5) for D in (2.5, 3.0, 3.5)]
     r1 = dl.reserve(pts)
-    assert evaluations == [(20, 6, {})] * job.MEASUREMENTS  # with the raw CA at the points
-    assert dl.ca_s > 0
     n = cb.calibration_realizations([p.scene.mu for p in pts], 20, 5, 3)
     assert r1 == pytest.approx(job.CA_MARGIN * dl.ca_s * n + 7.0 + job.REPORT_S)
     assert f"{n:,} CA realizations" in dl.describe()
@@ -53,7 +51,12 @@ def test_the_reserve_is_the_measured_ca_time_of_the_calibration_to_come(screened
     assert r2 > r1 and dl(more) == pytest.approx(1000.0 - r2)  # variants are not calibrated on
 
 
-def test_the_screen_allowance_covers_a_resumed_screen():
-    assert job.screen_allowance(12.0, 18.0, workers=2) == 12.0
-    assert job.screen_allowance(0.5, 18.0, workers=2) == 9.0  # resumed: its CA time counts
-    assert job.screen_allowance(3.0, 8.0, workers=4) == 3.0
+def test_the_ca_rate_is_per_realization():
+    base = {"n_grains": 40}
+    small = job.ca_rate(base, workers=1)
+    assert 0 < small < 0.01  # seconds per 40-grain CA realization
+
+
+def test_the_screen_allowance_is_the_screens_ca_time_over_its_threads():
+    assert job.screen_allowance(20.0, workers=2) == job.SCREEN_OVERHEAD * 10.0
+    assert job.screen_allowance(8.0, workers=4) == job.SCREEN_OVERHEAD * 2.0

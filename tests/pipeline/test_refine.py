@@ -166,11 +166,10 @@ def test_sigkill_during_refine_then_resume(screened, config, refined, tmp_path):
     assert dem_rows(out) == dem_rows(refined[0])
 
 
-def test_a_deadline_stops_the_refine_between_rounds_and_a_rerun_finishes_it(
-    screened, config, refined, tmp_path
-):
-    """``stop_at`` is asked before each round with that round's points; a deadline already past
-    starts nothing more, and the rerun ends with the table of a refine that never stopped."""
+def test_a_deadline_stops_the_refine_and_a_rerun_finishes_it(screened, config, refined, tmp_path):
+    """``stop_at`` is asked with the points that have realizations and the one about to get its
+    first; a deadline already past starts nothing more, and the rerun ends with the table of a
+    refine that never stopped."""
     import math
 
     out = tmp_path / "study"
@@ -179,16 +178,15 @@ def test_a_deadline_stops_the_refine_between_rounds_and_a_rerun_finishes_it(
 
     def stop_at(points):
         asked.append([(p.scene.D, p.scene.mu) for p in points])
-        return math.inf if len(asked) == 1 else -math.inf
+        return -math.inf if len(points) > 2 else math.inf  # no third point
 
     with LocalExecutor(2) as ex:
         partial = run_refine(out, load(config), ex, stop_at=stop_at)
     assert partial.attrs["stopped_by"] == "deadline" and partial.attrs["budget_hit"]
-    assert len(asked) == 2 and len(asked[1]) >= len(asked[0]) >= 2
-    first = set(asked[0])
+    assert [len(a) for a in asked] == [1, 2, 3]
+    assert set(asked[0]) < set(asked[1]) < set(asked[2])
     rows = dem_rows(out)
-    assert {(r[0], r[1]) for r in rows} == first  # only the first round ran
-    assert len(rows) == int(partial.set_index("D_dem").loc[[d for d, _ in first], "runs"].sum())
+    assert len(rows) == 2 and {(r[0], r[1]) for r in rows} == set(asked[1])
     with LocalExecutor(2) as ex:
         final = run_refine(out, load(config), ex)
     assert final.attrs["stopped_by"] is None and not final.attrs["budget_hit"]
@@ -208,17 +206,17 @@ def test_a_cut_round_leaves_its_points_evenly_measured(screened, config, tmp_pat
     shutil.copytree(screened, out)
     tick = itertools.count()
     monkeypatch.setattr(refine, "time", types.SimpleNamespace(monotonic=lambda: next(tick)))
-    asked = []
+    deadline = []
 
     def stop_at(points):
-        asked.append(len(points))
-        return next(tick) + 6  # the clock reads now + 1 .. now + 5 at the next five tasks
+        if not deadline:  # fixed at the first task: the clock reads it - 5 .. it - 1 at the next
+            deadline.append(next(tick) + 6)
+        return deadline[0]
 
     with LocalExecutor(2) as ex:
         partial = run_refine(out, load(config), ex, stop_at=stop_at)
-    assert partial.attrs["stopped_by"] == "deadline" and len(asked) == 1
-    n_points = asked[0]
-    assert n_points >= 3  # two design points and the slice
+    assert partial.attrs["stopped_by"] == "deadline"
+    assert len(partial) >= 3  # two design points and the slice
     per_point = Counter((r[0], r[1]) for r in dem_rows(out))
-    assert sum(per_point.values()) == 5 and len(per_point) == min(n_points, 5)
+    assert sum(per_point.values()) == 5 and len(per_point) == 3
     assert max(per_point.values()) - min(per_point.values()) <= 1
