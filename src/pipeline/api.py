@@ -168,6 +168,7 @@ def calibrate(
     evaluations=None,
     cv_evaluations=None,
     progress=None,
+    d50_runs=None,
 ):
     """``clog calibrate``: fit the CA's free parameters to the study's DEM realizations by
     maximum likelihood (:mod:`clog.pipeline.calibrate`), validate by leave-one-friction-out,
@@ -184,6 +185,7 @@ def calibrate(
         max_evaluations=i("evaluations", evaluations, 1, 100_000) if evaluations else 220,
         cv_evaluations=i("cv-evaluations", cv_evaluations, 1, 100_000) if cv_evaluations else 80,
         progress=progress,
+        d50_runs=i("d50-runs", d50_runs, 20, 100_000) if d50_runs is not None else cb.D50_RUNS,
     )  # fmt: skip
 
 

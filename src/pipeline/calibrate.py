@@ -387,13 +387,15 @@ def calibration_realizations(
     max_evaluations: int = 220,
     cv_evaluations: int = 80,
     cv: bool = True,
+    d50_runs: int | None = None,
 ) -> int:
     """An upper bound on the CA realizations :func:`calibrate_study` runs for DEM points at
     frictions ``mu`` (one entry per point): the fit's likelihood evaluations (the start, at
     most ``max_evaluations`` of Nelder-Mead and :func:`hessian_evaluations`), each of ``runs``
     per point; then, per held-out friction, the fit on the others (the start and at most
     ``cv_evaluations``), the two predictions at the held-out points and the raw and calibrated
-    :func:`ca_d50` (its two-stage grid at :data:`D50_RUNS`). The bound is reached where every
+    :func:`ca_d50` (its two-stage grid at ``d50_runs``, default :data:`D50_RUNS`). The bound
+    is reached where every
     fit stops at its evaluation limit."""
     mus = np.asarray(mu, float)
     n = mus.size
@@ -405,11 +407,12 @@ def calibration_realizations(
     folds = np.unique(mus)
     if cv and folds.size >= 2:
         coarse, fine = _D50_COARSE.size, int(np.arange(-0.75, 0.76, 1 / 32).size)
-        d50_runs = coarse * max(D50_RUNS // 4, 20) + fine * D50_RUNS
+        r50 = D50_RUNS if d50_runs is None else int(d50_runs)
+        per_d50 = coarse * max(r50 // 4, 20) + fine * r50
         for f in folds:
             held = int((mus == f).sum())
             total += (1 + cv_evaluations) * runs * (n - held)
-            total += 2 * runs * held + 2 * d50_runs
+            total += 2 * runs * held + 2 * per_d50
     return int(total)
 
 
@@ -500,6 +503,7 @@ def cross_validate(
     held_out: Sequence[float] | None = None,
     on_evaluation: Callable[[int], None] | None = None,
     raw: dict | None = None,
+    d50_runs: int | None = None,
 ) -> pd.DataFrame:
     """Leave-one-friction-out validation: for each DEM friction, fit on the others (from the
     full fit's values, same free parameters less those the remaining data no longer
@@ -535,13 +539,17 @@ def cross_validate(
         )
         if on_evaluation is not None:
             on_evaluation(max_evaluations + 1 - cal.evaluations)
-        rows.append(_predict_row(mu, test, cal.values, base, runs, seed, workers, raw, per_point))
+        rows.append(
+            _predict_row(mu, test, cal.values, base, runs, seed, workers, raw, per_point, d50_runs)
+        )
     table = pd.DataFrame(rows, columns=list(CV_COLUMNS))
     table.attrs["points"] = pd.DataFrame(per_point, columns=list(CV_POINT_COLUMNS))
     return table
 
 
-def _predict_row(mu, test, values, base, runs, seed, workers, raw=None, per_point=None) -> dict:
+def _predict_row(
+    mu, test, values, base, runs, seed, workers, raw=None, per_point=None, d50_runs=None
+) -> dict:
     D, k, n = (test[c].to_numpy(float) for c in ("D", "k", "n"))
     p_dem = k / n
     emu = Emulator(np.full(D.size, mu), D, base, runs, seed, workers)
@@ -550,8 +558,9 @@ def _predict_row(mu, test, values, base, runs, seed, workers, raw=None, per_poin
     p_cal = emu.jams(values) / runs
     inside = (p_dem > 0.05) & (p_dem < 0.95)
     d_dem = d50(D, k, n)
-    d_raw = ca_d50(raw, mu, base, runs=D50_RUNS, workers=workers, seed=seed)
-    d_cal = ca_d50(values, mu, base, runs=D50_RUNS, workers=workers, seed=seed)
+    r50 = D50_RUNS if d50_runs is None else int(d50_runs)
+    d_raw = ca_d50(raw, mu, base, runs=r50, workers=workers, seed=seed)
+    d_cal = ca_d50(values, mu, base, runs=r50, workers=workers, seed=seed)
 
     if per_point is not None:
         per_point.extend(zip(np.full(D.size, float(mu)), D, k, n, p_raw, p_cal, strict=True))
@@ -654,10 +663,12 @@ def calibrate_study(
     max_evaluations: int = 220,
     cv_evaluations: int = 80,
     progress: Callable[[str, int], Callable[[int], None]] | None = None,
+    d50_runs: int = D50_RUNS,
 ) -> tuple[Calibration, pd.DataFrame | None]:
     """``clog calibrate``: fit the study's CA to its DEM realizations, validate by
     leave-one-friction-out, store both in the study and write ``calibration.csv`` and
     ``calibration_cv.csv``. Starts from the study's previous calibration when it has one.
+    ``d50_runs``: CA realizations per D of a held-out friction's D50 (:data:`D50_RUNS`).
 
     ``progress(label, total)`` may return a callback told of each likelihood evaluation (the
     fit, then the cross-validation; totals are upper bounds, reached at the end of each)."""
@@ -698,11 +709,12 @@ def calibrate_study(
         bar = progress("leave-one-friction-out", n_mu * (cv_evaluations + 1)) if progress else None
         table = cross_validate(
             counts, cal, base, runs, seed, workers, cv_evaluations, on_evaluation=bar,
-            raw=screened,
+            raw=screened, d50_runs=d50_runs,
         )  # fmt: skip
     meta = {
         **cal.as_meta(), "base": base, "ca_fingerprint": fingerprint("ca"),
         "max_evaluations": max_evaluations, "cv_evaluations": cv_evaluations if cv else None,
+        "d50_runs": d50_runs,
         "dem_fingerprint": fingerprint("dem"),
         "dem_points": counts.to_dict(orient="list"),
         "cv": None if table is None else table.to_dict(orient="list"),

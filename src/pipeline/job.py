@@ -33,9 +33,12 @@ import numpy as np
 
 from clog.pipeline import calibrate
 
-MAIN_JOB_CALIBRATION = {"runs": 80, "evaluations": 100, "cv_evaluations": 25}
-"""The main job's calibration: fewer CA runs and evaluations than clog calibrate's defaults
-(300, 220 and 80), so that the whole job stays within 10 minutes on 2 cores."""
+MAIN_JOB_CALIBRATION = {"runs": 40, "evaluations": 100, "cv_evaluations": 25, "d50_runs": 200}
+"""The main job's calibration: fewer CA runs, evaluations and D50 runs than clog calibrate's
+defaults (300, 220, 80 and 400), so that more of the job's 10 minutes on 2 cores go to the DEM.
+40 CA runs give each point's P_jam to +-0.08 (1 s.e. at 0.5), against the +-0.25 of the 2-4 DEM
+realizations per point such a job measures (or more); 200 runs give a held-out D50 to
+0.02-0.06 d."""
 
 DEADLINE_S = 450.0
 """The main job's default deadline, 7.5 minutes from its start: with about 2 minutes of install
@@ -108,8 +111,9 @@ class Deadline:
         mu = [p.scene.mu for p in points if not p.variant]
         c = self.calibration
         self.realizations = calibrate.calibration_realizations(
-            mu, c["runs"], c["evaluations"], c["cv_evaluations"], cv=True
-        )
+            mu, c["runs"], c["evaluations"], c["cv_evaluations"], cv=True,
+            d50_runs=c.get("d50_runs"),
+        )  # fmt: skip
         return CA_MARGIN * self.ca_s * self.realizations + self.screen_s + self.report_s
 
     def describe(self) -> str:

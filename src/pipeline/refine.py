@@ -363,6 +363,7 @@ def run_refine(
             max_evaluations=int(calibration.get("max_evaluations") or 220),
             cv=calibration.get("cv_evaluations") is not None,
             cv_evaluations=int(calibration.get("cv_evaluations") or 80),
+            d50_runs=int(calibration.get("d50_runs") or calibrate.D50_RUNS),
         )
         _refresh_calibrated_screen(Path(path), executor)
     return result

@@ -315,6 +315,7 @@ def test_bad_calibration_input_gives_one_line(tmp_path, study):
         "has no calibration",
     )
     one_line_error(invoke(*["calibrate", "--study", str(study), "--runs", "0"]), "runs")
+    one_line_error(invoke(*["calibrate", "--study", str(study), "--d50-runs", "5"]), "d50-runs")
 
 
 # -- validation on the DEM reference data (tests/data/dem_reference.csv) ---------------------------
@@ -373,7 +374,6 @@ def test_calibration_realizations_count_what_a_calibration_runs(study, tmp_path,
 
     path = tmp_path / "s"
     shutil.copytree(study, path)
-    monkeypatch.setattr(cb, "D50_RUNS", 40)
     ran = []
     real = cb.run_points_parallel
 
@@ -382,15 +382,19 @@ def test_calibration_realizations_count_what_a_calibration_runs(study, tmp_path,
         return real(iargs, fargs, thr, counts, states, n_threads=n_threads)
 
     monkeypatch.setattr(cb, "run_points_parallel", counted)
-    cal, cv = cb.calibrate_study(path, runs=20, workers=2, max_evaluations=4, cv_evaluations=3)
+    cal, cv = cb.calibrate_study(
+        path, runs=20, workers=2, max_evaluations=4, cv_evaluations=3, d50_runs=40
+    )
     m = len(cal.free)
     assert cal.evaluations == 1 + 4 + cb.hessian_evaluations(m) and not cal.converged
     from clog.pipeline.store import Study
 
     with Study.open(path) as st:
         counts, _ = cb.study_dem_counts(st)
-    expected = cb.calibration_realizations(counts["mu"], 20, 4, 3)
+    expected = cb.calibration_realizations(counts["mu"], 20, 4, 3, d50_runs=40)
     assert sum(ran) == expected
+    with Study.open(path) as st:
+        assert st.get_meta(cb.META)["d50_runs"] == 40  # a refresh by the refine keeps it
     assert cb.calibration_realizations(counts["mu"], 20, 4, 3, cv=False) == (
         (1 + 4 + cb.hessian_evaluations(m)) * 20 * len(counts)
     )
