@@ -395,8 +395,7 @@ def calibration_realizations(
     per point; then, per held-out friction, the fit on the others (the start and at most
     ``cv_evaluations``), the two predictions at the held-out points and the raw and calibrated
     :func:`ca_d50` (its two-stage grid at ``d50_runs``, default :data:`D50_RUNS`). The bound
-    is reached where every
-    fit stops at its evaluation limit."""
+    is reached where every fit stops at its evaluation limit."""
     mus = np.asarray(mu, float)
     n = mus.size
     if n == 0:

@@ -40,14 +40,10 @@ defaults (300, 220, 80 and 400), so that more of the job's 10 minutes on 2 cores
 realizations per point such a job measures (or more); 200 runs give a held-out D50 to
 0.02-0.06 d."""
 
-DEADLINE_S = 450.0
-"""The main job's default deadline, 7.5 minutes from its start: with about 2 minutes of install
-on a fresh machine, the job stays within 10 minutes on 2 cores."""
-
 CA_MARGIN = 1.2
-"""The measured CA rate's margin: in three main jobs on a slow 2-core machine the calibration ran
-at 0.165-0.168 ms per CA realization, where single evaluations of the raw CA at the refine's
-first points measured 0.14-0.19 ms."""
+"""The measured CA rate's margin: in main jobs on a slow 2-core machine the calibration ran at
+0.165-0.168 ms per CA realization, where :func:`ca_rate` measured 0.148-0.167 ms (and single
+evaluations at the refine's first points 0.14-0.19 ms)."""
 
 MEASUREMENTS = 3
 """Emulator evaluations timed for t_CA (their median): one alone varied by +-15 %."""
