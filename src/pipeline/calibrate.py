@@ -67,6 +67,10 @@ Z95 = 1.959963984540054
 DEFAULT_RUNS = 300
 DEFAULT_SEED = 11
 COLUMNS = ("parameter", "value", "low", "high")
+D50_RUNS = 400
+"""CA realizations per D of a held-out friction's D50 (its sampling error: 0.01-0.04 d, the most
+without friction, where the raw CA's curve is shallowest)."""
+_D50_COARSE = np.arange(1.0, 7.01, 0.125)
 
 
 def _to_x(name: str, v: float) -> float:
@@ -387,14 +391,14 @@ def calibration_realizations(
     max_evaluations: int = 220,
     cv_evaluations: int = 80,
     cv: bool = True,
-    d50_runs: int | None = None,
+    d50_runs: int = D50_RUNS,
 ) -> int:
     """An upper bound on the CA realizations :func:`calibrate_study` runs for DEM points at
     frictions ``mu`` (one entry per point): the fit's likelihood evaluations (the start, at
     most ``max_evaluations`` of Nelder-Mead and :func:`hessian_evaluations`), each of ``runs``
     per point; then, per held-out friction, the fit on the others (the start and at most
     ``cv_evaluations``), the two predictions at the held-out points and the raw and calibrated
-    :func:`ca_d50` (its two-stage grid at ``d50_runs``, default :data:`D50_RUNS`). The bound
+    :func:`ca_d50` (its two-stage grid at ``d50_runs`` per fine width). The bound
     is reached where every fit stops at its evaluation limit."""
     mus = np.asarray(mu, float)
     n = mus.size
@@ -406,8 +410,7 @@ def calibration_realizations(
     folds = np.unique(mus)
     if cv and folds.size >= 2:
         coarse, fine = _D50_COARSE.size, int(np.arange(-0.75, 0.76, 1 / 32).size)
-        r50 = D50_RUNS if d50_runs is None else int(d50_runs)
-        per_d50 = coarse * max(r50 // 4, 20) + fine * r50
+        per_d50 = coarse * max(d50_runs // 4, 20) + fine * d50_runs
         for f in folds:
             held = int((mus == f).sum())
             total += (1 + cv_evaluations) * runs * (n - held)
@@ -480,10 +483,6 @@ def ca_d50(
     return float(interpolated_transition(Ds, j, np.full(Ds.size, runs))["D50"])
 
 
-_D50_COARSE = np.arange(1.0, 7.01, 0.125)
-D50_RUNS = 400
-"""CA realizations per D of a held-out friction's D50 (its sampling error: 0.01-0.04 d, the most
-without friction, where the raw CA's curve is shallowest)."""
 CV_POINT_COLUMNS = ("mu", "D", "k", "n", "p_raw", "p_cal")
 CV_COLUMNS = (
     "mu", "points", "D50_dem", "D50_raw", "D50_cal", "err_D50_raw", "err_D50_cal",
@@ -502,7 +501,7 @@ def cross_validate(
     held_out: Sequence[float] | None = None,
     on_evaluation: Callable[[int], None] | None = None,
     raw: dict | None = None,
-    d50_runs: int | None = None,
+    d50_runs: int = D50_RUNS,
 ) -> pd.DataFrame:
     """Leave-one-friction-out validation: for each DEM friction, fit on the others (from the
     full fit's values, same free parameters less those the remaining data no longer
@@ -547,7 +546,7 @@ def cross_validate(
 
 
 def _predict_row(
-    mu, test, values, base, runs, seed, workers, raw=None, per_point=None, d50_runs=None
+    mu, test, values, base, runs, seed, workers, raw=None, per_point=None, d50_runs=D50_RUNS
 ) -> dict:
     D, k, n = (test[c].to_numpy(float) for c in ("D", "k", "n"))
     p_dem = k / n
@@ -557,9 +556,8 @@ def _predict_row(
     p_cal = emu.jams(values) / runs
     inside = (p_dem > 0.05) & (p_dem < 0.95)
     d_dem = d50(D, k, n)
-    r50 = D50_RUNS if d50_runs is None else int(d50_runs)
-    d_raw = ca_d50(raw, mu, base, runs=r50, workers=workers, seed=seed)
-    d_cal = ca_d50(values, mu, base, runs=r50, workers=workers, seed=seed)
+    d_raw = ca_d50(raw, mu, base, runs=d50_runs, workers=workers, seed=seed)
+    d_cal = ca_d50(values, mu, base, runs=d50_runs, workers=workers, seed=seed)
 
     if per_point is not None:
         per_point.extend(zip(np.full(D.size, float(mu)), D, k, n, p_raw, p_cal, strict=True))

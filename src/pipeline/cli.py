@@ -88,6 +88,11 @@ def _progress(label: str):
     return lambda total, done: Progress(label, total, done)
 
 
+def _local_workers(ex) -> int | None:
+    """The --workers of ``ex`` (None: all cores), for work that runs in this process."""
+    return ex.get("workers") if isinstance(ex, dict) else None
+
+
 def _executor(ex: dict):
     from clog.pipeline.executors import DaskExecutor, LocalExecutor
 
@@ -212,7 +217,7 @@ def _do_screen(out, scfg, ex, yes=False, calibration=None):
 def _do_calibrate(
     study, ex, runs=None, seed=None, cv=True, evaluations=None, cv_evaluations=None, d50_runs=None
 ):
-    workers = ex.get("workers") if isinstance(ex, dict) else None
+    workers = _local_workers(ex)
     cal, cv_table = _api().calibrate(
         study, runs=runs, seed=seed, workers=workers, cv=cv, evaluations=evaluations,
         cv_evaluations=cv_evaluations, d50_runs=d50_runs,
@@ -499,7 +504,7 @@ def run(
         cfg, mu, None, target_ci, budget, None, max_runs, None, target_d50, None
     )
     screened = _do_screen(out, scfg, ex, yes)
-    workers = ex.get("workers") if isinstance(ex, dict) else None
+    workers = _local_workers(ex)
     allowance = screen_allowance(screened["cpu_s"].sum(), workers)
     stop_at = Deadline.for_study(out, end, allowance, workers, MAIN_JOB_CALIBRATION)
     refined = _do_refine(out, cfg, ex, stop_at=stop_at)

@@ -108,7 +108,7 @@ class Deadline:
         c = self.calibration
         self.realizations = calibrate.calibration_realizations(
             mu, c["runs"], c["evaluations"], c["cv_evaluations"], cv=True,
-            d50_runs=c.get("d50_runs"),
+            d50_runs=c.get("d50_runs", calibrate.D50_RUNS),
         )  # fmt: skip
         return CA_MARGIN * self.ca_s * self.realizations + self.screen_s + self.report_s
 

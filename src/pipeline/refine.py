@@ -263,7 +263,6 @@ def run_refine(
         for variant in {ln.variant for ln in lines}:
             model.warm(next(p.scene for p in points.by_key.values() if p.variant == variant))
         bar = None
-        budget_hit = False
         stopped_by = None
         rounds = 0
         while True:
@@ -297,14 +296,13 @@ def run_refine(
                             t_stop = min(t_end, stop_at([by_id[i] for i in sorted(measured)]))
                             asked = True
                         if time.monotonic() >= t_stop:
-                            cut.append((t, t_stop))
+                            cut.append(t_stop)
                             return
                         yield t
 
                 execute(study, timed(), executor, bar)
                 if cut:  # the budget ran out before this round's last task was started
-                    budget_hit = True
-                    stopped_by = "budget" if cut[0][1] >= t_end else "deadline"
+                    stopped_by = "budget" if cut[0] >= t_end else "deadline"
                     break
                 continue
             new = _next(lines, points, targets, df, cfg)
@@ -337,7 +335,7 @@ def run_refine(
                 "lines": [dataclasses.asdict(ln) for ln in lines],
                 "transition": trans.to_dict("records"),
                 "rounds": rounds,
-                "budget_hit": budget_hit,
+                "budget_hit": stopped_by is not None,
                 "config": {k: v for k, v in dataclasses.asdict(rc).items() if k != "mapping"},
                 "dem": cfg.dem,
                 "silo": dataclasses.asdict(cfg.silo),
@@ -350,7 +348,7 @@ def run_refine(
             out / f"{name}.csv", lambda tmp, t=t: t.to_csv(tmp, index=False, float_format="%.6g")
         )
     write_atomic(out / "refine.parquet", lambda tmp: result.to_parquet(tmp, index=False))
-    result.attrs["budget_hit"] = budget_hit
+    result.attrs["budget_hit"] = stopped_by is not None
     result.attrs["stopped_by"] = stopped_by
     result.attrs["transition"] = trans
     if calibration is not None and calibration.get("ca_fingerprint") == fingerprint("ca"):

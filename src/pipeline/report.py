@@ -371,12 +371,6 @@ def grid_interpolator(table: pd.DataFrame, col: str) -> Callable[[float, float],
     return f
 
 
-def interpolate_grid(table: pd.DataFrame, col: str, D: float, mu: float) -> float:
-    """Bilinear value of ``col`` of a (D, mu) point table at (D, mu); NaN outside the grid
-    (:func:`grid_interpolator` for many points)."""
-    return grid_interpolator(table, col)(D, mu)
-
-
 def pjam_comparison(ca: pd.DataFrame, dem: pd.DataFrame, mapping: Mapping) -> pd.DataFrame:
     """Per DEM point: its P_jam, the CA's at the mapped point, and DEM - CA with Newcombe's
     interval ``d - sqrt((p1 - l1)^2 + (u2 - p2)^2) .. d + sqrt((u1 - p1)^2 + (p2 - l2)^2)``.

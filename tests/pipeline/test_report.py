@@ -25,7 +25,7 @@ from clog.pipeline.report import (
     cost_table,
     d50_comparison,
     fit_calibration,
-    interpolate_grid,
+    grid_interpolator,
     load_mapping,
     pjam_comparison,
     rerun_realization,
@@ -206,14 +206,15 @@ def _pt(D, mu, k, n, model="ca"):
                 p_jam=k / n, p_jam_low=lo, p_jam_high=hi, cpu_s=0.1 * n)  # fmt: skip
 
 
-def test_interpolate_grid_is_exact_on_a_bilinear_function():
+def test_grid_interpolator_is_exact_on_a_bilinear_function():
     t = pd.DataFrame(
         [dict(D=D, mu=mu, v=1 + 2 * D - 3 * mu + D * mu) for D in (1, 2, 4) for mu in (0, 0.5, 1)]
     )
+    f = grid_interpolator(t, "v")
     for D, mu in [(1.5, 0.25), (3.0, 0.9), (4.0, 1.0), (2.0, 0.5)]:
-        assert interpolate_grid(t, "v", D, mu) == pytest.approx(1 + 2 * D - 3 * mu + D * mu)
-    assert math.isnan(interpolate_grid(t, "v", 4.5, 0.5))
-    assert math.isnan(interpolate_grid(t, "v", 2.0, -0.1))
+        assert f(D, mu) == pytest.approx(1 + 2 * D - 3 * mu + D * mu)
+    assert math.isnan(f(4.5, 0.5))
+    assert math.isnan(f(2.0, -0.1))
 
 
 def test_pjam_comparison_uses_the_mapping_and_newcombe_interval():
