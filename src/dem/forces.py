@@ -20,12 +20,37 @@ import numba
 import numpy as np
 
 from clog._jit import jit
+from clog.dem.branch import likely
 from clog.dem.contact import normal_force, tangential_force
 from clog.dem.walls import closest_point
-from clog.rng import ziggurat_normal4
+from clog.rng import ZIG_KI, ZIG_WI, xoshiro_step, ziggurat_normal4
 
 OVERLAP = 5
 """Status code: an overlap above 10 % of a diameter."""
+
+
+_ZIG_WI_SIGNED = np.concatenate([ZIG_WI, -ZIG_WI])
+"""The ziggurat's abscissa scales wi, then -wi: indexed by the draw's low 9 bits (the layer and
+the sign), x = u52 wi[layer] comes out signed from one product (a product by -wi is exactly the
+negated product by wi)."""
+
+
+@jit(inline="always")
+def _normal(s0, s1, s2, s3):
+    """:func:`clog.rng.ziggurat_normal4`, bit for bit, with its first try's inner-box test
+    inlined and hinted as likely (98.8 % of deviates end there), and the sign taken from
+    :data:`_ZIG_WI_SIGNED`.
+
+    On a miss the deviate is drawn again by ``ziggurat_normal4`` from the same state: it makes
+    the same first try, misses in the same way and goes on to the wedge or the tail, so the
+    stream and the deviates are unchanged. Without the hint, the wedge's ``exp`` and the tail's
+    ``log`` (calls) kept the Brownian loop's pointers, counter and amplitude on the stack.
+    """
+    r, t0, t1, t2, t3 = xoshiro_step(s0, s1, s2, s3)
+    rabs = np.int64((r >> np.uint64(9)) & np.uint64(0x000FFFFFFFFFFFFF))
+    if likely(rabs < ZIG_KI[np.intp(r & np.uint64(0xFF))]):
+        return np.float64(rabs) * _ZIG_WI_SIGNED[np.intp(r & np.uint64(0x1FF))], t0, t1, t2, t3
+    return ziggurat_normal4(s0, s1, s2, s3)
 
 
 @jit
@@ -34,14 +59,14 @@ def add_brownian_forces(fx, fy, alive, amp, rng):
     draw per deviate, no transcendental), x before y, grain by grain.
 
     Called after :func:`accumulate_forces`, whose code is then the same in noisy and noiseless
-    scenes; the stream's four words stay in registers through the loop.
+    scenes; the stream's four words stay in registers through the loop (:func:`_normal`).
     """
     s0, s1, s2, s3 = rng[0], rng[1], rng[2], rng[3]  # in registers through the loop
     for i in range(fx.size):
         if alive[i]:
-            z, s0, s1, s2, s3 = ziggurat_normal4(s0, s1, s2, s3)
+            z, s0, s1, s2, s3 = _normal(s0, s1, s2, s3)
             fx[i] += amp * z
-            z, s0, s1, s2, s3 = ziggurat_normal4(s0, s1, s2, s3)
+            z, s0, s1, s2, s3 = _normal(s0, s1, s2, s3)
             fy[i] += amp * z
     rng[0], rng[1], rng[2], rng[3] = s0, s1, s2, s3
 
