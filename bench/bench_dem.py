@@ -6,7 +6,8 @@ One invocation measures, one after the other on the same machine:
   3. realizations per second of a batch on all cores;
   4. LAMMPS single-core (OMP_NUM_THREADS=1, no mpirun) on bench/lammps/reference.in, and the
      ratio ours / LAMMPS for the settling phase (and the discharge phase);
-  5. the noisy scene (sigma = 0.05) against the noiseless one (its cost ratio); the ratios of 2
+  5. the noisy scene (sigma = 0.05) against the noiseless one (its cost ratio), and the cost of
+     one Brownian deviate against the plain ziggurat loop it must equal; the ratios of 2
      and 5 are medians over the seeds of runs made right beside the reference scene's run of
      the same seed (a noisy pile is another pile: the cost of noise varies with the seed);
   6. CPU seconds per realization of the full protocol, and with the early end of settling
@@ -230,6 +231,53 @@ DT = 1e-4
 """Time step of both codes (tau), as in the reference scene and bench/lammps/reference.in."""
 
 
+def deviate_costs(n_calls: int, repeats: int) -> tuple[list[float], list[float]]:
+    """ns per Brownian deviate: (ours, the plain ziggurat), ``repeats`` runs of each alternating.
+
+    Ours is ``dem.forces.add_brownian_forces`` (200 alive grains, two deviates each per call);
+    the baseline is the same loop drawing with ``clog.rng.ziggurat_normal4`` (the stream it
+    must equal bit for bit, tests/dem/test_forces.py), compiled in this invocation.
+    """
+    from clog._jit import jit
+    from clog.dem.forces import add_brownian_forces
+    from clog.rng import ziggurat_normal4
+
+    @jit
+    def plain(fx, fy, alive, amp, rng):
+        s0, s1, s2, s3 = rng[0], rng[1], rng[2], rng[3]
+        for i in range(fx.size):
+            if alive[i]:
+                z, s0, s1, s2, s3 = ziggurat_normal4(s0, s1, s2, s3)
+                fx[i] += amp * z
+                z, s0, s1, s2, s3 = ziggurat_normal4(s0, s1, s2, s3)
+                fy[i] += amp * z
+        rng[0], rng[1], rng[2], rng[3] = s0, s1, s2, s3
+
+    @jit
+    def ours_loop(fx, fy, alive, amp, rng, n):
+        for _ in range(n):
+            add_brownian_forces(fx, fy, alive, amp, rng)
+
+    @jit
+    def plain_loop(fx, fy, alive, amp, rng, n):
+        for _ in range(n):
+            plain(fx, fy, alive, amp, rng)
+
+    n = 200
+    alive = np.ones(n, dtype=np.uint8)
+    out: tuple[list[float], list[float]] = ([], [])
+    for rep in range(repeats + 1):
+        for k, loop in enumerate((ours_loop, plain_loop)):
+            fx, fy = np.zeros(n), np.zeros(n)
+            rng = np.array([1, 2, 3, 4], dtype=np.uint64)
+            calls = 10 if rep == 0 else n_calls  # the first round compiles
+            t0 = time.perf_counter()
+            loop(fx, fy, alive, 5.0, rng, calls)
+            if rep:
+                out[k].append((time.perf_counter() - t0) / (2 * n * calls) * 1e9)
+    return out
+
+
 def _spread(v, what: str) -> str:
     return f"{what}; {min(v):.3g}..{max(v):.3g}" if len(v) > 1 else what
 
@@ -322,6 +370,13 @@ def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats):
             )  # fmt: skip
             if sc.sigma > 0:
                 rows.append(("  RATIO cost, noise on / off", f"{1 / ratio:.2f}", "goal <= 1.25"))
+                ours_ns, plain_ns = deviate_costs(20_000 if quick else 100_000, 5)
+                rows.append(
+                    ("  Brownian deviate, ns each", f"{np.median(ours_ns):.3g}",
+                     _spread(ours_ns, "dem.forces, median of 5") + "; the plain ziggurat "
+                     f"{np.median(plain_ns):.3g} ns, RATIO "
+                     f"{np.median(np.array(ours_ns) / np.array(plain_ns)):.2f}")
+                )  # fmt: skip
         n_real = 4 if quick else 2 * (os.cpu_count() or 1)
         full = replace(ref, t_settle=settle, t_max=5.0 if quick else 100.0)
         bseeds = realization_seeds(seed, (1,), 0, n_real)
