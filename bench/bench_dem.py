@@ -296,12 +296,15 @@ def _fmt(x: float) -> str:
 @click.option("--sigma", default=0.05, show_default=True, help="noise strength of the noisy row")
 @click.option("--seed", default=12345, show_default=True)
 @click.option("--repeats", default=3, show_default=True, help="timed settling runs per scene")
-def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats):
+@click.option("--variant-seeds", default=7, show_default=True,
+              help="seeds of the frictionless and noisy ratios (each pile is another pile)")
+def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats, variant_seeds):
     settle, tmax = (2.0, 1.0) if quick else (20.0, 10.0)
     repeats = max(1, repeats)
     have_lmp = not no_lammps and shutil.which("lmp") is not None
     rows: list[tuple[str, str, str]] = []
-    seeds = realization_seeds(seed, (0,), 0, repeats)
+    n_var = max(1, variant_seeds)
+    seeds = realization_seeds(seed, (0,), 0, max(repeats, n_var))
     ref = _scene(D, mu, 0.0, settle, tmax)
     if not lammps_only:
         our_settle_rates(replace(ref, t_settle=0.01), seeds[:1])  # warm-up: compile / load
@@ -353,7 +356,7 @@ def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats):
         for sc in variants.values():
             our_settle_rates(replace(sc, t_settle=0.01), seeds[:1])  # compile / load
         paired = {name: ([], []) for name in variants}
-        for r in range(repeats):
+        for r in range(n_var):
             for name, sc in variants.items():
                 base = our_settle_rates(ref, seeds[r : r + 1])[0][0]
                 paired[name][0].append(our_settle_rates(sc, seeds[r : r + 1])[0][0])
@@ -362,11 +365,12 @@ def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats):
             rv, ratios = paired[name]
             stops = EARLY_STOPS.get(repr((sc.mu, sc.sigma)), 0)
             extra = f"; {stops} of {len(rv)} stopped early" if stops else ""
-            rows.append((name, _fmt(np.median(rv)), _spread(rv, note) + extra))
+            vnote = f"median of {n_var}, 1 core"
+            rows.append((name, _fmt(np.median(rv)), _spread(rv, vnote) + extra))
             ratio = float(np.median(ratios))
             rows.append(
                 (f"  RATIO to mu={mu:g} sigma=0", f"{ratio:.2f}",
-                 _spread(ratios, f"{goal}; median of {repeats} seeds, each run beside it"))
+                 _spread(ratios, f"{goal}; median of {n_var} seeds, each run beside it"))
             )  # fmt: skip
             if sc.sigma > 0:
                 rows.append(("  RATIO cost, noise on / off", f"{1 / ratio:.2f}", "goal <= 1.25"))
