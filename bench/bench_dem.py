@@ -377,7 +377,8 @@ def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats, va
                 ours_ns, plain_ns = deviate_costs(20_000 if quick else 100_000, 5)
                 rows.append(
                     ("  Brownian deviate, ns each", f"{np.median(ours_ns):.3g}",
-                     _spread(ours_ns, "dem.forces, median of 5") + "; the plain ziggurat "
+                     _spread(ours_ns, f"dem.forces, median of {len(ours_ns)}")
+                     + "; the plain ziggurat "
                      f"{np.median(plain_ns):.3g} ns, RATIO "
                      f"{np.median(np.array(ours_ns) / np.array(plain_ns)):.2f}")
                 )  # fmt: skip
