@@ -245,6 +245,24 @@ class _ScreenPlan:
                     self.others[fp] = self.others.get(fp, 0) + n
             self._warm.wait()
             keys = grid_seeding_keys("ca", self.base, Ds, mus)
+            if not old and runs <= chunk:  # new points: each misses its runs, in one item
+                cols = (np.asarray(ids, np.int64), keys, np.zeros(len(ids), np.int64),
+                        np.full(len(ids), runs, np.int64), iD, imu, flat)  # fmt: skip
+                per, a = chunk // runs, 0  # a task takes per whole points
+                if pending:
+                    a = min(len(ids), (chunk - size) // runs)
+                    pending.extend(zip(*(c[:a] for c in cols), strict=True))
+                    size += a * runs
+                    if a == len(ids):
+                        continue
+                    yield self._task(pending)
+                    pending, size = [], 0
+                while len(ids) - a > per:  # the last slice waits, as a last item does below
+                    yield self._task_of(*(c[a : a + per] for c in cols))
+                    a += per
+                pending = list(zip(*(c[a:] for c in cols), strict=True))
+                size = len(pending) * runs
+                continue
             for k, pid in enumerate(ids):
                 for rg in _missing_ranges(done.get(pid, ()), runs):
                     for a in range(rg.start, rg.stop, chunk):
@@ -259,10 +277,14 @@ class _ScreenPlan:
 
     def _task(self, items) -> PointsTask:
         pid, key, r0, counts, iD, imu, flat = zip(*items, strict=True)
+        return self._task_of(pid, key, r0, counts, iD, imu, flat)
+
+    def _task_of(self, pid, key, r0, counts, iD, imu, flat) -> PointsTask:
+        """The task of the points ``pid`` (sequences, one entry per point)."""
         return PointsTask(
-            self.model, np.array(pid, np.int64), np.array(key, np.int64), np.array(r0, np.int64),
-            np.array(counts, np.int64), self.args.rows(iD, imu), self.spec.seed,
-            self.fingerprint, np.array(flat, np.int64),
+            self.model, np.asarray(pid, np.int64), np.asarray(key, np.int64),
+            np.asarray(r0, np.int64), np.asarray(counts, np.int64), self.args.rows(iD, imu),
+            self.spec.seed, self.fingerprint, np.asarray(flat, np.int64),
         )  # fmt: skip
 
     def on_result(self, task: PointsTask, result: dict) -> None:
@@ -402,14 +424,15 @@ def write_csv(path, table: pd.DataFrame, float_format: str = "%.6g") -> None:
         table.to_csv(path, index=False, float_format=float_format)
         return
     arrays = [(table[c].to_numpy(), table[c].dtype.kind == "f") for c in table.columns]
+    row = ",".join(float_format if is_float else "%d" for _, is_float in arrays) + "\n"
+    floats = [arr for arr, is_float in arrays if is_float]
     with open(path, "w", newline="") as f:
         f.write(",".join(names) + "\n")
         for a in range(0, len(table), 8192):  # in slices: strings for 8192 rows at a time
-            cols = []
-            for arr, is_float in arrays:
-                values = arr[a : a + 8192].tolist()
-                if is_float:
-                    cols.append([float_format % v if v == v else "" for v in values])
-                else:
-                    cols.append([str(v) for v in values])
-            f.writelines(",".join(row) + "\n" for row in zip(*cols, strict=True))
+            values = [arr[a : a + 8192].tolist() for arr, _ in arrays]
+            text = "".join([row % r for r in zip(*values, strict=True)])
+            if any(np.isnan(arr[a : a + 8192]).any() for arr in floats):
+                # a NaN field is empty, as pandas writes it ('%g' gives 'nan'; no number starts
+                # with n, so a field that starts with it is one)
+                text = ("\n" + text).replace(",nan", ",").replace("\nnan", "\n")[1:]
+            f.write(text)

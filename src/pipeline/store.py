@@ -42,6 +42,12 @@ if TYPE_CHECKING:  # pandas loads off the start-up path (clog.pipeline.screen)
 DB_NAME = "study.sqlite"
 SCHEMA_VERSION = 2
 _HEADER = b"SQLite format 3\x00"
+CACHE_KIB = 16384
+"""SQLite's page cache per connection, KiB (SQLite's default: 2 MiB). A screen registers points
+in the random order of their hashes, the key of the points' unique index: with the default
+cache an index of 200,000 points no longer fits and each insert reads pages back (23 us an
+insert on a slow machine, 14 us with this cache). 16 MiB holds the index of about 200,000
+points; it is a cap, not a reservation."""
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -265,6 +271,7 @@ class Study:
                                 if stmt.strip():
                                     conn.execute(stmt)
             conn.execute("PRAGMA synchronous = NORMAL")
+            conn.execute(f"PRAGMA cache_size = -{CACHE_KIB}")
         except sqlite3.DatabaseError as exc:
             raise ClogError(f"{db} is corrupt or not a clog study: {exc}") from None
         return cls(path, conn)

@@ -123,3 +123,70 @@ def test_the_sums_kept_in_memory_give_the_table_of_the_sql_sums(tmp_path, monkey
         rep = ScreenSpec(D=(1.0, 1.0), mu=(0.25,), runs=2, seed=2)
         t3 = run_screen(out, rep, ex)
     assert calls[2] == (2, None) and len(t3) == 1 and int(t3["runs"].iloc[0]) == 2
+
+
+def _greedy(items, chunk):
+    """Tasks as the per-point loop groups them: items in order, a task flushed when the next
+    item would take it past ``chunk`` realizations."""
+    tasks, pending, size = [], [], 0
+    for pid, n in items:
+        if size + n > chunk and pending:
+            tasks.append(pending)
+            pending, size = [], 0
+        pending.append(pid)
+        size += n
+    return tasks + ([pending] if pending else [])
+
+
+@pytest.mark.parametrize(("runs", "chunk", "batch"), [(1, 4, 7), (3, 10, 5), (2, 4, 4), (5, 5, 3)])
+def test_new_points_are_grouped_into_tasks_as_the_per_point_loop_groups_them(
+    tmp_path, monkeypatch, runs, chunk, batch
+):
+    """New points are planned as arrays, batch by batch (no per-point Python loop): the tasks
+    are the per-point loop's, also where a task spans two batches and after points that were
+    registered before (planned one by one)."""
+    monkeypatch.setattr(screen_mod, "BATCH_POINTS", batch)
+    spec = ScreenSpec(D=(1.0, 1.5, 2.0, 2.5, 3.0), mu=(0.0, 0.25, 0.5, 0.75), runs=runs, seed=3)
+    with Study.create(tmp_path / "s") as st:
+        # two points registered before the screen: their batch is planned point by point
+        st.point_ids("ca", [screen_mod.params_dict(p) for p in spec.params([(1.0, 0.25)])])
+        plan = screen_mod._ScreenPlan(st, spec, chunk, lambda n: None)
+        tasks = list(plan)
+        plan._warm.join()
+        ids = plan.point_ids
+    got = [t.point_ids.tolist() for t in tasks]
+    assert got == _greedy([(p, runs) for p in ids], chunk)
+    assert all(t.n <= chunk for t in tasks) and sum(t.n for t in tasks) == 20 * runs
+    for t in tasks:  # each point's own key, grid position and kernel rows
+        assert (t.r0 == 0).all() and (t.counts == runs).all()
+        flat = t.where
+        keys = screen_mod.grid_seeding_keys(
+            "ca", plan.base, plan.D[flat // plan.mu.size], plan.mu[flat % plan.mu.size]
+        )
+        assert np.array_equal(t.keys, keys)
+        assert [ids[f] for f in flat] == t.point_ids.tolist()
+
+
+def test_write_csv_writes_what_pandas_writes_byte_for_byte(tmp_path):
+    """The screen's CSV writer against ``DataFrame.to_csv``: NaN (an empty field, also in the
+    first and last columns), infinities, -0, tiny and huge floats, integers, unsigned, more
+    rows than one slice of 8192, and a table of no rows."""
+    import pandas as pd
+
+    rng = np.random.default_rng(5)
+    n = 20_000
+    special = np.array([np.nan, np.inf, -np.inf, -0.0, 0.0, 1e-300, 1e300, 123456.5, 1e-5, 0.1])
+    table = pd.DataFrame(
+        {
+            "D": np.where(rng.random(n) < 0.05, np.nan, rng.random(n) * 20),
+            "mu": rng.choice(special, n),
+            "runs": rng.integers(-5, 10**12, n),
+            "n": rng.integers(0, 2**63, n, dtype=np.uint64),
+            "p": rng.random(n) ** 9,
+            "last": np.where(rng.random(n) < 0.3, np.nan, rng.normal(size=n) * 1e7),
+        }
+    )
+    for t in (table, table.iloc[:0], table.iloc[:1]):
+        screen_mod.write_csv(tmp_path / "ours.csv", t)
+        t.to_csv(tmp_path / "pandas.csv", index=False, float_format="%.6g")
+        assert (tmp_path / "ours.csv").read_bytes() == (tmp_path / "pandas.csv").read_bytes()
