@@ -148,7 +148,7 @@ def test_new_points_are_grouped_into_tasks_as_the_per_point_loop_groups_them(
     monkeypatch.setattr(screen_mod, "BATCH_POINTS", batch)
     spec = ScreenSpec(D=(1.0, 1.5, 2.0, 2.5, 3.0), mu=(0.0, 0.25, 0.5, 0.75), runs=runs, seed=3)
     with Study.create(tmp_path / "s") as st:
-        # two points registered before the screen: their batch is planned point by point
+        # a point registered before the screen: its batch is planned point by point
         st.point_ids("ca", [screen_mod.params_dict(p) for p in spec.params([(1.0, 0.25)])])
         plan = screen_mod._ScreenPlan(st, spec, chunk, lambda n: None)
         tasks = list(plan)
@@ -157,7 +157,7 @@ def test_new_points_are_grouped_into_tasks_as_the_per_point_loop_groups_them(
     got = [t.point_ids.tolist() for t in tasks]
     assert got == _greedy([(p, runs) for p in ids], chunk)
     assert all(t.n <= chunk for t in tasks) and sum(t.n for t in tasks) == 20 * runs
-    for t in tasks:  # each point's own key, grid position and kernel rows
+    for t in tasks:  # each point's own id, key and grid position
         assert (t.r0 == 0).all() and (t.counts == runs).all()
         flat = t.where
         keys = screen_mod.grid_seeding_keys(
