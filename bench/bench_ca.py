@@ -144,9 +144,10 @@ def main(quick: bool = False) -> None:
 
 CHILD = """
 import resource, sys, time
-from clog.pipeline.cli import main
+from clog.pipeline.cli import entry, main
+run = main if sys.argv[1] == "main" else entry  # main: Python's collector, as a baseline
 try:
-    main(sys.argv[1:])
+    run(sys.argv[2:])
 except SystemExit:
     pass
 ru = resource.getrusage(resource.RUSAGE_SELF)
@@ -154,9 +155,12 @@ print("RUSAGE", ru.ru_utime + ru.ru_stime, ru.ru_maxrss)
 """
 
 
-def screen_process(args: list[str]) -> dict:
+def screen_process(args: list[str], run: str = "entry") -> dict:
     """One ``clog screen`` in a child process: wall s, seconds to the progress bar's first line,
-    CPU s, peak MiB, and the CA's own CPU s (the sum of screen.csv's cpu_s)."""
+    CPU s (up to the command's end, not the interpreter's shutdown), peak MiB, and the CA's own
+    CPU s (the sum of screen.csv's cpu_s). run: "entry", as the ``clog`` script runs it, or
+    "main", :func:`clog.pipeline.cli.main` with Python's collector as it is (the baseline of
+    the script's collector settings)."""
     import csv
     import subprocess
     import tempfile
@@ -165,7 +169,7 @@ def screen_process(args: list[str]) -> dict:
         out = Path(tmp) / "study"
         t0 = time.perf_counter()
         proc = subprocess.Popen(
-            [sys.executable, "-c", CHILD, "screen", "--out", str(out), *args],
+            [sys.executable, "-c", CHILD, run, "screen", "--out", str(out), *args],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
         first = None
@@ -192,6 +196,11 @@ def pipeline_main(quick: bool) -> None:
         f"  default screen (441 x 200):  {d['wall']:6.2f} s wall (goal <= 5 s on 2 cores), "
         f"first progress line after {d['first']:.2f} s (goal <= 2 s), {d['cpu']:.1f} CPU s of "
         f"which the CA {d['ca']:.1f}"
+    )
+    b = screen_process([], run="main")
+    print(
+        f"    with Python's collector settings (cli.main, not the script): {b['wall']:6.2f} s "
+        f"wall, {b['cpu']:.1f} CPU s; RATIO script / that {d['wall'] / b['wall']:.2f} wall"
     )
     fine = "1:20:0.05" if quick else "1:20:0.01"
     small = "1:20:0.25" if quick else "1:20:0.05"

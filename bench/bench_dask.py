@@ -38,8 +38,16 @@ def main() -> None:
         warm = ScreenSpec(D=(2.0,), mu=(0.5,), runs=10, seed=1)
         timed(LocalExecutor(args.workers), tmp / "warm", warm)  # compile / load the cache
         t_local = timed(LocalExecutor(args.workers), tmp / "local", spec)
-        with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
-                          dashboard_address=None, silence_logs=50) as lc, Client(lc) as client:
+        with (
+            LocalCluster(
+                n_workers=args.workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=50,
+            ) as lc,
+            Client(lc) as client,
+        ):
             timed(DaskExecutor(client=client), tmp / "dwarm", warm)
             t_dask = timed(DaskExecutor(client=client), tmp / "dask", spec)
     print(f"realizations: {n} ({len(spec.D) * len(spec.mu)} points x {spec.runs})")

@@ -296,8 +296,12 @@ def _fmt(x: float) -> str:
 @click.option("--sigma", default=0.05, show_default=True, help="noise strength of the noisy row")
 @click.option("--seed", default=12345, show_default=True)
 @click.option("--repeats", default=3, show_default=True, help="timed settling runs per scene")
-@click.option("--variant-seeds", default=7, show_default=True,
-              help="seeds of the frictionless and noisy ratios (each pile is another pile)")
+@click.option(
+    "--variant-seeds",
+    default=7,
+    show_default=True,
+    help="seeds of the frictionless and noisy ratios (each pile is another pile)",
+)
 def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats, variant_seeds):
     settle, tmax = (2.0, 1.0) if quick else (20.0, 10.0)
     repeats = max(1, repeats)

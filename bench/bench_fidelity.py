@@ -261,8 +261,10 @@ def report(points, ours: dict, lam: dict, label: str) -> tuple[float, bool]:
           f"(all runs: {ka:.3f} vs {kb:.3f}); intervals overlap at every point: "
           f"{'yes' if all_ovl else 'NO'}")  # fmt: skip
     x, rdf, rp, rd, rse = fd.rate_test(sums)
-    print(f"discharge rate (170 -> 50 left): sum of z^2 = {x:.2f}, df = {rdf}, p = {rp:.3f}; "
-          f"ours - {label} = {rd:+.3f} +- {rse:.3f} grains/tau (inverse-variance mean)")
+    print(
+        f"discharge rate (170 -> 50 left): sum of z^2 = {x:.2f}, df = {rdf}, p = {rp:.3f}; "
+        f"ours - {label} = {rd:+.3f} +- {rse:.3f} grains/tau (inverse-variance mean)"
+    )
     return p, all_ovl
 
 
@@ -270,17 +272,35 @@ def report(points, ours: dict, lam: dict, label: str) -> tuple[float, bool]:
 @click.option("--points", default=DEFAULT_POINTS, show_default=True, help="D:mu,D:mu,...")
 @click.option("--runs", default=40, show_default=True, help="realizations per point and code")
 @click.option("--procs", default=2, show_default=True, help="LAMMPS processes / our threads")
-@click.option("--lammps-walls", type=click.Choice(["prism", "region"]), default="prism",
-              show_default=True, help="LAMMPS wall model (bench/lammps/fidelity.in)")
-@click.option("--lammps-data", type=click.Path(exists=True, path_type=Path), default=None,
-              help="stored LAMMPS records (CSV) instead of running LAMMPS")
-@click.option("--write-lammps", type=click.Path(path_type=Path), default=None,
-              help="store the LAMMPS records run here (CSV + .json provenance)")
-@click.option("--ours-data", type=click.Path(exists=True, path_type=Path), default=None,
-              help="stored records of ours (bench/fidelity_candidates.py's CSV: its reference"
-              " variant) instead of running them")
-@click.option("--write-ours", type=click.Path(path_type=Path), default=None,
-              help="store our records run here")
+@click.option(
+    "--lammps-walls",
+    type=click.Choice(["prism", "region"]),
+    default="prism",
+    show_default=True,
+    help="LAMMPS wall model (bench/lammps/fidelity.in)",
+)
+@click.option(
+    "--lammps-data",
+    type=click.Path(exists=True, path_type=Path),
+    default=None,
+    help="stored LAMMPS records (CSV) instead of running LAMMPS",
+)
+@click.option(
+    "--write-lammps",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="store the LAMMPS records run here (CSV + .json provenance)",
+)
+@click.option(
+    "--ours-data",
+    type=click.Path(exists=True, path_type=Path),
+    default=None,
+    help="stored records of ours (bench/fidelity_candidates.py's CSV: its reference"
+    " variant) instead of running them",
+)
+@click.option(
+    "--write-ours", type=click.Path(path_type=Path), default=None, help="store our records run here"
+)
 @click.option("--no-ours", is_flag=True, help="run LAMMPS only (with --write-lammps)")
 def main(points, runs, procs, lammps_walls, lammps_data, write_lammps, ours_data, write_ours,
          no_ours):  # fmt: skip
@@ -328,8 +348,10 @@ def main(points, runs, procs, lammps_walls, lammps_data, write_lammps, ours_data
         if write_ours is not None:
             write_records(write_ours, allrec, {"code": "clog DEM", "runs": runs,
                                                "command": " ".join(sys.argv)})  # fmt: skip
-    print(f"\nreference scene, {runs} runs per point and code; LAMMPS walls: {lammps_walls}; "
-          f"{time.perf_counter() - t0:.0f} s")
+    print(
+        f"\nreference scene, {runs} runs per point and code; LAMMPS walls: {lammps_walls}; "
+        f"{time.perf_counter() - t0:.0f} s"
+    )
     report(pts, ours, lam, label)
 
 

@@ -22,8 +22,8 @@ def peak_of(args: list[str]) -> tuple[float, float]:
     """(peak RSS in MiB, wall seconds) of one `clog screen` in a child process."""
     code = (
         "import resource, sys\n"
-        "from clog.pipeline.cli import main\n"
-        "try:\n    main(sys.argv[1:])\n"
+        "from clog.pipeline.cli import entry\n"  # as the clog script runs it
+        "try:\n    entry(sys.argv[1:])\n"
         "except SystemExit:\n    pass\n"
         "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
     )

@@ -52,9 +52,7 @@ def main() -> None:
         if not study.exists():
             shutil.copytree(screen, study)
         t0 = time.perf_counter()
-        table = clog.refine(
-            study, mu=a.mu, budget=a.budget, design=design, workers=a.workers, **kw
-        )
+        table = clog.refine(study, mu=a.mu, budget=a.budget, design=design, workers=a.workers, **kw)
         wall = time.perf_counter() - t0
         trans = table.attrs["transition"]
         dem = trans[trans.model == "dem"].copy()

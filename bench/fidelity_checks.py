@@ -87,8 +87,12 @@ def lammps_log(script: str) -> str:
     lmp = shutil.which("lmp")
     with tempfile.TemporaryDirectory() as tmp:
         Path(tmp, "in.txt").write_text(script)
-        r = subprocess.run([lmp, "-in", "in.txt", "-log", "log.txt", "-screen", "none"], cwd=tmp,
-                           env=dict(os.environ, OMP_NUM_THREADS="1"), capture_output=True)
+        r = subprocess.run(
+            [lmp, "-in", "in.txt", "-log", "log.txt", "-screen", "none"],
+            cwd=tmp,
+            env=dict(os.environ, OMP_NUM_THREADS="1"),
+            capture_output=True,
+        )
         log = Path(tmp, "log.txt").read_text()
     if r.returncode:
         raise RuntimeError("LAMMPS failed:\n" + log[-600:])
@@ -202,13 +206,15 @@ def _contact_time(gap) -> float:
 def wall_impacts() -> None:
     steps = 1000
     floor = [[-10.0, 0.0, 10.0, 0.0]]
-    for name, vx, mu in (("2. normal disc-wall collision, v = (0, -1)", 0.0, 0.0),
-                         ("3. oblique disc-wall impact, v = (1, -1), mu = 0.5", 1.0, 0.5)):
+    for name, vx, mu in (
+        ("2. normal disc-wall collision, v = (0, -1)", 0.0, 0.0),
+        ("3. oblique disc-wall impact, v = (1, -1), mu = 0.5", 1.0, 0.5),
+    ):
         sc = HEAD.format(mu=mu) + "create_atoms 1 single 0 0.55 0 units box\n" + ATOMS
         sc += f"velocity all set {vx} -1 0\n"
         sc += f"fix fl all wall/gran hooke/history 2e5 NULL 50.0 NULL {mu} 1 yplane 0.0 NULL\n"
         sc += f"run {steps}\n" + OUT
-        (lx, ly, lvx, lvy, lw), = lammps(sc)
+        ((lx, ly, lvx, lvy, lw),) = lammps(sc)
         (ox, oy, ovx, ovy, ow), _ = ours([0.0], [0.55], [vx], [-1.0], floor, mu, 0.0, steps)
         print(name)
         print(f"   out (vx, vy, w): ours ({ovx:.5f}, {ovy:.5f}, {ow:.5f})  LAMMPS ({lvx:.5f}, "
@@ -236,8 +242,10 @@ def wall_end() -> None:
         rows[name] = lammps(sc)[0]
     ow = funnel_walls(D, 60.0, 40.0, False)[:1]
     (x, y, vx, vy, w), _ = ours([px], [py], [0.0], [0.0], ow, mu, 1.0, steps)
-    print(f"4. disc rolling off the left wall's end (D = {D:g}, mu = {mu:g}), "
-          f"{steps * DT:g} tau after release (x, y, vx, vy, w)")
+    print(
+        f"4. disc rolling off the left wall's end (D = {D:g}, mu = {mu:g}), "
+        f"{steps * DT:g} tau after release (x, y, vx, vy, w)"
+    )
     print(f"   ours (segment end point): ({x:.4f}, {y:.4f}, {vx:.4f}, {vy:.4f}, {w:.4f})")
     for name, r in rows.items():
         print(f"   LAMMPS {name:6s}:              ({r[0]:.4f}, {r[1]:.4f}, {r[2]:.4f}, {r[3]:.4f},"

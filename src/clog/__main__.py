@@ -1,6 +1,6 @@
 """``python -m clog``: the same command line as the ``clog`` script."""
 
-from clog.pipeline.cli import main
+from clog.pipeline.cli import entry
 
 if __name__ == "__main__":
-    main()
+    entry()

@@ -7,8 +7,10 @@ non-zero exit (2), never as a traceback; Ctrl-C saves finished work and exits wi
 
 from __future__ import annotations
 
+import atexit
 import dataclasses
 import functools
+import gc
 import signal
 import sqlite3
 import sys
@@ -80,6 +82,33 @@ def main() -> None:
     engine refines the transition region (clog refine); a report compares both (clog report).
     clog run does all three on a small default study.
     """
+
+
+GC_THRESHOLDS = (20_000, 50, 100)
+"""The cyclic collector's thresholds in a ``clog`` process (Python's are 700, 10, 10)."""
+
+
+def entry(args=None) -> None:
+    """The ``clog`` script and ``python -m clog``: :func:`main` in a process of its own, with
+    the cyclic garbage collector set for a short-lived command.
+
+    NumPy, Numba, pandas and matplotlib leave about 130,000 tracked objects that live until the
+    process ends, and each full collection traverses all of them (0.09 s here). With Python's
+    thresholds a default screen made three full collections while it ran, and the interpreter
+    makes more while it shuts down: 0.4-0.5 CPU s while it ran and 0.3 s of wall time after
+    its last line (bench/bench_ca.py prints the default screen both ways). Here a young
+    collection waits for 20,000 new objects, not 700, and an old one for 50 young ones (cyclic
+    garbage is rare in this code: the work is in compiled kernels and NumPy arrays). At exit
+    the survivors are frozen (:func:`gc.freeze`, by an exit handler registered before the
+    command runs, so after the command's own), and shutdown skips the traversals; it still runs
+    the exit handlers and frees what reference counting frees. What stays in cycles goes back
+    to the system with the process. The study needs no finaliser: it is committed chunk by
+    chunk and survives even SIGKILL. :func:`main` called in a longer-lived process (tests, a
+    notebook) leaves the collector as it is.
+    """
+    gc.set_threshold(*GC_THRESHOLDS)
+    atexit.register(gc.freeze)
+    main(args)
 
 
 def _progress(label: str):

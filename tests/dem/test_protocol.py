@@ -180,8 +180,8 @@ def test_each_variant_is_compiled_once_with_literal_flags():
     s3 = build_system(Scene(**SMALL, mu=0.0), SEEDS[1])
     assert ig.kernel_for(s3) is not k1
     for sig in ig._advance.overloads:
-        assert all(str(t).startswith("Literal[bool]") for t in sig[-len(s1.flags):])
-    flags = {tuple(t.literal_value for t in sig[-len(s1.flags):]) for sig in ig._advance.overloads}
+        assert all(str(t).startswith("Literal[bool]") for t in sig[-len(s1.flags) :])
+    flags = {tuple(t.literal_value for t in sig[-len(s1.flags) :]) for sig in ig._advance.overloads}
     assert len(flags) == len(ig._advance.overloads)  # one compiled kernel per flag set
 
 

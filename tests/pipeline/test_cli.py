@@ -1,10 +1,15 @@
 """The CLI as a user types it (click's CliRunner): results, files, and one-line errors."""
 
+import gc
+import subprocess
+import sys
+
 import pandas as pd
 import pytest
 
 from cli_helpers import invoke, one_line_error
 from clog import __version__
+from clog.pipeline.cli import GC_THRESHOLDS
 from clog.pipeline.store import DB_NAME, Study
 
 SMALL = ["--D", "1:3:1", "--mu", "0,0.5", "--runs", 60, "--seed", 4]
@@ -16,6 +21,29 @@ def test_version_and_help():
     assert res.exit_code == 0
     for cmd in ("screen", "refine", "report", "show", "run"):
         assert cmd in res.output
+
+
+def test_the_script_tunes_the_collector_and_main_in_process_does_not(tmp_path):
+    """The clog script's entry raises the collector's thresholds and freezes the survivors at
+    exit, after the command's output and its study are complete; main leaves the collector of
+    the process that calls it as it was."""
+    before = gc.get_threshold()
+    assert invoke("--version").exit_code == 0
+    assert gc.get_threshold() == before != GC_THRESHOLDS
+    code = (
+        "import atexit, gc\n"  # registered before the entry's handler, so it runs after it
+        "atexit.register(lambda: print('at exit', gc.get_threshold(), gc.get_freeze_count() > 0))\n"
+        "from clog.pipeline.cli import entry\n"
+        "entry()\n"
+    )
+    out = tmp_path / "study"
+    args = ["screen", "--D", "1:2:1", "--mu", "0,0.5", "--runs", "30", "--out", str(out)]
+    p = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.splitlines()[-1] == f"at exit {GC_THRESHOLDS} True"
+    with Study.open(out) as study:
+        assert study.count("ca") == 4 * 30
+    assert len(pd.read_csv(out / "screen.csv")) == 4
 
 
 @pytest.fixture(scope="module")
