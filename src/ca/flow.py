@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -45,6 +44,7 @@ from clog.ca.rules import hold_threshold, row_thresholds, sweep
 from clog.flow import FlowRecord
 from clog.outcomes import Outcome
 from clog.rng import check_states, next_u64, uniform
+from clog.threads import n_threads_of
 
 SILOS = ("funnel", "flat")
 """Silo shapes: the reference funnel (walls at 60 degrees from the orifice's edges) and the
@@ -338,7 +338,7 @@ def run_flow_batch(params: CAFlowParams, states, n_threads: int | None = 1) -> l
     """:func:`run_flow` for each row of ``states`` ((n, 4) uint64) on ``n_threads`` threads
     (None: all cores); the records do not depend on the number of threads."""
     st = check_states(states)
-    n_threads = n_threads or os.cpu_count() or 1
+    n_threads = n_threads_of(n_threads)
     if n_threads == 1 or st.shape[0] < 2:
         return [run_flow(params, row) for row in st]
     with ThreadPoolExecutor(max_workers=min(n_threads, st.shape[0])) as ex:

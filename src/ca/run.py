@@ -28,7 +28,6 @@ clock; :func:`run_realization` times its one realization directly.
 from __future__ import annotations
 
 import dataclasses
-import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -50,6 +49,7 @@ from clog.ca.rules import HOLD_SCALE, hold_threshold, row_thresholds, sweep
 from clog.outcomes import Outcome
 from clog.rng import check_states as _check_states
 from clog.rng import uniform
+from clog.threads import n_threads_of
 
 FLOWED = int(Outcome.FLOWED)  # plain integers inside the compiled kernels
 JAMMED = int(Outcome.JAMMED)
@@ -356,10 +356,7 @@ def run_batch(
     """
     params = _check_params(params)
     states = _check_states(states)
-    if n_threads is None:
-        n_threads = os.cpu_count() or 1
-    if not (isinstance(n_threads, int) and not isinstance(n_threads, bool) and n_threads >= 1):
-        raise ValueError(f"n_threads must be a positive integer or None, got {n_threads!r}")
+    n_threads = n_threads_of(n_threads)
     n = states.shape[0]
     args = kernel_args(params)
     outcome = np.empty(n, dtype=np.int8)

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -45,6 +44,7 @@ from clog.outcomes import Outcome
 from clog.pipeline.errors import ClogError
 from clog.pipeline.stats import fit_transition, interpolated_transition
 from clog.rng import seeds
+from clog.threads import n_threads_of
 
 #: Every CA parameter the calibration may fit, with its transform to an unbounded coordinate.
 PARAMETERS = {
@@ -228,10 +228,7 @@ def run_points_parallel(
     (a realization is a pure function of its point and its state); ``cpu_s`` is each range's
     thread CPU time shared out by grain updates.
     """
-    if n_threads is None:
-        n_threads = os.cpu_count() or 1
-    if not (isinstance(n_threads, int) and not isinstance(n_threads, bool) and n_threads >= 1):
-        raise ValueError(f"n_threads must be a positive integer or None, got {n_threads!r}")
+    n_threads = n_threads_of(n_threads)
     counts = np.asarray(counts, dtype=np.int64)
     n = len(states)
     if counts.sum() != n or (counts < 0).any():

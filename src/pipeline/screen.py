@@ -213,8 +213,25 @@ class _ScreenPlan:
         self.check_others = study.has_other_fingerprints("ca")
         # the kernels load from Numba's cache (a quarter second) while the first batch is
         # planned; then ``then`` (the outputs' imports: they wait, so as not to hold the
-        # kernels' loading up on the interpreter's lock)
-        self._warm = _Warm(self.model, first, then)
+        # kernels' loading up on the interpreter's lock). In a study that holds points already
+        # (a resume) they load only when a batch has realizations to run: a screen found
+        # stored whole loads none.
+        self._then = then
+        self._warm: _Warm | None = None
+        if study.max_point_id() == 0:
+            self._warm_up()
+
+    def _warm_up(self) -> _Warm:
+        if self._warm is None:
+            self._warm = _Warm(self.model, self.base_params, self._then)
+        return self._warm
+
+    def join_warm(self) -> bool:
+        """Wait for the kernels' loading (and ``then``) if it started; True if it did."""
+        if self._warm is None:
+            return False
+        self._warm.join()
+        return True
 
     def __iter__(self):
         spec, runs, chunk = self.spec, self.spec.runs, self.chunk
@@ -243,7 +260,7 @@ class _ScreenPlan:
             if self.check_others:
                 for fp, n in self.study.other_fingerprints("ca", (), jsons=jsons).items():
                     self.others[fp] = self.others.get(fp, 0) + n
-            self._warm.wait()
+            self._warm_up().wait()
             keys = grid_seeding_keys("ca", self.base, Ds, mus)
             if not old and runs <= chunk:  # new points: each misses its runs, in one item
                 cols = (np.asarray(ids, np.int64), keys, np.zeros(len(ids), np.int64),
@@ -352,8 +369,8 @@ def run_screen(
         study.set_meta("screens", [*screens, meta])
         study.set_meta(kind, meta)
     table.attrs["other_fingerprints"] = tasks.others
-    tasks._warm.join()  # it starts the preload
-    preload.join()
+    if tasks.join_warm():  # it starts the preload
+        preload.join()
     write_outputs(Path(out), table, kind)
     return table
 

@@ -60,6 +60,30 @@ def test_a_resumed_screen_runs_only_what_is_missing_and_counts_the_rest_as_store
         assert st.count("ca") == 30
 
 
+def test_a_screen_found_stored_whole_loads_no_kernel(tmp_path, monkeypatch):
+    """A resume loads the kernels only when a batch has realizations to run."""
+    from clog.pipeline.models import get_model
+
+    model = type(get_model("ca"))
+    warm = model.warm
+    loads = []
+
+    def counted(self, params):
+        loads.append(params)
+        return warm(self, params)
+
+    monkeypatch.setattr(model, "warm", counted)
+    base = dict(D=(1.5, 2.5, 3.5), mu=(0.2, 0.7), seed=9)
+    with LocalExecutor(2) as ex:
+        first = run_screen(tmp_path / "s", ScreenSpec(**base, runs=4), ex)
+        assert len(loads) == 1
+        again = run_screen(tmp_path / "s", ScreenSpec(**base, runs=4), ex)
+        assert len(loads) == 1  # all stored: nothing to run, no kernel loaded
+        _assert_same_table(again, first)
+        more = run_screen(tmp_path / "s", ScreenSpec(**base, runs=6), ex)
+        assert len(loads) == 2 and (more["runs"] == 6).all()
+
+
 def test_a_kernel_that_fails_to_load_stops_the_screen_with_its_error(tmp_path, monkeypatch):
     """The kernels load on a thread of their own (``screen._Warm``); its error reaches the
     caller before any task runs, and nothing is recorded."""
@@ -152,7 +176,7 @@ def test_new_points_are_grouped_into_tasks_as_the_per_point_loop_groups_them(
         st.point_ids("ca", [screen_mod.params_dict(p) for p in spec.params([(1.0, 0.25)])])
         plan = screen_mod._ScreenPlan(st, spec, chunk, lambda n: None)
         tasks = list(plan)
-        plan._warm.join()
+        assert plan.join_warm()  # a new study: the kernels load at once
         ids = plan.point_ids
     got = [t.point_ids.tolist() for t in tasks]
     assert got == _greedy([(p, runs) for p in ids], chunk)
