@@ -20,7 +20,9 @@ apart). Compilation is excluded by a warm-up run. Shared machines drift: read th
 Then the pipeline's own cost, each ``clog screen`` a whole process in a child (measured in the
 same invocation; the goals of the speed issue beside them):
   5. the default screen (``clog screen``, 441 points x 200 runs): wall time of the process
-     (goal <= 5 s on 2 cores) and the time to its first progress line (goal <= 2 s);
+     (goal <= 5 s on 2 cores) and the time to its first progress line (goal <= 2 s), medians
+     of three, each beside the same screen through ``cli.main`` with Python's collector
+     settings (the baseline of the script's, ``cli.entry``);
   6. a fine screen at 1 run per point (``--D 1:20:0.01 --mu 0:1:0.01``, 192,001 points; --quick
      ``--D 1:20:0.05``, 38,481): the process's CPU seconds over the CA's own (the sum of the
      table's cpu_s), i.e. the per-point overhead (goal <= 25 %), and its peak memory against a
@@ -47,6 +49,8 @@ from clog.rng import point_key, realization_seeds  # noqa: E402
 D_GRID = np.round(np.arange(1.0, 6.0001, 0.25), 2)
 MU_GRID = np.round(np.arange(0.0, 1.0001, 0.05), 2)
 TARGET_S = 20.0
+DEFAULT_REPEATS = 3
+"""Whole-process default screens of each kind, alternating (this machine's noise is 10-20 %)."""
 #: The calibrated CA of docs/calibration.md (fitted on the DEM at mu = 0.25 and 0.75).
 CALIBRATED = {"p_rough": 0.490, "mu_c": 0.198, "span_width": 0.707, "span_gain": 2.59}
 
@@ -191,16 +195,20 @@ def screen_process(args: list[str], run: str = "entry") -> dict:
 def pipeline_main(quick: bool) -> None:
     cores = os.cpu_count() or 1
     print(f"screen pipeline, whole processes ({cores} cores):")
-    d = screen_process([])
+    runs = [(screen_process([]), screen_process([], run="main")) for _ in range(DEFAULT_REPEATS)]
+    med = {k: float(np.median([r[k] for r, _ in runs])) for k in ("wall", "first", "cpu", "ca")}
+    base = {k: float(np.median([b[k] for _, b in runs])) for k in ("wall", "cpu")}
+    ratio = np.median([r["wall"] / b["wall"] for r, b in runs])
+    walls = ", ".join(f"{r['wall']:.2f}" for r, _ in runs)
     print(
-        f"  default screen (441 x 200):  {d['wall']:6.2f} s wall (goal <= 5 s on 2 cores), "
-        f"first progress line after {d['first']:.2f} s (goal <= 2 s), {d['cpu']:.1f} CPU s of "
-        f"which the CA {d['ca']:.1f}"
+        f"  default screen (441 x 200):  {med['wall']:6.2f} s wall (goal <= 5 s on 2 cores; "
+        f"median of {walls}), first progress line after {med['first']:.2f} s (goal <= 2 s), "
+        f"{med['cpu']:.1f} CPU s of which the CA {med['ca']:.1f}"
     )
-    b = screen_process([], run="main")
     print(
-        f"    with Python's collector settings (cli.main, not the script): {b['wall']:6.2f} s "
-        f"wall, {b['cpu']:.1f} CPU s; RATIO script / that {d['wall'] / b['wall']:.2f} wall"
+        f"    with Python's collector settings (cli.main, not the script), each run beside one "
+        f"above: {base['wall']:6.2f} s wall, {base['cpu']:.1f} CPU s; RATIO script / that "
+        f"{ratio:.2f} wall (median of the pairs)"
     )
     fine = "1:20:0.05" if quick else "1:20:0.01"
     small = "1:20:0.25" if quick else "1:20:0.05"
