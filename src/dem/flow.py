@@ -41,6 +41,7 @@ reinsertion points and the taps from a third stream derived from it (:func:`flow
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -56,7 +57,6 @@ from clog.dem.scene import Scene, _positive
 from clog.dem.walls import FLAT, FUNNEL, silo_of
 from clog.flow import FlowRecord
 from clog.rng import check_states, uniform, ziggurat_normal
-from clog.threads import n_threads_of
 
 CHUNK_TAU = 0.02
 """Time (tau) between two reinsertion checks (at most gap / 4): the reinsertion lag."""
@@ -386,7 +386,10 @@ def run_flow_batch(scene: FlowScene, states, n_threads: int | None = None) -> li
     records do not depend on n_threads; returned in the order of ``states``."""
     _check_flow_scene(scene)
     st = check_states(states)
-    n_threads = n_threads_of(n_threads)
+    if n_threads is None:
+        n_threads = os.cpu_count() or 1
+    if not isinstance(n_threads, int) or isinstance(n_threads, bool) or n_threads < 1:
+        raise ValueError(f"n_threads must be a positive integer, got {n_threads!r}")
     if st.shape[0] == 0:
         return []
     build_system(scene, st[0])  # compile (or load) the kernels once, before the threads start

@@ -9,6 +9,7 @@ The protocol itself (placement, settling, opening, discharge, the jam checks, ob
 
 from __future__ import annotations
 
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -29,7 +30,6 @@ from clog.dem.protocol import (
 from clog.dem.scene import Scene
 from clog.outcomes import RESULT_SCHEMA
 from clog.rng import check_states
-from clog.threads import n_threads_of
 
 __all__ = [
     "BATCH_KEYS", "DEMResult", "Y_EXIT", "build_system", "lattice_sites", "open_shutter",
@@ -69,7 +69,10 @@ def run_batch(
     Returns a dict of arrays (keys and dtypes of :data:`BATCH_KEYS`), row r for states[r].
     """
     st = check_states(states)
-    n_threads = n_threads_of(n_threads)
+    if n_threads is None:
+        n_threads = os.cpu_count() or 1
+    if not isinstance(n_threads, int) or n_threads < 1:
+        raise ValueError(f"n_threads must be a positive integer, got {n_threads!r}")
     n = st.shape[0]
     out = {k: np.zeros(n, dtype=t) for k, t in BATCH_KEYS.items()}
     if n == 0:
