@@ -95,8 +95,8 @@ def entry(args=None) -> None:
     NumPy, Numba, pandas and matplotlib leave about 130,000 tracked objects that live until the
     process ends, and each full collection traverses all of them (0.09 s here). With Python's
     thresholds a default screen made three full collections while it ran, and the interpreter
-    makes more while it shuts down: 0.4-0.5 CPU s while it ran and 0.3 s of wall time after
-    its last line (bench/bench_ca.py prints the default screen both ways). Here a young
+    makes more while it shuts down: 0.35-0.45 CPU s while it ran and 0.3-0.6 s of wall time
+    after its last line (bench/bench_ca.py prints the default screen both ways). Here a young
     collection waits for 20,000 new objects, not 700, and an old one for 50 young ones (cyclic
     garbage is rare in this code: the work is in compiled kernels and NumPy arrays). At exit
     the survivors are frozen (:func:`gc.freeze`, by an exit handler registered before the
