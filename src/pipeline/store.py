@@ -8,10 +8,13 @@ chunk finishes, with ``INSERT OR IGNORE`` inside a short transaction, so
 * a killed process loses at most the realizations in flight;
 * two processes may write the same study at once (SQLite's locking, ``busy_timeout``).
 
-A point is (model, full parameters, physics fingerprint): its ``params_hash`` covers all three,
-so realizations of different parameters or of different code versions are never pooled
-(:mod:`clog.pipeline.identity`). Each realization row also carries the fingerprint of the code
-that made it (``code_version``).
+A point is (model, full parameters, physics fingerprint), so realizations of different
+parameters or of different code versions are never pooled (:mod:`clog.pipeline.identity`). It is
+stored in two parts (schema 3): its *family*, the model, the fingerprint and the canonical text
+of every parameter but D and mu (one row for a whole screen's grid), and its (D, mu), one small
+row per point, unique within the family. The ``points`` view joins them; :meth:`Study.points`
+gives each point's full parameter text back, character for character. Each realization row also
+carries the fingerprint of the code that made it (``code_version``).
 
 Only the client process writes the store; workers return plain arrays.
 """
@@ -22,6 +25,7 @@ import contextlib
 import functools
 import hashlib
 import json
+import math
 import os
 import sqlite3
 import time
@@ -40,29 +44,44 @@ if TYPE_CHECKING:  # pandas loads off the start-up path (clog.pipeline.screen)
     import pandas as pd
 
 DB_NAME = "study.sqlite"
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 _HEADER = b"SQLite format 3\x00"
 CACHE_KIB = 16384
-"""SQLite's page cache per connection, KiB (SQLite's default: 2 MiB). A screen registers points
-in the random order of their hashes, the key of the points' unique index: with the default
-cache an index of 200,000 points no longer fits and each insert reads pages back (23 us an
-insert on a slow machine, 14 us with this cache). 16 MiB holds the index of about 200,000
-points; it is a cap, not a reservation."""
+"""SQLite's page cache per connection, KiB (SQLite's default: 2 MiB): a cap, not a reservation.
+Schema 2 keyed points by a hash, whose index a screen filled in random order; with the default
+cache an index of 200,000 points no longer fitted and each insert read pages back."""
 
-_SCHEMA = """
-CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS points (
-    point_id INTEGER PRIMARY KEY,
+_FAMILIES = """
+CREATE TABLE IF NOT EXISTS families (
+    family_id INTEGER PRIMARY KEY,
     model TEXT NOT NULL,
-    params_hash TEXT NOT NULL UNIQUE,
-    params TEXT NOT NULL,
+    fingerprint TEXT NOT NULL,
+    template TEXT NOT NULL,
+    family_hash TEXT NOT NULL UNIQUE
+);
+CREATE TABLE IF NOT EXISTS point_rows (
+    point_id INTEGER PRIMARY KEY,
+    family_id INTEGER NOT NULL REFERENCES families(family_id),
     D REAL NOT NULL,
     mu REAL NOT NULL,
     variant TEXT NOT NULL DEFAULT '',
-    fingerprint TEXT NOT NULL
+    UNIQUE (family_id, D, mu)
 );
+CREATE VIEW IF NOT EXISTS points AS
+    SELECT p.point_id, f.model, p.D, p.mu, p.variant, f.fingerprint, p.family_id
+    FROM point_rows p JOIN families f USING (family_id)
+"""
+"""A point's two parts (schema 3). ``template`` is the canonical parameter text
+(:func:`params_json`) with D and mu left as ``str.format`` fields (:func:`_split`);
+``family_hash`` is the SHA-256 of (model, fingerprint, template)."""
+
+_SCHEMA = (
+    """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);"""
+    + _FAMILIES
+    + """;
 CREATE TABLE IF NOT EXISTS realizations (
-    point_id INTEGER NOT NULL REFERENCES points(point_id),
+    point_id INTEGER NOT NULL REFERENCES point_rows(point_id),
     seed INTEGER NOT NULL,
     r INTEGER NOT NULL,
     outcome INTEGER NOT NULL,
@@ -80,6 +99,7 @@ CREATE TABLE IF NOT EXISTS realizations (
     PRIMARY KEY (point_id, seed, r)
 );
 """
+)
 
 COLUMNS = RESULT_COLUMNS
 """The result columns of a realization row (:data:`clog.outcomes.RESULT_SCHEMA`)."""
@@ -100,11 +120,60 @@ UPDATE meta SET value = '2' WHERE key = 'schema_version'
 CA's schema-1 t_jam (the step its jam was declared) is the row's n_steps already, so it goes."""
 
 
+def _upgrade(conn: sqlite3.Connection, db: Path) -> None:
+    """Bring an older study to this schema, in one transaction (all steps or none)."""
+    with _transaction(conn):
+        now = _existing_schema(conn, db)  # another process may have upgraded it meanwhile
+        if now == 1:
+            for stmt in _MIGRATE_1_2.split(";"):
+                if stmt.strip():
+                    conn.execute(stmt)
+            now = 2
+        if now == 2:
+            _migrate_2_3(conn, db)
+
+
+def _migrate_2_3(conn: sqlite3.Connection, db: Path) -> None:
+    """Schema 2 -> 3, inside the caller's transaction: each point's row (its full parameter
+    text and hash) becomes its family's and its (D, mu) row, under the same point id; the
+    realizations are not touched. Points that schema 3 cannot tell apart (the same numbers
+    once written 2, once 2.0: never by clog) are refused with the database left as it was."""
+    for stmt in _FAMILIES.split(";"):
+        if stmt.strip() and "CREATE VIEW" not in stmt:
+            conn.execute(stmt)
+    families: dict[tuple[str, str, str], int] = {}
+    rows = []
+    old = conn.execute(
+        "SELECT point_id, model, params, variant, fingerprint FROM points ORDER BY point_id"
+    )
+    for pid, model, params, variant, fp in old.fetchall():
+        template, D, mu = _split(json.loads(params))
+        key = (model, fp, template)
+        if key not in families:
+            families[key] = _family_id(conn, model, fp, template)
+        rows.append((pid, families[key], D, mu, variant))
+    try:
+        conn.executemany(
+            "INSERT INTO point_rows (point_id, family_id, D, mu, variant) VALUES (?, ?, ?, ?, ?)",
+            rows,
+        )
+    except sqlite3.IntegrityError:
+        raise ClogError(
+            f"{db}: two points differ only in how D or mu was written; schema 3 cannot keep"
+            " them apart, and the study was left as it was"
+        ) from None
+    conn.execute("DROP TABLE points")
+    conn.execute(_FAMILIES.split(";")[-1].strip())  # the points view
+    conn.execute("UPDATE meta SET value = '3' WHERE key = 'schema_version'")
+
+
 def params_hash(model: str, params: Mapping, fp: str | None = None) -> str:
     """SHA-256 of the model name, its canonical (sorted-key JSON) parameters and the physics
-    fingerprint of the code (default: this code's, :func:`clog.fingerprint.fingerprint`)."""
+    fingerprint of the code (default: this code's, :func:`clog.fingerprint.fingerprint`): a
+    point's identity as one text (the store keys points by family and (D, mu) instead)."""
     fp = fingerprint(model) if fp is None else fp
-    return _hash_of_json(model, params_json(params), fp)
+    text = f"{_hash_head(fp, model)}{params_json(params)}}}"
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def params_json(params: Mapping) -> str:
@@ -112,28 +181,73 @@ def params_json(params: Mapping) -> str:
     return json.dumps(_jsonable(params), sort_keys=True)
 
 
-def _hash_of_json(model: str, pjson: str, fp: str) -> str:
-    # the text json.dumps({"model", "params", "fingerprint"}, sort_keys=True) gives, assembled
-    # from the parameters' own canonical text (tests/pipeline/test_identity.py checks it)
-    text = f"{_hash_head(fp, model)}{pjson}}}"
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
 @functools.cache
 def _hash_head(fp: str, model: str) -> str:
+    # the text json.dumps({"model", "params", "fingerprint"}, sort_keys=True) begins with
     return f'{{"fingerprint": {json.dumps(fp)}, "model": {json.dumps(model)}, "params": '
 
 
-def grid_params_json(base: Mapping, D, mu) -> list[str]:
-    """:func:`params_json` of ``base`` with D = D[i] and mu = mu[i] (finite floats), for every
-    i: the sorted-key text is assembled once, D and mu filled in per point."""
-    d = dict(base)
-    d["D"], d["mu"] = "\0D\0", "\0mu\0"
+_SLOTS = {"D": ("{0}", "{2}"), "mu": ("{1}", "{3}")}
+"""The ``str.format`` fields of a template for D and mu: as floats (``repr``), as integers."""
+
+
+def _split(params: Mapping) -> tuple[str, float, float]:
+    """A point's family template and its D and mu.
+
+    The template is :func:`params_json` of ``params`` with D and mu replaced by format fields,
+    so that ``_text(template, D, mu) == params_json(params)``: an integer D (or mu) has a field
+    of its own, so 2 and 2.0 stay different points, as their different seeding keys need. D
+    and mu must be finite numbers; a negative zero is refused (the (D, mu) key compares numbers,
+    and -0.0 == 0.0, while the two texts, and so the two points' random streams, differ).
+    """
+    d = dict(params)
+    values = []
+    for name in ("D", "mu"):
+        v = d[name]
+        if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+            raise ValueError(f"{name} must be a number, got {v!r}")
+        x = float(v)
+        if not math.isfinite(x):
+            raise ValueError(f"{name} must be finite, got {v!r}")
+        if x == 0.0 and math.copysign(1.0, x) < 0:
+            raise ValueError(f"{name} is -0.0; give 0.0")
+        values.append(x)
+        d[name] = f"\0{name}\0"
     template = params_json(d).replace("{", "{{").replace("}", "}}")
-    template = template.replace('"\\u0000D\\u0000"', "{0}")
-    template = template.replace('"\\u0000mu\\u0000"', "{1}")
-    fmt = template.format
-    return [fmt(repr(a), repr(b)) for a, b in zip(map(float, D), map(float, mu), strict=True)]
+    for name in ("D", "mu"):
+        is_int = isinstance(params[name], int | np.integer)
+        template = template.replace(f'"\\u0000{name}\\u0000"', _SLOTS[name][is_int])
+    return template, values[0], values[1]
+
+
+def _text(template: str, D: float, mu: float) -> str:
+    """A point's :func:`params_json` text from its family's template and its D and mu."""
+    return template.format(repr(D), repr(mu), str(int(D)), str(int(mu)))
+
+
+def _family_hash(model: str, fp: str, template: str) -> str:
+    return hashlib.sha256(json.dumps([model, fp, template]).encode()).hexdigest()
+
+
+def _family_id(conn: sqlite3.Connection, model: str, fp: str, template: str) -> int:
+    """The id of the family (model, fingerprint, template), registered on first use (inside
+    the caller's write transaction)."""
+    h = _family_hash(model, fp, template)
+    conn.execute(
+        "INSERT OR IGNORE INTO families (model, fingerprint, template, family_hash)"
+        " VALUES (?, ?, ?, ?)",
+        (model, fp, template, h),
+    )
+    return int(
+        conn.execute("SELECT family_id FROM families WHERE family_hash = ?", (h,)).fetchone()[0]
+    )
+
+
+def _no_negative_zero(name: str, values: np.ndarray) -> None:
+    if np.any((values == 0.0) & np.signbit(values)):
+        raise ValueError(f"{name} holds -0.0; give 0.0")
+    if not np.isfinite(values).all():
+        raise ValueError(f"{name} must be finite")
 
 
 _SCALARS = (str, int, float, bool, type(None))
@@ -264,12 +378,12 @@ class Study:
                         " upgrade clog to read it"
                     )
                 conn.execute("PRAGMA journal_mode = WAL")
-                if existing == 1:
-                    with _transaction(conn):
-                        if _existing_schema(conn, db) == 1:  # not upgraded by another process
-                            for stmt in _MIGRATE_1_2.split(";"):
-                                if stmt.strip():
-                                    conn.execute(stmt)
+                if existing < SCHEMA_VERSION:
+                    try:
+                        _upgrade(conn, db)
+                    except ClogError:
+                        conn.close()
+                        raise
             conn.execute("PRAGMA synchronous = NORMAL")
             conn.execute(f"PRAGMA cache_size = -{CACHE_KIB}")
         except sqlite3.DatabaseError as exc:
@@ -304,96 +418,112 @@ class Study:
     # -- points and realizations ---------------------------------------------------------------
     def point_id(self, model: str, params: Mapping, variant: str = "") -> int:
         """The id of the point (model, params, this code's fingerprint), registering it on first
-        use."""
+        use. ``variant`` labels a point when it is registered; it is not part of its identity."""
         fp = fingerprint(model)
-        h = params_hash(model, params, fp)
+        template, D, mu = _split(params)
         row = self._conn.execute(
-            "SELECT point_id FROM points WHERE params_hash = ?", (h,)
+            "SELECT p.point_id FROM point_rows p JOIN families f USING (family_id)"
+            " WHERE f.family_hash = ? AND p.D = ? AND p.mu = ?",
+            (_family_hash(model, fp, template), D, mu),
         ).fetchone()
         if row:
             return int(row[0])
-        return self.point_ids(model, [params], variant)[0]
+        return self._register(model, fp, [template], [D], [mu], variant)[0]
 
-    def point_ids(
-        self, model: str, params_list: Iterable, variant: str = "", jsons: Iterable | None = None
-    ) -> list[int]:
-        """:meth:`point_id` of many points, registered in one transaction.
+    def point_ids(self, model: str, params_list: Iterable, variant: str = "") -> list[int]:
+        """:meth:`point_id` of many points, registered in one transaction."""
+        split = [_split(p) for p in params_list]
+        templates = [t for t, _, _ in split]
+        D = [d for _, d, _ in split]
+        mu = [m for _, _, m in split]
+        return self._register(model, fingerprint(model), templates, D, mu, variant)
 
-        ``jsons``, if given, are the points' :func:`params_json` texts, computed by the caller
-        (a grid's: :func:`grid_params_json`)."""
-        params_list = list(params_list)
-        if jsons is None:
-            jsons = [params_json(p) for p in params_list]
-        D = [float(p["D"]) for p in params_list]
-        mu = [float(p["mu"]) for p in params_list]
-        return self.point_ids_json(model, jsons, D, mu, variant)
+    def grid_point_ids(self, model: str, base: Mapping, D, mu, variant: str = "") -> list[int]:
+        """:meth:`point_ids` of the points ``base`` with D = D[i], mu = mu[i] (arrays of finite
+        floats, a grid's): one family, so no per-point parameter text or hash is made."""
+        template, _, _ = _split({**base, "D": 0.0, "mu": 0.0})
+        D = np.asarray(D, dtype=np.float64)
+        mu = np.asarray(mu, dtype=np.float64)
+        _no_negative_zero("D", D)
+        _no_negative_zero("mu", mu)
+        return self._register(model, fingerprint(model), template, D.tolist(), mu.tolist(), variant)
 
-    def point_ids_json(self, model: str, jsons, D, mu, variant: str = "") -> list[int]:
-        """:meth:`point_ids` of points given by their :func:`params_json` texts and their D and
-        mu (a grid's: :func:`grid_params_json`), without building their dicts."""
-        fp = fingerprint(model)
-        rows = [
-            (model, _hash_of_json(model, pj, fp), pj, d, m, variant, fp)
-            for pj, d, m in zip(jsons, map(float, D), map(float, mu), strict=True)
-        ]
+    def _register(self, model: str, fp: str, templates, D: list, mu: list, variant: str) -> list:
+        """Point ids of (family ``templates[i]``, D[i], mu[i]), ``templates`` one template for
+        all or a list; those not yet in the study are registered (one transaction)."""
+        n = len(D)
+        if n == 0:
+            return []
         with _transaction(self._conn):
+            if isinstance(templates, str):
+                fid = [_family_id(self._conn, model, fp, templates)] * n
+            else:
+                ids_of = {t: _family_id(self._conn, model, fp, t) for t in set(templates)}
+                fid = [ids_of[t] for t in templates]
             before = self._conn.total_changes
             self._conn.executemany(
-                "INSERT OR IGNORE INTO points (model, params_hash, params, D, mu, variant,"
-                " fingerprint) VALUES (?, ?, ?, ?, ?, ?, ?)",
-                rows,
+                "INSERT OR IGNORE INTO point_rows (family_id, D, mu, variant) VALUES (?, ?, ?, ?)",
+                zip(fid, D, mu, [variant] * n, strict=True),
             )
-            if self._conn.total_changes - before == len(rows) and rows:
+            if self._conn.total_changes - before == n:
                 # all new, in one write transaction: SQLite gave them consecutive rowids
                 last = self._conn.execute("SELECT last_insert_rowid()").fetchone()[0]
-                return list(range(last - len(rows) + 1, last + 1))
-        ids: dict[str, int] = {}
-        hashes = [r[1] for r in rows]
-        step = 500  # below SQLite's limit on bound variables
-        for i in range(0, len(hashes), step):
-            part = hashes[i : i + step]
-            ids.update(
-                self._conn.execute(
-                    "SELECT params_hash, point_id FROM points WHERE params_hash IN"
-                    f" ({', '.join('?' * len(part))})",
-                    part,
-                ).fetchall()
-            )
-        return [int(ids[h]) for h in hashes]
+                return list(range(last - n + 1, last + 1))
+            known: dict[tuple, int] = {}
+            for f in set(fid):  # the family's points in the D range asked for (its index)
+                Ds = [d for d, g in zip(D, fid, strict=True) if g == f]
+                rows = self._conn.execute(
+                    "SELECT D, mu, point_id FROM point_rows WHERE family_id = ? AND D BETWEEN ?"
+                    " AND ?",
+                    (f, min(Ds), max(Ds)),
+                )
+                known.update(((f, d, m), pid) for d, m, pid in rows)
+            return [int(known[k]) for k in zip(fid, D, mu, strict=True)]
 
     def max_point_id(self) -> int:
         """The largest point id (0 in a study without points): ids above it are points
         registered later, which hold no realizations yet (unless another process registers
         and runs them in between: then INSERT OR IGNORE keeps the first copy)."""
-        row = self._conn.execute("SELECT COALESCE(MAX(point_id), 0) FROM points").fetchone()
+        row = self._conn.execute("SELECT COALESCE(MAX(point_id), 0) FROM point_rows").fetchone()
         return int(row[0])
 
     def other_fingerprints(
-        self, model: str, params_list: Iterable, jsons: Iterable | None = None
+        self, model: str, params_list: Iterable = (), grid=None
     ) -> dict[str, int]:
-        """Among points with these exact parameters (or :func:`params_json` texts ``jsons``),
-        how many realizations each *other* code fingerprint holds (kept, never pooled with this
-        code's)."""
+        """Among points with these exact parameters (``params_list``, and the points of
+        ``grid = (base, D, mu)`` as in :meth:`grid_point_ids`), how many realizations each
+        *other* code fingerprint holds (kept, never pooled with this code's)."""
         fp = fingerprint(model)
         if not self.has_other_fingerprints(model):
             return {}
-        want = set(jsons) if jsons is not None else {params_json(p) for p in params_list}
-        rows = self._conn.execute(
-            "SELECT p.params, p.fingerprint, COUNT(r.r) FROM points p LEFT JOIN realizations r"
-            " USING (point_id) WHERE p.model = ? AND p.fingerprint != ? GROUP BY p.point_id",
-            (model, fp),
-        )
+        want: dict[str, set] = {}
+        for p in params_list:
+            template, D, mu = _split(p)
+            want.setdefault(template, set()).add((D, mu))
+        if grid is not None:
+            base, D, mu = grid
+            template, _, _ = _split({**base, "D": 0.0, "mu": 0.0})
+            pairs = zip(np.asarray(D, float).tolist(), np.asarray(mu, float).tolist(), strict=True)
+            want.setdefault(template, set()).update(pairs)
         out: dict[str, int] = {}
-        for params, other, n in rows:
-            if params in want and n:
-                out[other] = out.get(other, 0) + int(n)
+        for template, pairs in want.items():
+            rows = self._conn.execute(
+                "SELECT p.D, p.mu, f.fingerprint, COUNT(r.r) FROM families f"
+                " JOIN point_rows p USING (family_id) LEFT JOIN realizations r USING (point_id)"
+                " WHERE f.model = ? AND f.fingerprint != ? AND f.template = ?"
+                " GROUP BY p.point_id",
+                (model, fp, template),
+            )
+            for D, mu, other, n in rows:
+                if n and (D, mu) in pairs:
+                    out[other] = out.get(other, 0) + int(n)
         return out
 
     def has_other_fingerprints(self, model: str) -> bool:
         """Whether any point of ``model`` was registered by other code (another physics
-        fingerprint): one scan of the points, so a sweep asks once, not per batch."""
+        fingerprint): one look at the families, so a sweep asks once, not per batch."""
         row = self._conn.execute(
-            "SELECT 1 FROM points WHERE model = ? AND fingerprint != ? LIMIT 1",
+            "SELECT 1 FROM families WHERE model = ? AND fingerprint != ? LIMIT 1",
             (model, fingerprint(model)),
         ).fetchone()
         return row is not None
@@ -494,7 +624,9 @@ class Study:
         """The physics fingerprint of a point (recorded in each of its realization rows)."""
         if point_id not in self._fp:
             row = self._conn.execute(
-                "SELECT fingerprint FROM points WHERE point_id = ?", (int(point_id),)
+                "SELECT f.fingerprint FROM point_rows p JOIN families f USING (family_id)"
+                " WHERE p.point_id = ?",
+                (int(point_id),),
             ).fetchone()
             if row is None:
                 raise KeyError(f"no point {point_id}")
@@ -505,12 +637,18 @@ class Study:
         """Every point: point_id, model, D, mu, variant, params (JSON), fingerprint."""
         import pandas as pd
 
-        q = "SELECT point_id, model, D, mu, variant, params, fingerprint FROM points"
+        q = (
+            "SELECT p.point_id, f.model, p.D, p.mu, p.variant, f.template, f.fingerprint"
+            " FROM point_rows p JOIN families f USING (family_id)"
+        )
         args: tuple = ()
         if model:
-            q += " WHERE model = ?"
+            q += " WHERE f.model = ?"
             args = (model,)
-        return pd.read_sql_query(q + " ORDER BY point_id", self._conn, params=args)
+        df = pd.read_sql_query(q + " ORDER BY p.point_id", self._conn, params=args)
+        text = [_text(t, d, m) for t, d, m in zip(df["template"], df["D"], df["mu"], strict=True)]
+        df.insert(df.columns.get_loc("template"), "params", pd.Series(text, dtype=object))
+        return df.drop(columns=["template"])
 
     def realizations(self, model: str | None = None) -> pd.DataFrame:
         """All stored realizations, joined with their point's model, D, mu and variant."""

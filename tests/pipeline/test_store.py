@@ -266,3 +266,130 @@ def test_a_schema_1_study_is_upgraded_in_place_and_kept_apart(tmp_path):
         assert st.point_id("ca", {"D": 2.0, "mu": 0.3}) not in (1, 2)
     with Study.open(folder) as st:  # opening again changes nothing
         assert st.count() == 2
+
+
+SCHEMA_2 = """
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE points (point_id INTEGER PRIMARY KEY, model TEXT NOT NULL,
+    params_hash TEXT NOT NULL UNIQUE, params TEXT NOT NULL, D REAL NOT NULL, mu REAL NOT NULL,
+    variant TEXT NOT NULL DEFAULT '', fingerprint TEXT NOT NULL);
+CREATE TABLE realizations (point_id INTEGER NOT NULL REFERENCES points(point_id),
+    seed INTEGER NOT NULL, r INTEGER NOT NULL, outcome INTEGER NOT NULL, n_out INTEGER NOT NULL,
+    remaining INTEGER NOT NULL, arch_size INTEGER NOT NULL, n_steps INTEGER, t_jam_steps REAL,
+    t_jam_tau REAL, flow_rate_per_tau REAL, cpu_s REAL NOT NULL, extra TEXT NOT NULL DEFAULT '{}',
+    code_version TEXT NOT NULL, created REAL NOT NULL, PRIMARY KEY (point_id, seed, r));
+INSERT INTO meta VALUES ('schema_version', '2');
+"""
+"""The schema clog wrote before points were split into families (clog 0.3, schema 2)."""
+
+AWKWARD = [
+    {"D": 2.0, "mu": 0.3},
+    {"D": 2, "mu": 0.3},  # an integer D: another point (its seeding key differs)
+    {"D": np.float64(2.0), "mu": np.int64(1), "n": np.int64(7)},
+    {"D": 2.0 / 3.0, "mu": 0.30000000000000004, "label": "{0} {D} }{", "gamma_n": None},
+    {"D": 1e-7, "mu": 5e300, "nested": {"a": [1, 2.5, {"b": None}]}, "flag": True},
+]
+
+
+def _schema_2_study(folder, points):
+    """A schema-2 study holding ``points`` ((point_id, model, params text, fingerprint)), each
+    with three realizations of seed 1."""
+    folder.mkdir()
+    con = sqlite3.connect(folder / DB_NAME)
+    con.executescript(SCHEMA_2)
+    for pid, model, text, fp in points:
+        p = __import__("json").loads(text)
+        con.execute(
+            "INSERT INTO points VALUES (?, ?, ?, ?, ?, ?, '', ?)",
+            (pid, model, f"h{pid}", text, float(p["D"]), float(p["mu"]), fp),
+        )
+        for r in range(3):
+            con.execute(
+                "INSERT INTO realizations (point_id, seed, r, outcome, n_out, remaining,"
+                " arch_size, cpu_s, code_version, created) VALUES (?, 1, ?, ?, ?, 5, 1, 0.5, ?, 0)",
+                (pid, r, r % 2, 10 * pid + r, fp),
+            )
+    con.commit()
+    con.close()
+
+
+def test_a_points_parameters_come_back_character_for_character(tmp_path):
+    """A point is stored as its family's template and its (D, mu): points() gives back the
+    canonical text the caller's parameters have (integers, NumPy scalars, braces in strings,
+    nesting, floats of many digits), and each is its own point."""
+    from clog.pipeline.store import params_json
+
+    with Study.create(tmp_path / "s") as st:
+        ids = st.point_ids("ca", AWKWARD)
+        assert len(set(ids)) == len(AWKWARD)
+        assert [st.point_id("ca", p) for p in AWKWARD] == ids
+        assert st.point_ids("ca", AWKWARD[::-1]) == ids[::-1]  # registered: looked up
+        pts = st.points("ca").set_index("point_id")
+        assert [pts.loc[i, "params"] for i in ids] == [params_json(p) for p in AWKWARD]
+        assert st.point_id("dem", AWKWARD[0]) not in ids  # another model, another point
+        # the same grid through the grid path: the same ids, in the grid's order
+        base = {"n_grains": 50, "p_geo": 0.1}
+        D, mu = np.array([1.0, 1.0, 1.5, 1.5]), np.array([0.0, 0.5, 0.0, 0.5])
+        grid = st.grid_point_ids("ca", base, D[:2], mu[:2])
+        more = st.grid_point_ids("ca", base, D, mu)  # half known, half new
+        assert more[:2] == grid and len(set(more)) == 4
+        dicts = [base | {"D": d, "mu": m} for d, m in zip(D.tolist(), mu.tolist(), strict=True)]
+        assert st.point_ids("ca", dicts) == more
+        for bad, match in (({"D": -0.0, "mu": 0.1}, "-0.0"), ({"D": float("nan"), "mu": 0.1},
+                           "finite"), ({"D": "2", "mu": 0.1}, "number")):  # fmt: skip
+            with pytest.raises(ValueError, match=match):
+                st.point_id("ca", bad)
+        with pytest.raises(ValueError, match="-0.0"):
+            st.grid_point_ids("ca", base, np.array([1.0]), np.array([-0.0]))
+        assert st.max_point_id() == max(more)
+
+
+def test_a_schema_2_study_is_upgraded_to_families_keeping_ids_and_texts(tmp_path):
+    from clog.pipeline.store import params_json
+
+    folder = tmp_path / "old"
+    fp = fingerprint("ca")
+    texts = [params_json(p) for p in AWKWARD]
+    rows = [(3 * i + 2, "ca", t, fp) for i, t in enumerate(texts)] + [
+        (40, "dem", texts[0], "dem-old"),
+        (41, "ca", texts[0], "ca-old"),  # the same parameters under older code: kept apart
+    ]
+    _schema_2_study(folder, rows)
+    with Study.open(folder) as st:
+        assert st.get_meta("schema_version") == SCHEMA_VERSION
+        pts = st.points().set_index("point_id")
+        assert sorted(pts.index) == sorted(r[0] for r in rows)
+        for pid, model, text, f in rows:
+            assert (pts.loc[pid, "model"], pts.loc[pid, "params"]) == (model, text)
+            assert pts.loc[pid, "fingerprint"] == f and st.done(pid, 1) == {0, 1, 2}
+        # this code's points are found again; the older code's are not pooled with them
+        assert st.point_ids("ca", AWKWARD) == [r[0] for r in rows[: len(AWKWARD)]]
+        assert st.other_fingerprints("ca", [AWKWARD[0]]) == {"ca-old": 3}
+        sums = st.summaries("ca", seed=1).set_index("point_id")
+        assert sums.loc[2, "runs"] == 3 and sums.loc[2, "s_n_out"] == 20 + 21 + 22
+        assert st.count() == 3 * len(rows)
+        new = st.point_id("ca", {"D": 9.0, "mu": 0.1})
+        assert new == 42  # after the largest id
+    with Study.open(folder) as st:  # opening again changes nothing
+        assert st.count() == 3 * len(rows) and len(st.points()) == len(rows) + 1
+
+
+def test_an_upgrade_that_would_merge_two_points_is_refused_and_changes_nothing(tmp_path):
+    folder = tmp_path / "old"
+    fp = fingerprint("ca")
+    # two texts of the same numbers (never written by clog: its text is canonical)
+    _schema_2_study(folder, [(1, "ca", '{"D": 2.0, "mu": 0.3}', fp),
+                             (2, "ca", '{"D": 2.00, "mu": 0.3}', fp)])  # fmt: skip
+
+    def dump():
+        con = sqlite3.connect(folder / DB_NAME)
+        try:
+            return list(con.iterdump())
+        finally:
+            con.close()
+
+    before = dump()
+    with pytest.raises(ClogError, match="cannot keep"):
+        Study.open(folder)
+    assert dump() == before  # rolled back: schema 2, its tables and rows as they were
+    assert any("('schema_version','2')" in line for line in before)
