@@ -66,8 +66,15 @@ def _axes(ax, figsize=(6.4, 4.8)):
     return ax
 
 
+HALF_LINE_MIN_RUNS = 10
+"""The P_jam = 0.5 contour of :func:`pjam_heatmap` is drawn when the points' median number of
+runs is at least this: below it each estimate is a handful of outcomes and the contour traces
+their noise (at one run per point, the edge of every cell that jammed)."""
+
+
 def pjam_heatmap(table: pd.DataFrame, ax=None, title: str | None = None, d50=None):
-    """P_jam(D, mu) as a colour map with the P_jam = 0.5 contour.
+    """P_jam(D, mu) as a colour map with the P_jam = 0.5 contour (where the table's ``runs``,
+    if it has them, are :data:`HALF_LINE_MIN_RUNS` or more at the median point).
 
     ``table`` has columns D, mu, p_jam (one row per grid point). ``d50`` optionally overlays
     transition lines: a dict ``label -> DataFrame(mu, D50, D50_se)``, or with columns
@@ -81,11 +88,12 @@ def pjam_heatmap(table: pd.DataFrame, ax=None, title: str | None = None, d50=Non
     z = piv.to_numpy(float)
     mesh = ax.pcolormesh(Ds, mus, z, shading="nearest", cmap="viridis", vmin=0, vmax=1)
     ax.figure.colorbar(mesh, ax=ax, label=r"$P_\mathrm{jam}$")
-    if z.shape[0] > 1 and z.shape[1] > 1 and np.nanmin(z) < 0.5 < np.nanmax(z):
+    few_runs = "runs" in table and float(np.median(table["runs"])) < HALF_LINE_MIN_RUNS
+    if z.shape[0] > 1 and z.shape[1] > 1 and np.nanmin(z) < 0.5 < np.nanmax(z) and not few_runs:
         cs = ax.contour(
             Ds, mus, np.nan_to_num(z, nan=0.5), levels=[0.5], colors="w", linewidths=1.5
         )
-        ax.clabel(cs, fmt={0.5: "0.5"}, fontsize=8)
+        _label_half_line(ax, cs)
     for label, line in (d50 or {}).items():
         x = line["D50"].to_numpy(float)
         ok = np.isfinite(x)
@@ -109,6 +117,22 @@ def pjam_heatmap(table: pd.DataFrame, ax=None, title: str | None = None, d50=Non
     ax.set_ylabel(r"friction coefficient $\mu$")
     ax.set_title(title or r"$P_\mathrm{jam}(D, \mu)$")
     return ax
+
+
+MAX_HALF_LABELS = 4
+"""Labels on the P_jam = 0.5 contour at most: a noisy map (a fine screen at one run per point)
+breaks it into hundreds of pieces, and matplotlib would label each long enough (66 labels, a
+third of the map's drawing time, on a 1901 x 101 grid). Then only the longest pieces are."""
+
+
+def _label_half_line(ax, cs) -> None:
+    pieces = [seg for seg in cs.allsegs[0] if len(seg)]
+    if len(pieces) <= MAX_HALF_LABELS:
+        ax.clabel(cs, fmt={0.5: "0.5"}, fontsize=8)
+        return
+    longest = sorted(pieces, key=len, reverse=True)[:MAX_HALF_LABELS]
+    at = [tuple(seg[len(seg) // 2]) for seg in longest]
+    ax.clabel(cs, fmt={0.5: "0.5"}, fontsize=8, manual=at)
 
 
 def save(ax, path) -> None:

@@ -451,3 +451,41 @@ def test_count_intervals_never_reach_below_zero():
     lo, hi = _interval(t, "n_out_mean")
     assert lo.tolist() == [0.0, pytest.approx(100 - 19.59964)]
     assert hi.tolist() == pytest.approx([5 + 19.59964, 100 + 19.59964])
+
+
+def test_a_noisy_half_line_gets_a_few_labels_on_its_longest_pieces():
+    """A map of one run per point: P_jam is 0 or 1 at random, its 0.5 contour hundreds of
+    pieces; the labels go on the longest few, each on one of them. A smooth map keeps
+    matplotlib's own labels."""
+    rng = np.random.default_rng(4)
+    D, mu = np.meshgrid(np.arange(1.0, 6.0, 0.05), np.arange(0.0, 1.0, 0.05))
+    smooth = 1 / (1 + np.exp(-(D - 3.0) / 0.3))
+    noisy = (rng.random(D.shape) < smooth).astype(float)
+    for z, few in ((smooth, False), (noisy, True)):
+        _, ax = plt.subplots()
+        cs = ax.contour(D, mu, z, levels=[0.5])
+        pieces = [s for s in cs.allsegs[0] if len(s)]
+        figures._label_half_line(ax, cs)
+        labels = cs.labelTexts
+        assert labels and all(t.get_text() == "0.5" for t in labels)
+        if few:
+            assert len(pieces) > 50 and len(labels) <= figures.MAX_HALF_LABELS
+            longest = sorted(pieces, key=len)[-figures.MAX_HALF_LABELS :]
+            for t in labels:  # each on one of the longest pieces (the nearest vertex is one)
+                x, y = t.get_position()
+                gap = [np.hypot(s[:, 0] - x, s[:, 1] - y).min() for s in pieces]
+                assert any(pieces[int(np.argmin(gap))] is s for s in longest)
+        else:
+            assert len(pieces) <= figures.MAX_HALF_LABELS
+        plt.close(ax.figure)
+    table = pd.DataFrame({"D": D.ravel(), "mu": mu.ravel(), "p_jam": noisy.ravel()})
+    for runs, drawn in ((None, True), (figures.HALF_LINE_MIN_RUNS, True), (1, False)):
+        t = table if runs is None else table.assign(runs=runs)
+        ax = figures.pjam_heatmap(t)  # the map labels its half line so, if it draws it
+        half = [c for c in ax.collections if hasattr(c, "labelTexts")]
+        if drawn:
+            (cs,) = half
+            assert 1 <= len(cs.labelTexts) <= figures.MAX_HALF_LABELS
+        else:  # one run per point: each estimate is 0 or 1, and no line traces their noise
+            assert half == []
+        plt.close(ax.figure)
