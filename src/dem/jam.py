@@ -339,6 +339,7 @@ def _arch_walk(pos, alive, walls, left, right, candidate, pi, pj):
     qx, qy = closest_point(pos[c, 0], pos[c, 1], walls[0, 0], walls[0, 1], walls[0, 2], walls[0, 3])
     bx = qx - pos[c, 0]
     by = qy - pos[c, 1]
+    back = -1  # the grain the walk came from (none: it came from the wall)
     done = False
     for _ in range(4 * (npair + n) + 4):
         best = 7.0
@@ -361,7 +362,10 @@ def _arch_walk(pos, alive, walls, left, right, candidate, pi, pj):
                 nxt = -1
         for q in range(deg[c], deg[c + 1]):
             j = nbr[q]
-            a = _ccw_angle(bx, by, pos[j, 0] - pos[c, 0], pos[j, 1] - pos[c, 1])
+            if j == back:  # the way back, exactly 2 pi (not a cross product's rounding)
+                a = 2.0 * math.pi
+            else:
+                a = _ccw_angle(bx, by, pos[j, 0] - pos[c, 0], pos[j, 1] - pos[c, 1])
             if a < best:
                 best = a
                 nxt = j
@@ -379,9 +383,11 @@ def _arch_walk(pos, alive, walls, left, right, candidate, pi, pj):
             k = 1
             bx = qx - pos[c, 0]
             by = qy - pos[c, 1]
+            back = -1
             continue
         bx = pos[c, 0] - pos[nxt, 0]
         by = pos[c, 1] - pos[nxt, 1]
+        back = c
         if where[nxt] >= 0:
             for s in range(where[nxt] + 1, k):
                 where[chain[s]] = -1

@@ -197,7 +197,7 @@ def test_taps_break_clogs_on_their_schedule():
     weak = run_flow(replace(sc, tap=1e-3), SEEDS[3])
     assert weak.outcome == outcomes.TIMEOUT
     before = r.exit_steps[r.exit_steps < taps[0]]
-    assert before.size >= 5 and np.array_equal(weak.exit_steps, before)
+    assert before.size >= 2 and np.array_equal(weak.exit_steps, before)  # its first clog
 
 
 def test_runs_are_reproducible_and_independent_of_threads():

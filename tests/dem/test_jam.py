@@ -360,3 +360,34 @@ def test_flat_floor_arch_rests_on_the_floor_beside_the_orifice():
     assert jammed and a.tolist() == [0, 1, 2, 3]
     with pytest.raises(ValueError, match="supports must be"):
         find_spanning_arch(pos, 0.5, None, supports=sup[:1])
+
+
+def inclined_arch(D: float, angles) -> np.ndarray:
+    """Centres of a symmetric arch of touching unit discs: from a disc touching the left wall,
+    one diameter at each angle of ``angles`` (radians above the horizontal), then the mirror
+    image, the two halves meeting side by side over the orifice's centre."""
+    s = float(np.sum(np.cos(angles)))
+    t = (-D / 2 + 0.5 * SIN + 0.5 + s) / COS  # where along the left wall the first disc sits
+    x, y = -D / 2 - t * COS + 0.5 * SIN, t * SIN + 0.5 * COS
+    half = [(x, y)]
+    for a in angles:
+        x, y = x + math.cos(a), y + math.sin(a)
+        half.append((x, y))
+    half = np.array(half)
+    return np.vstack([half, (half * [-1.0, 1.0])[::-1]])
+
+
+def test_arches_of_inclined_contacts_are_found_whatever_the_rounding():
+    """Each step of the arch walk leaves a grain for its neighbour and must not turn straight
+    back. The way back is found by index: a test of the angle to it (the cross product b x b)
+    is 0 only in unfused arithmetic, and the kernels fuse a * b + c where the CPU can
+    (clog._jit); with inclined contacts, b x b is one product's rounding error, and walks turned
+    back at random. Forty arches of random inclined steps, each found whole, left to right."""
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        D = rng.uniform(2.5, 4.0)
+        angles = np.sort(rng.uniform(0.05, 0.9, size=int(rng.integers(2, 5))))[::-1]
+        pos = inclined_arch(D, angles)
+        perm = rng.permutation(len(pos))
+        arch = find_spanning_arch(pos[perm], 0.5, None, D=D)
+        np.testing.assert_array_equal(perm[arch], np.arange(len(pos)))

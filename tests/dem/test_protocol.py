@@ -346,7 +346,7 @@ def test_bad_observers_are_refused():
 
 
 def test_settling_ends_at_rest_only_when_asked():
-    sc = Scene(**{**SMALL, "t_settle": 12.0})
+    sc = Scene(**{**SMALL, "t_settle": 16.0})  # this pile passes 1e-3 at 11.5-12.5 tau
     rec_off, rec_on = pr.FrameRecorder(10**9), pr.FrameRecorder(10**9)
     off = run_protocol(sc, SEEDS[3], [rec_off])
     again = run_protocol(sc, SEEDS[3], settle_ke=None)

@@ -47,7 +47,7 @@ def count(study):
     """Rows stored so far (a cheap query, polled while a screen writes)."""
     if not (study / DB_NAME).exists():
         return 0
-    conn = sqlite3.connect(study / DB_NAME, timeout=0.2)
+    conn = sqlite3.connect(study / DB_NAME, timeout=5.0)  # a busy moment must not hide rows
     try:
         return conn.execute("SELECT COUNT(*) FROM realizations").fetchone()[0]
     finally:
