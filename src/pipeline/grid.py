@@ -16,7 +16,7 @@ def _number(name: str, text: str) -> float:
         raise ClogError(f"{name}: {text!r} is not a number") from None
     if not math.isfinite(x):
         raise ClogError(f"{name}: {text!r} is not a finite number")
-    return x
+    return x + 0.0  # -0 is 0: the study keys a point's D and mu as numbers
 
 
 def parse_range(name: str, text: str | float | list) -> np.ndarray:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import math
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -43,6 +44,9 @@ class ScreenSpec:
             raise ClogError(f"seed must be a non-negative integer, got {self.seed}")
         if not self.D or not self.mu:
             raise ClogError("the (D, mu) grid is empty")
+        for name, values in (("D", self.D), ("mu", self.mu)):
+            if any(v == 0 and math.copysign(1.0, v) < 0 for v in values):
+                raise ClogError(f"{name} holds -0.0; give 0.0 (the study keys points by number)")
 
     def params(self, pairs=None) -> list:
         """The CAParams of every grid point (or of the (D, mu) ``pairs`` given)."""

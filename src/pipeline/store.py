@@ -220,6 +220,11 @@ def _split(params: Mapping) -> tuple[str, float, float]:
     return template, values[0], values[1]
 
 
+def _grid_template(base: Mapping) -> str:
+    """The family template of a grid's points: ``base`` with float D and mu fields."""
+    return _split({**base, "D": 0.0, "mu": 0.0})[0]
+
+
 def _text(template: str, D: float, mu: float) -> str:
     """A point's :func:`params_json` text from its family's template and its D and mu."""
     return template.format(repr(D), repr(mu), str(int(D)), str(int(mu)))
@@ -243,7 +248,8 @@ def _family_id(conn: sqlite3.Connection, model: str, fp: str, template: str) -> 
     )
 
 
-def _no_negative_zero(name: str, values: np.ndarray) -> None:
+def _check_axis(name: str, values: np.ndarray) -> None:
+    """A grid's D or mu values: finite, and no negative zero (as :func:`_split`)."""
     if np.any((values == 0.0) & np.signbit(values)):
         raise ValueError(f"{name} holds -0.0; give 0.0")
     if not np.isfinite(values).all():
@@ -441,11 +447,11 @@ class Study:
     def grid_point_ids(self, model: str, base: Mapping, D, mu, variant: str = "") -> list[int]:
         """:meth:`point_ids` of the points ``base`` with D = D[i], mu = mu[i] (arrays of finite
         floats, a grid's): one family, so no per-point parameter text or hash is made."""
-        template, _, _ = _split({**base, "D": 0.0, "mu": 0.0})
+        template = _grid_template(base)
         D = np.asarray(D, dtype=np.float64)
         mu = np.asarray(mu, dtype=np.float64)
-        _no_negative_zero("D", D)
-        _no_negative_zero("mu", mu)
+        _check_axis("D", D)
+        _check_axis("mu", mu)
         return self._register(model, fingerprint(model), template, D.tolist(), mu.tolist(), variant)
 
     def _register(self, model: str, fp: str, templates, D: list, mu: list, variant: str) -> list:
@@ -502,7 +508,7 @@ class Study:
             want.setdefault(template, set()).add((D, mu))
         if grid is not None:
             base, D, mu = grid
-            template, _, _ = _split({**base, "D": 0.0, "mu": 0.0})
+            template = _grid_template(base)
             pairs = zip(np.asarray(D, float).tolist(), np.asarray(mu, float).tolist(), strict=True)
             want.setdefault(template, set()).update(pairs)
         out: dict[str, int] = {}
