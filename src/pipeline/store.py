@@ -147,7 +147,13 @@ def _migrate_2_3(conn: sqlite3.Connection, db: Path) -> None:
         "SELECT point_id, model, params, variant, fingerprint FROM points ORDER BY point_id"
     )
     for pid, model, params, variant, fp in old.fetchall():
-        template, D, mu = _split(json.loads(params))
+        try:
+            template, D, mu = _split(json.loads(params))
+        except (ValueError, KeyError, TypeError, AttributeError) as exc:  # never written by clog
+            raise ClogError(
+                f"{db}: point {pid} has parameters schema 3 cannot store ({exc}); the study was"
+                " left as it was"
+            ) from None
         key = (model, fp, template)
         if key not in families:
             families[key] = _family_id(conn, model, fp, template)
@@ -196,12 +202,13 @@ def _split(params: Mapping) -> tuple[str, float, float]:
 
     The template is :func:`params_json` of ``params`` with D and mu replaced by format fields,
     so that ``_text(template, D, mu) == params_json(params)``: an integer D (or mu) has a field
-    of its own, so 2 and 2.0 stay different points, as their different seeding keys need. D
-    and mu must be finite numbers; a negative zero is refused (the (D, mu) key compares numbers,
-    and -0.0 == 0.0, while the two texts, and so the two points' random streams, differ).
+    of its own, so 2 and 2.0 stay different points, as their different seeding keys need. A
+    negative zero is written into the template itself, with 0.0 as its key (the (D, mu) key
+    compares numbers, and -0.0 == 0.0): -0.0 and 0.0 are two families, so two points, as their
+    texts and random streams are two. D and mu must be finite numbers.
     """
     d = dict(params)
-    values = []
+    values, fields = [], {}
     for name in ("D", "mu"):
         v = d[name]
         if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
@@ -210,13 +217,14 @@ def _split(params: Mapping) -> tuple[str, float, float]:
         if not math.isfinite(x):
             raise ValueError(f"{name} must be finite, got {v!r}")
         if x == 0.0 and math.copysign(1.0, x) < 0:
-            raise ValueError(f"{name} is -0.0; give 0.0")
+            fields[name], x = "-0.0", 0.0
+        else:
+            fields[name] = _SLOTS[name][isinstance(v, int | np.integer)]
         values.append(x)
         d[name] = f"\0{name}\0"
     template = params_json(d).replace("{", "{{").replace("}", "}}")
     for name in ("D", "mu"):
-        is_int = isinstance(params[name], int | np.integer)
-        template = template.replace(f'"\\u0000{name}\\u0000"', _SLOTS[name][is_int])
+        template = template.replace(f'"\\u0000{name}\\u0000"', fields[name])
     return template, values[0], values[1]
 
 
@@ -249,7 +257,8 @@ def _family_id(conn: sqlite3.Connection, model: str, fp: str, template: str) -> 
 
 
 def _check_axis(name: str, values: np.ndarray) -> None:
-    """A grid's D or mu values: finite, and no negative zero (as :func:`_split`)."""
+    """A grid's D or mu values: finite, and no negative zero (a grid's points share one
+    template, whose fields are floats' repr, and -0.0 would take 0.0's key)."""
     if np.any((values == 0.0) & np.signbit(values)):
         raise ValueError(f"{name} holds -0.0; give 0.0")
     if not np.isfinite(values).all():

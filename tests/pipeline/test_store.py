@@ -288,6 +288,9 @@ AWKWARD = [
     {"D": np.float64(2.0), "mu": np.int64(1), "n": np.int64(7)},
     {"D": 2.0 / 3.0, "mu": 0.30000000000000004, "label": "{0} {D} }{", "gamma_n": None},
     {"D": 1e-7, "mu": 5e300, "nested": {"a": [1, 2.5, {"b": None}]}, "flag": True},
+    {"D": 2.0, "mu": 0.0},
+    {"D": 2.0, "mu": -0.0},  # another text, another seeding key: another point
+    {"D": -0.0, "mu": -0.0},
 ]
 
 
@@ -335,8 +338,8 @@ def test_a_points_parameters_come_back_character_for_character(tmp_path):
         assert more[:2] == grid and len(set(more)) == 4
         dicts = [base | {"D": d, "mu": m} for d, m in zip(D.tolist(), mu.tolist(), strict=True)]
         assert st.point_ids("ca", dicts) == more
-        for bad, match in (({"D": -0.0, "mu": 0.1}, "-0.0"), ({"D": float("nan"), "mu": 0.1},
-                           "finite"), ({"D": "2", "mu": 0.1}, "number")):  # fmt: skip
+        for bad, match in (({"D": float("nan"), "mu": 0.1}, "finite"),
+                           ({"D": "2", "mu": 0.1}, "number")):  # fmt: skip
             with pytest.raises(ValueError, match=match):
                 st.point_id("ca", bad)
         with pytest.raises(ValueError, match="-0.0"):
@@ -393,3 +396,14 @@ def test_an_upgrade_that_would_merge_two_points_is_refused_and_changes_nothing(t
         Study.open(folder)
     assert dump() == before  # rolled back: schema 2, its tables and rows as they were
     assert any("('schema_version','2')" in line for line in before)
+    # a point schema 3 cannot store at all (a D that is no number: never written by clog)
+    bad = tmp_path / "bad"
+    _schema_2_study(bad, [(1, "ca", '{"D": 2.0, "mu": 0.3}', fp)])
+    con = sqlite3.connect(bad / DB_NAME)
+    con.execute("""UPDATE points SET params = '{"D": "wide", "mu": 0.3}'""")
+    con.commit()
+    con.close()
+    with pytest.raises(ClogError, match="point 1 has parameters schema 3 cannot store"):
+        Study.open(bad)
+    with pytest.raises(ClogError, match="point 1"):  # still schema 2, refused again
+        Study.open(bad)
