@@ -114,3 +114,27 @@ def test_point_seeds_are_numpys_seed_sequence_words():
     many = point_seeds(11, keys, rs)
     for i in (0, 17, 49):
         assert np.array_equal(many[i], realization_seeds(11, tuple(keys[i]), rs[i], rs[i] + 1)[0])
+
+
+def test_grid_keys_are_the_seeding_keys_of_the_points():
+    """A grid's keys (hashed once per D value, copied per point) are each point's own
+    seeding_key, word for word: axes of awkward floats (many digits, tiny, huge, integers, 0.0
+    beside -0.0) and parameters that sort before D."""
+    from clog.ca import CAParams
+    from clog.pipeline.models import params_dict
+    from clog.rng import grid_seeding_keys, seeding_key
+
+    D = np.array([1.0, 1.1, 2.0 / 3.0, 1e-7, 12345.678901234567, 3.0000000000000004])
+    mu = np.array([0.0, -0.0, 0.1, 0.30000000000000004, 1e300, 5.0])
+    iD, imu = np.divmod(np.arange(D.size * mu.size), mu.size)
+    bases = (params_dict(CAParams(D=1.0, mu=0.0)), {"A": 1, "D": 0.0, "mu": 0.0, "z": "x"})
+    for base in bases:
+        got = grid_seeding_keys("ca", base, D[iD], mu[imu])
+        assert got.dtype == np.int64 and got.shape == (iD.size, 4)
+        one = [
+            seeding_key("ca", base | {"D": float(D[i]), "mu": float(mu[j])})
+            for i, j in zip(iD, imu, strict=True)
+        ]
+        assert np.array_equal(got, np.array(one, dtype=np.int64))
+        assert not np.array_equal(got[imu == 0], got[imu == 1])  # -0.0 has keys of its own
+    assert grid_seeding_keys("ca", bases[0], [], []).shape == (0, 4)

@@ -200,25 +200,26 @@ def seeding_key(model: str, params) -> tuple[int, ...]:
 def grid_seeding_keys(model: str, base, D, mu) -> np.ndarray:
     """:func:`seeding_key` of ``base`` with D = D[i] and mu = mu[i], for every i: int64 (n, 4).
 
-    The canonical text is assembled once, with D and mu the only parts filled in per point, so a
-    grid's keys cost one format and one SHA-256 each.
+    The canonical text of a point is A + repr(D) + B + repr(mu) + C (D's field sorts before
+    mu's): the hash of A + repr(D) + B is made once per distinct D and copied per point, and
+    repr(mu) + C encoded once per distinct mu (distinct by bits: -0.0 is not 0.0), so a grid's
+    key costs one copy, one update and one digest.
     """
-    d = dict(base)
-    d["model"] = model
-    d["D"] = d["mu"] = None
+    d = dict(base) | {"model": model, "D": "\0D\0", "mu": "\0mu\0"}
+    text = ";".join(f"{k}={_canon(d[k])}" for k in sorted(d))  # as point_key
+    a, rest = text.split("=\0D\0", 1)
+    b, c = rest.split("=\0mu\0", 1)
+    Db, iD = np.unique(np.asarray(D, dtype=np.float64).view(np.int64), return_inverse=True)
+    mb, imu = np.unique(np.asarray(mu, dtype=np.float64).view(np.int64), return_inverse=True)
+    heads = [hashlib.sha256(f"{a}={x!r}{b}=".encode()) for x in Db.view(np.float64).tolist()]
+    tails = [f"{x!r}{c}".encode() for x in mb.view(np.float64).tolist()]
     parts = []
-    for k in sorted(d):
-        if k in ("D", "mu"):
-            parts.append(f"{k}={{{'0' if k == 'D' else '1'}}}")
-        else:
-            parts.append(f"{k}={_canon(d[k])}".replace("{", "{{").replace("}", "}}"))
-    template = ";".join(parts)
-    sha, fmt = hashlib.sha256, template.format
-    digests = b"".join(
-        sha(fmt(repr(a), repr(b)).encode()).digest()[:16]
-        for a, b in zip(map(float, D), map(float, mu), strict=True)
-    )
-    return np.frombuffer(digests, dtype="<u4").reshape(-1, 4).astype(np.int64)
+    for i, j in zip(iD.ravel().tolist(), imu.ravel().tolist(), strict=True):
+        h = heads[i].copy()
+        h.update(tails[j])
+        parts.append(h.digest())
+    words = np.frombuffer(b"".join(parts), dtype="<u4").reshape(-1, 8)[:, :4]
+    return words.astype(np.int64)
 
 
 def check_states(states) -> np.ndarray:

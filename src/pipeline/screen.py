@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import math
 import threading
 from collections.abc import Callable, Sequence
@@ -12,13 +11,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from clog import rng
 from clog.fingerprint import fingerprint
 from clog.outcomes import FLOWED, JAMMED, TIMEOUT, UNSTABLE
 from clog.pipeline.errors import ClogError
 from clog.pipeline.models import get_model, params_dict
 from clog.pipeline.store import Study, is_being_created, is_study, write_atomic
 from clog.pipeline.sweep import PointsTask, SweepSize, _missing_ranges, execute, sweep_size
+from clog.rng import grid_seeding_keys
 
 if TYPE_CHECKING:  # pandas loads off the start-up path (clog.pipeline.screen)
     import pandas as pd
@@ -115,33 +114,6 @@ def _grid_batches(n_D: int, n_mu: int, size: int = BATCH_POINTS):
         yield idx // n_mu, idx % n_mu
 
 
-class _GridKeys:
-    """:func:`clog.rng.grid_seeding_keys` of a grid's points, by their axis indices: the same
-    four words of the same SHA-256, with less work per point. The canonical text of a point is
-    A + repr(D) + B + repr(mu) + C (D's field sorts before mu's), so the hash of A + repr(D) + B
-    is made once per D and copied, and repr(mu) + C encoded once per mu: per point, one copy,
-    one update and one digest."""
-
-    def __init__(self, model: str, base, D_axis: np.ndarray, mu_axis: np.ndarray):
-        d = dict(base) | {"model": model, "D": "\0D\0", "mu": "\0mu\0"}
-        text = ";".join(f"{k}={rng._canon(d[k])}" for k in sorted(d))  # as rng.point_key
-        a, rest = text.split("=\0D\0", 1)
-        b, c = rest.split("=\0mu\0", 1)
-        self.heads = [hashlib.sha256(f"{a}={x!r}{b}=".encode()) for x in map(float, D_axis)]
-        self.tails = [f"{x!r}{c}".encode() for x in map(float, mu_axis)]
-
-    def __call__(self, iD: np.ndarray, imu: np.ndarray) -> np.ndarray:
-        """The keys of the points (D_axis[iD[i]], mu_axis[imu[i]]): int64 (n, 4)."""
-        heads, tails = self.heads, self.tails
-        parts = []
-        for i, j in zip(iD.tolist(), imu.tolist(), strict=True):
-            h = heads[i].copy()
-            h.update(tails[j])
-            parts.append(h.digest())
-        words = np.frombuffer(b"".join(parts), dtype="<u4").reshape(-1, 8)[:, :4]
-        return words.astype(np.int64)
-
-
 class _Warm(threading.Thread):
     """``model.warm(params)`` on a thread of its own, then ``then()`` (if given); :meth:`wait`
     joins it and raises what it raised."""
@@ -235,7 +207,6 @@ class _ScreenPlan:
         self.base_params = first
         self.base = params_dict(first)
         self.args = self.model.grid_args(first, self.D, self.mu)
-        self.keys = _GridKeys("ca", self.base, self.D, self.mu)
         self.point_ids: list[int] = []
         self.old_ids: list[int] = []  # points registered before this screen
         # in-memory sums of the points it registers (a grid of distinct values: one point each)
@@ -294,7 +265,7 @@ class _ScreenPlan:
                 for fp, n in self.study.other_fingerprints("ca", grid=(self.base, Ds, mus)).items():
                     self.others[fp] = self.others.get(fp, 0) + n
             self._warm_up().wait()
-            keys = self.keys(iD, imu)
+            keys = grid_seeding_keys("ca", self.base, Ds, mus)
             if not old and runs <= chunk:  # new points: each misses its runs, in one item
                 cols = (np.asarray(ids, np.int64), keys, np.zeros(len(ids), np.int64),
                         np.full(len(ids), runs, np.int64), iD, imu, flat)  # fmt: skip

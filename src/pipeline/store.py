@@ -66,19 +66,25 @@ CREATE TABLE IF NOT EXISTS point_rows (
     mu REAL NOT NULL,
     variant TEXT NOT NULL DEFAULT '',
     UNIQUE (family_id, D, mu)
-);
-CREATE VIEW IF NOT EXISTS points AS
-    SELECT p.point_id, f.model, p.D, p.mu, p.variant, f.fingerprint, p.family_id
-    FROM point_rows p JOIN families f USING (family_id)
+)
 """
 """A point's two parts (schema 3). ``template`` is the canonical parameter text
 (:func:`params_json`) with D and mu left as ``str.format`` fields (:func:`_split`);
 ``family_hash`` is the SHA-256 of (model, fingerprint, template)."""
 
+_POINTS_VIEW = """
+CREATE VIEW IF NOT EXISTS points AS
+    SELECT p.point_id, f.model, p.D, p.mu, p.variant, f.fingerprint, p.family_id
+    FROM point_rows p JOIN families f USING (family_id)
+"""
+"""The points as one table for readers: model, D, mu, variant, fingerprint by point_id."""
+
 _SCHEMA = (
     """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);"""
     + _FAMILIES
+    + ";"
+    + _POINTS_VIEW
     + """;
 CREATE TABLE IF NOT EXISTS realizations (
     point_id INTEGER NOT NULL REFERENCES point_rows(point_id),
@@ -139,7 +145,7 @@ def _migrate_2_3(conn: sqlite3.Connection, db: Path) -> None:
     realizations are not touched. Points that schema 3 cannot tell apart (the same numbers
     once written 2, once 2.0: never by clog) are refused with the database left as it was."""
     for stmt in _FAMILIES.split(";"):
-        if stmt.strip() and "CREATE VIEW" not in stmt:
+        if stmt.strip():
             conn.execute(stmt)
     families: dict[tuple[str, str, str], int] = {}
     rows = []
@@ -169,7 +175,7 @@ def _migrate_2_3(conn: sqlite3.Connection, db: Path) -> None:
             " them apart, and the study was left as it was"
         ) from None
     conn.execute("DROP TABLE points")
-    conn.execute(_FAMILIES.split(";")[-1].strip())  # the points view
+    conn.execute(_POINTS_VIEW)
     conn.execute("UPDATE meta SET value = '3' WHERE key = 'schema_version'")
 
 

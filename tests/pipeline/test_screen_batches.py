@@ -8,7 +8,7 @@ from clog.pipeline import screen as screen_mod
 from clog.pipeline.executors import LocalExecutor
 from clog.pipeline.screen import ScreenSpec, run_screen
 from clog.pipeline.store import Study
-from clog.rng import grid_seeding_keys, seeding_key, seeds
+from clog.rng import grid_seeding_keys, seeds
 
 
 class Bar:
@@ -214,23 +214,3 @@ def test_write_csv_writes_what_pandas_writes_byte_for_byte(tmp_path):
         screen_mod.write_csv(tmp_path / "ours.csv", t)
         t.to_csv(tmp_path / "pandas.csv", index=False, float_format="%.6g")
         assert (tmp_path / "ours.csv").read_bytes() == (tmp_path / "pandas.csv").read_bytes()
-
-
-def test_grid_keys_are_the_seeding_keys_of_the_points():
-    """The screen's per-axis hashing gives clog.rng's keys word for word, over axes of awkward
-    floats (repr of many digits, tiny, huge, integers) and parameters that sort before D."""
-    D = np.array([1.0, 1.1, 2.0 / 3.0, 1e-7, 12345.678901234567, 3.0000000000000004])
-    mu = np.array([0.0, 0.1, 0.30000000000000004, 1e300, 5.0])
-    iD, imu = np.divmod(np.arange(D.size * mu.size), mu.size)
-    for base in (
-        screen_mod.params_dict(CAParams(D=1.0, mu=0.0)),
-        {"A": 1, "D": 0.0, "mu": 0.0, "z": "x"},
-    ):
-        got = screen_mod._GridKeys("ca", base, D, mu)(iD, imu)
-        assert got.dtype == np.int64 and got.shape == (iD.size, 4)
-        assert np.array_equal(got, grid_seeding_keys("ca", base, D[iD], mu[imu]))
-        one = [
-            seeding_key("ca", base | {"D": float(D[i]), "mu": float(mu[j])})
-            for i, j in zip(iD, imu, strict=True)
-        ]
-        assert np.array_equal(got, np.array(one, dtype=np.int64))
