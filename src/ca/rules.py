@@ -92,71 +92,73 @@ def sweep(lat, n_cols, pos, held, n, s, thr_row, thr_wall):
     exits = 0
     moves = 0
     s0, s1, s2, s3 = s[0], s[1], s[2], s[3]  # in registers: the stores to lat may alias s
+    u = np.uint64  # every index unsigned: no negative-index wraparound code
     i = n - 1
     while i >= 0:
         x, s0, s1, s2, s3 = xoshiro_step(s0, s1, s2, s3)
-        j = np.int64(((x >> np.uint64(32)) * np.uint64(i + 1)) >> np.uint64(32))
+        j = ((x >> u(32)) * u(i + 1)) >> u(32)
         p = pos[j]
-        pos[j] = pos[i]
-        pos[i] = p
+        pos[j] = pos[u(i)]
+        pos[u(i)] = p
         i -= 1
         a = p - n_cols - 1
         b = a + 2
-        fa = lat[a] == EMPTY
-        fb = lat[b] == EMPTY
+        fa = lat[u(a)] == EMPTY
+        fb = lat[u(b)] == EMPTY
         if not (fa or fb):
-            held[p] = 0
+            held[u(p)] = 0
             # surface roll: resting on a and b, on the edge of a step steeper than 30 degrees;
             # & and not `and`: four loads and one well-predicted branch (no roll) instead of
             # a branch on each first load (the same lattices, 9 % less time)
-            fl = (lat[p - 2] == EMPTY) & (lat[a - 2] == EMPTY)
-            fr = (lat[p + 2] == EMPTY) & (lat[b + 2] == EMPTY)
+            fl = (lat[u(p - 2)] == EMPTY) & (lat[u(a - 2)] == EMPTY)
+            fr = (lat[u(p + 2)] == EMPTY) & (lat[u(b + 2)] == EMPTY)
             if not (fl or fr):
                 continue
             if fl and fr:
-                dest = p - 2 if (x & np.uint64(1)) == np.uint64(0) else p + 2
+                dest = p - 2 if (x & u(1)) == u(0) else p + 2
             elif fl:
                 dest = p - 2
             else:
                 dest = p + 2
-            held[p - 2] = 0
-            held[p + 2] = 0
-            lat[p] = EMPTY
-            lat[dest] = GRAIN
-            pos[i + 1] = dest
+            held[u(p - 2)] = 0
+            held[u(p + 2)] = 0
+            lat[u(p)] = EMPTY
+            lat[u(dest)] = GRAIN
+            pos[u(i + 1)] = dest
             moves += 1
             continue
         if fa and fb:
-            wedged = lat[p - 2] != EMPTY and lat[p + 2] != EMPTY
+            wedged = lat[u(p - 2)] != EMPTY and lat[u(p + 2)] != EMPTY
         elif fb:
-            wedged = lat[a] == WALL and lat[p + 2] != EMPTY
+            wedged = lat[u(a)] == WALL and lat[u(p + 2)] != EMPTY
         else:
-            wedged = lat[b] == WALL and lat[p - 2] != EMPTY
+            wedged = lat[u(b)] == WALL and lat[u(p - 2)] != EMPTY
         if wedged:
-            if held[p] != 0:
+            if held[u(p)] != 0:
                 continue
-            on_wall = not (fa and fb) or lat[p - 2] == WALL or lat[p + 2] == WALL
-            thr = thr_wall[p // n_cols] if on_wall else thr_row[p // n_cols]
-            if np.int64((x & np.uint64(0xFFFFFFFF)) >> np.uint64(1)) < thr:
-                held[p] = 1
+            on_wall = not (fa and fb) or lat[u(p - 2)] == WALL or lat[u(p + 2)] == WALL
+            row = u(p) // u(n_cols)
+            thr = thr_wall[row] if on_wall else thr_row[row]
+            if np.int64((x & u(0xFFFFFFFF)) >> u(1)) < thr:
+                held[u(p)] = 1
                 continue
         if fa and fb:
-            dest = a if (x & np.uint64(1)) == np.uint64(0) else b
+            dest = a if (x & u(1)) == u(0) else b
         elif fa:
             dest = a
         else:
             dest = b
-        held[p] = 0
-        held[p - 2] = 0
-        held[p + 2] = 0
-        lat[p] = EMPTY
+        held[u(p)] = 0
+        held[u(p - 2)] = 0
+        held[u(p + 2)] = 0
+        lat[u(p)] = EMPTY
         moves += 1
         if dest < n_cols:
             exits += 1
             n -= 1
-            pos[i + 1] = pos[n]
+            pos[u(i + 1)] = pos[u(n)]
         else:
-            lat[dest] = GRAIN
-            pos[i + 1] = dest
+            lat[u(dest)] = GRAIN
+            pos[u(i + 1)] = dest
     s[0], s[1], s[2], s[3] = s0, s1, s2, s3
     return n, exits, moves
