@@ -72,9 +72,29 @@ runs is at least this: below it each estimate is a handful of outcomes and the c
 their noise (at one run per point, the edge of every cell that jammed)."""
 
 
+LONE_HALF_WIDTH = {"D": 0.125, "mu": 0.025}
+"""Half the width of the map's cell along an axis that holds one value (half the default
+screen's steps); two values or more make their cells meet half-way between the values."""
+
+
+def cell_edges(centres, lone: float) -> np.ndarray:
+    """Cell edges for sorted cell centres c: the midpoints between neighbours, and the end cells
+    as wide as their neighbour's half (as pcolormesh's ``shading="nearest"``); one centre gets
+    the half-width ``lone`` each side."""
+    c = np.asarray(centres, dtype=float)
+    if c.size == 1:
+        return np.array([c[0] - lone, c[0] + lone])
+    half = np.diff(c) / 2
+    return np.concatenate([[c[0] - half[0]], c[:-1] + half, [c[-1] + half[-1]]])
+
+
 def pjam_heatmap(table: pd.DataFrame, ax=None, title: str | None = None, d50=None):
     """P_jam(D, mu) as a colour map with the P_jam = 0.5 contour (where the table's ``runs``,
     if it has them, are :data:`HALF_LINE_MIN_RUNS` or more at the median point).
+
+    The map is an image (``pcolorfast``: one raster for an evenly spaced grid, a rectilinear
+    one otherwise) on the cells of :func:`cell_edges`, not a mesh of quadrilaterals: the
+    192,001 cells of a fine screen draw in a third of a mesh's time.
 
     ``table`` has columns D, mu, p_jam (one row per grid point). ``d50`` optionally overlays
     transition lines: a dict ``label -> DataFrame(mu, D50, D50_se)``, or with columns
@@ -82,11 +102,19 @@ def pjam_heatmap(table: pd.DataFrame, ax=None, title: str | None = None, d50=Non
     quantiles), drawn as asymmetric error bars.
     """
     ax = _axes(ax)
-    piv = table.pivot_table(index="mu", columns="D", values="p_jam")
+    # dropna=False: a friction or width whose points all lack an estimate keeps its cells
+    piv = table.pivot_table(index="mu", columns="D", values="p_jam", dropna=False)
     Ds = piv.columns.to_numpy(float)
     mus = piv.index.to_numpy(float)
     z = piv.to_numpy(float)
-    mesh = ax.pcolormesh(Ds, mus, z, shading="nearest", cmap="viridis", vmin=0, vmax=1)
+    mesh = ax.pcolorfast(
+        cell_edges(Ds, LONE_HALF_WIDTH["D"]),
+        cell_edges(mus, LONE_HALF_WIDTH["mu"]),
+        z,
+        cmap="viridis",
+        vmin=0,
+        vmax=1,
+    )
     ax.figure.colorbar(mesh, ax=ax, label=r"$P_\mathrm{jam}$")
     few_runs = "runs" in table and float(np.median(table["runs"])) < HALF_LINE_MIN_RUNS
     if z.shape[0] > 1 and z.shape[1] > 1 and np.nanmin(z) < 0.5 < np.nanmax(z) and not few_runs:

@@ -359,6 +359,38 @@ def test_pjam_heatmap_keeps_its_signature_and_overlays_lines(table, tmp_path):
     assert not list(tmp_path.glob(".*"))  # no temporary left behind
 
 
+@pytest.mark.parametrize("centres", [[1.0, 1.25, 1.5, 1.75], [2.0, 3.0, 5.0], [0.0, 0.05]])
+def test_cell_edges_are_those_of_pcolormesh_nearest_shading(centres):
+    c = np.array(centres)
+    mesh = plt.gca().pcolormesh(c, [0.0, 1.0], np.zeros((2, c.size)), shading="nearest")
+    np.testing.assert_allclose(figures.cell_edges(c, 9.0), mesh.get_coordinates()[0, :, 0])
+
+
+def test_cell_edges_of_one_centre_take_the_lone_half_width():
+    np.testing.assert_allclose(figures.cell_edges([3.0], 0.125), [2.875, 3.125])
+
+
+@pytest.mark.parametrize("Ds", [[1.0, 1.5, 2.0], [1.0, 2.0, 4.0], [2.5]])
+def test_pjam_heatmap_paints_each_point_on_its_own_cell(Ds):
+    mus = [0.0, 0.1, 0.2, 0.3]
+    rows = [(D, mu, (i * 7 + j) % 5 / 4) for i, D in enumerate(Ds) for j, mu in enumerate(mus)]
+    t = pd.DataFrame(rows, columns=["D", "mu", "p_jam"]).sample(frac=1.0, random_state=2)
+    t.loc[t.index[0], "p_jam"] = np.nan  # a point without an estimate stays blank
+    ax = figures.pjam_heatmap(t)
+    (im,) = ax.images
+    z = np.ma.filled(np.ma.asarray(im.get_array(), dtype=float), np.nan)
+    want = t.pivot_table(index="mu", columns="D", values="p_jam", dropna=False)
+    np.testing.assert_array_equal(z, want.to_numpy(float))
+    assert im.norm.vmin == 0 and im.norm.vmax == 1
+    x0, x1 = figures.cell_edges(Ds, 0.125)[[0, -1]]
+    y0, y1 = figures.cell_edges(mus, 0.025)[[0, -1]]
+    np.testing.assert_allclose(im.get_extent(), [x0, x1, y0, y1])
+    # a point's colour is found at its (D, mu): the image maps data to cells as drawn
+    for D, mu, p in t[["D", "mu", "p_jam"]].itertuples(index=False):
+        col = np.searchsorted(figures.cell_edges(Ds, 0.125), D) - 1
+        assert np.array_equal(z[mus.index(mu), col], p, equal_nan=True)
+
+
 def test_d50_difference_plots_each_friction_with_its_error():
     d50 = pd.DataFrame(
         {"mu": [0.4, 0.2, 0.6], "dD50": [0.3, -0.1, np.nan], "dD50_se": [0.1, 0.2, 0.1]}
