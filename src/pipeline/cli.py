@@ -11,6 +11,7 @@ import atexit
 import dataclasses
 import functools
 import gc
+import os
 import signal
 import sqlite3
 import sys
@@ -88,9 +89,18 @@ GC_THRESHOLDS = (20_000, 50, 100)
 """The cyclic collector's thresholds in a ``clog`` process (Python's are 700, 10, 10)."""
 
 
+BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1"}
+"""Set in a ``clog`` process's environment unless the user set them: its work runs on its own
+thread pools (and Dask workers, which inherit the setting), and its linear algebra is small
+fits, so OpenBLAS's pool of one thread per core is never used. NumPy's and SciPy's OpenBLAS
+each start that pool when imported: 0.43 CPU s for ``import numpy, scipy.linalg`` against
+0.29 s with one thread (six runs each, 2 cores), for every command."""
+
+
 def entry(args=None) -> None:
     """The ``clog`` script and ``python -m clog``: :func:`main` in a process of its own, with
-    the cyclic garbage collector set for a short-lived command.
+    the cyclic garbage collector set for a short-lived command and OpenBLAS on one thread
+    (:data:`BLAS_THREADS`; set before anything imports NumPy).
 
     NumPy, Numba, pandas and matplotlib leave about 130,000 tracked objects that live until the
     process ends, and each full collection traverses all of them (0.09 s here). With Python's
@@ -106,6 +116,8 @@ def entry(args=None) -> None:
     chunk and survives even SIGKILL. :func:`main` called in a longer-lived process (tests, a
     notebook) leaves the collector as it is.
     """
+    for name, value in BLAS_THREADS.items():
+        os.environ.setdefault(name, value)
     gc.set_threshold(*GC_THRESHOLDS)
     atexit.register(gc.freeze)
     main(args)

@@ -46,6 +46,28 @@ def test_the_script_tunes_the_collector_and_main_in_process_does_not(tmp_path):
     assert len(pd.read_csv(out / "screen.csv")) == 4
 
 
+@pytest.mark.parametrize("user", [None, "3"])
+def test_the_script_runs_openblas_on_one_thread_unless_the_user_says(user):
+    """The entry sets OPENBLAS_NUM_THREADS before NumPy is imported (importing the CLI does not
+    import it) and keeps a value the user set."""
+    import os
+
+    code = (
+        "import os, sys\n"
+        "import clog.pipeline.cli as cli\n"
+        "assert 'numpy' not in sys.modules\n"
+        "import atexit\n"
+        "atexit.register(lambda: print('blas', os.environ['OPENBLAS_NUM_THREADS']))\n"
+        "cli.entry(['--version'])\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if user is not None:
+        env["OPENBLAS_NUM_THREADS"] = user
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.splitlines()[-1] == f"blas {user or '1'}"
+
+
 @pytest.fixture(scope="module")
 def small_screen(tmp_path_factory):
     out = tmp_path_factory.mktemp("cli") / "study"
