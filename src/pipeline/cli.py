@@ -89,8 +89,8 @@ GC_THRESHOLDS = (20_000, 50, 100)
 """The cyclic collector's thresholds in a ``clog`` process (Python's are 700, 10, 10)."""
 
 
-BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1"}
-"""Set in a ``clog`` process's environment unless the user set them: its work runs on its own
+BLAS_THREADS = "1"
+"""OPENBLAS_NUM_THREADS of a ``clog`` process unless the user set it: its work runs on its own
 thread pools (and Dask workers, which inherit the setting), and its linear algebra is small
 fits, so OpenBLAS's pool of one thread per core is never used. NumPy's and SciPy's OpenBLAS
 each start that pool when imported: 0.43 CPU s for ``import numpy, scipy.linalg`` against
@@ -116,8 +116,7 @@ def entry(args=None) -> None:
     chunk and survives even SIGKILL. :func:`main` called in a longer-lived process (tests, a
     notebook) leaves the collector as it is.
     """
-    for name, value in BLAS_THREADS.items():
-        os.environ.setdefault(name, value)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", BLAS_THREADS)
     gc.set_threshold(*GC_THRESHOLDS)
     atexit.register(gc.freeze)
     main(args)
