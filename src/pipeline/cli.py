@@ -91,10 +91,11 @@ GC_THRESHOLDS = (20_000, 50, 100)
 
 BLAS_THREADS = "1"
 """OPENBLAS_NUM_THREADS of a ``clog`` process unless the user set it: its work runs on its own
-thread pools (and Dask workers, which inherit the setting), and its linear algebra is small
-fits, so OpenBLAS's pool of one thread per core is never used. NumPy's and SciPy's OpenBLAS
-each start that pool when imported: 0.43 CPU s for ``import numpy, scipy.linalg`` against
-0.29 s with one thread (six runs each, 2 cores), for every command."""
+thread pools (a Dask cluster it starts on this machine inherits the setting; remote workers
+keep their own), and its linear algebra is small fits, so OpenBLAS's pool of one thread per
+core is never used. NumPy's and SciPy's OpenBLAS each start that pool when imported: 0.43 CPU s
+for ``import numpy, scipy.linalg`` against 0.29 s with one thread (six runs each, 2 cores),
+for every command."""
 
 
 def entry(args=None) -> None:
