@@ -94,7 +94,7 @@ def pjam_heatmap(table: pd.DataFrame, ax=None, title: str | None = None, d50=Non
 
     The map is an image (``pcolorfast``: one raster for an evenly spaced grid, a rectilinear
     one otherwise) on the cells of :func:`cell_edges`, not a mesh of quadrilaterals: the
-    192,001 cells of a fine screen draw in a third of a mesh's time.
+    192,001 cells of a fine screen draw in about 0.4x a mesh's time.
 
     ``table`` has columns D, mu, p_jam (one row per grid point). ``d50`` optionally overlays
     transition lines: a dict ``label -> DataFrame(mu, D50, D50_se)``, or with columns
