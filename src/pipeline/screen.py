@@ -420,6 +420,8 @@ KINDS = {"screen": "CA screen", "screen_calibrated": "calibrated CA screen"}
 
 
 def write_outputs(out: Path, table: pd.DataFrame, kind: str = "screen") -> dict[str, Path]:
+    from clog.pipeline.csvfile import write_csv
+
     paths = {"csv": out / f"{kind}.csv", "png": out / f"{kind}_pjam.png"}
     write_atomic(paths["csv"], lambda tmp: write_csv(tmp, table))
     paths["parquet"] = out / f"{kind}.parquet"
@@ -432,28 +434,3 @@ def write_outputs(out: Path, table: pd.DataFrame, kind: str = "screen") -> dict[
         )
         figures.save(ax, paths["png"])
     return paths
-
-
-def write_csv(path, table: pd.DataFrame, float_format: str = "%.6g") -> None:
-    """``table.to_csv(path, index=False, float_format=float_format)``, byte for byte, for
-    tables of numeric columns (any other goes to pandas), at a fraction of its cost: pandas
-    formats each float through Python objects of its own, a 200,000-point screen's table in
-    about 10 s."""
-    kinds = {table[c].dtype.kind for c in table.columns}
-    names = [str(c) for c in table.columns]
-    if not kinds <= {"f", "i", "u"} or any(any(ch in n for ch in ',"\n\r') for n in names):
-        table.to_csv(path, index=False, float_format=float_format)
-        return
-    arrays = [(table[c].to_numpy(), table[c].dtype.kind == "f") for c in table.columns]
-    row = ",".join(float_format if is_float else "%d" for _, is_float in arrays) + "\n"
-    floats = [arr for arr, is_float in arrays if is_float]
-    with open(path, "w", newline="") as f:
-        f.write(",".join(names) + "\n")
-        for a in range(0, len(table), 8192):  # in slices: strings for 8192 rows at a time
-            values = [arr[a : a + 8192].tolist() for arr, _ in arrays]
-            text = "".join([row % r for r in zip(*values, strict=True)])
-            if any(np.isnan(arr[a : a + 8192]).any() for arr in floats):
-                # a NaN field is empty, as pandas writes it ('%g' gives 'nan'; no number starts
-                # with n, so a field that starts with it is one)
-                text = ("\n" + text).replace(",nan", ",").replace("\nnan", "\n")[1:]
-            f.write(text)

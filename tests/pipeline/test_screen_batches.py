@@ -189,28 +189,3 @@ def test_new_points_are_grouped_into_tasks_as_the_per_point_loop_groups_them(
         )
         assert np.array_equal(t.keys, keys)
         assert [ids[f] for f in flat] == t.point_ids.tolist()
-
-
-def test_write_csv_writes_what_pandas_writes_byte_for_byte(tmp_path):
-    """The screen's CSV writer against ``DataFrame.to_csv``: NaN (an empty field, also in the
-    first and last columns), infinities, -0, tiny and huge floats, integers, unsigned, more
-    rows than one slice of 8192, and a table of no rows."""
-    import pandas as pd
-
-    rng = np.random.default_rng(5)
-    n = 20_000
-    special = np.array([np.nan, np.inf, -np.inf, -0.0, 0.0, 1e-300, 1e300, 123456.5, 1e-5, 0.1])
-    table = pd.DataFrame(
-        {
-            "D": np.where(rng.random(n) < 0.05, np.nan, rng.random(n) * 20),
-            "mu": rng.choice(special, n),
-            "runs": rng.integers(-5, 10**12, n),
-            "n": rng.integers(0, 2**63, n, dtype=np.uint64),
-            "p": rng.random(n) ** 9,
-            "last": np.where(rng.random(n) < 0.3, np.nan, rng.normal(size=n) * 1e7),
-        }
-    )
-    for t in (table, table.iloc[:0], table.iloc[:1]):
-        screen_mod.write_csv(tmp_path / "ours.csv", t)
-        t.to_csv(tmp_path / "pandas.csv", index=False, float_format="%.6g")
-        assert (tmp_path / "ours.csv").read_bytes() == (tmp_path / "pandas.csv").read_bytes()
