@@ -25,8 +25,12 @@ same invocation; the goals of the speed issue beside them):
      settings (the baseline of the script's, ``cli.entry``);
   6. a fine screen at 1 run per point (``--D 1:20:0.01 --mu 0:1:0.01``, 192,001 points; --quick
      ``--D 1:20:0.05``, 38,481): the process's CPU seconds over the CA's own (the sum of the
-     table's cpu_s), i.e. the per-point overhead (goal <= 25 %), and its peak memory against a
-     screen of a fifth of the points (bounded: the growth is the output table's).
+     table's cpu_s), the overhead (goal <= 25 %), and its peak memory against a screen of a
+     fifth of the points (bounded: the growth is the output table's). The overhead is also
+     split into the process's fixed part (imports, the kernels' loading, the study's creation,
+     the map: about 2.5 CPU s whatever the number of points) and the per-point part: the
+     slope of the overhead against the CA's CPU between the two screens, in which the fixed
+     part cancels.
 """
 
 from __future__ import annotations
@@ -222,6 +226,12 @@ def pipeline_main(quick: bool) -> None:
         f"{big['cpu']:.1f} CPU s, CA {big['ca']:.1f} CPU s"
     )
     print(f"  RATIO overhead / CA CPU, 1 run per point: {over:6.2f} (goal <= 0.25)")
+    over_little = little["cpu"] - little["ca"]
+    slope = (big["cpu"] - big["ca"] - over_little) / (big["ca"] - little["ca"])
+    print(
+        f"  RATIO per-point overhead / CA CPU (the slope between {n_small:,} and {n_big:,} "
+        f"points): {slope:6.2f}; the fixed part {over_little - slope * little['ca']:.1f} CPU s"
+    )
     per_k = (big["rss"] - little["rss"]) / (n_big - n_small) * 1000
     print(
         f"  peak memory: {big['rss']:.0f} MiB at {n_big:,} points, {little['rss']:.0f} MiB at "

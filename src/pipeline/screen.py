@@ -212,7 +212,6 @@ class _ScreenPlan:
         # in-memory sums of the points it registers (a grid of distinct values: one point each)
         distinct = np.unique(self.D).size == self.D.size and np.unique(self.mu).size == self.mu.size
         self.sums = _GridSums(self.D.size * self.mu.size) if distinct else None
-        self.fingerprint: str | None = None
         self.others: dict[str, int] = {}
         # points of older code can only predate this screen: one look, not one per batch
         self.check_others = study.has_other_fingerprints("ca")
@@ -247,8 +246,6 @@ class _ScreenPlan:
             known = self.study.max_point_id()
             ids = self.study.grid_point_ids("ca", self.base, Ds, mus)
             self.point_ids.extend(ids)
-            if ids and self.fingerprint is None:  # the one fingerprint they are registered under
-                self.fingerprint = self.study.fingerprint_of(ids[0])
             old = [i for i in ids if i <= known]  # only points seen before can hold runs
             self.old_ids.extend(old)
             flat = iD * self.mu.size + imu
@@ -305,7 +302,7 @@ class _ScreenPlan:
         return PointsTask(
             self.model, np.asarray(pid, np.int64), np.asarray(key, np.int64),
             np.asarray(r0, np.int64), np.asarray(counts, np.int64), self.args.rows(iD, imu),
-            self.spec.seed, self.fingerprint, np.asarray(flat, np.int64),
+            self.spec.seed, np.asarray(flat, np.int64),
         )  # fmt: skip
 
     def on_result(self, task: PointsTask, result: dict) -> None:

@@ -13,8 +13,11 @@ parameters or of different code versions are never pooled (:mod:`clog.pipeline.i
 stored in two parts (schema 3): its *family*, the model, the fingerprint and the canonical text
 of every parameter but D and mu (one row for a whole screen's grid), and its (D, mu), one small
 row per point, unique within the family. The ``points`` view joins them; :meth:`Study.points`
-gives each point's full parameter text back, character for character. Each realization row also
-carries the fingerprint of the code that made it (``code_version``).
+gives each point's full parameter text back, character for character. A realization is made by
+the code that registered its point, so its row's ``code_version`` is NULL, read as the point's
+fingerprint; only rows of schema-1 studies name another (the clog version that made them).
+Realizations are a ``WITHOUT ROWID`` table (schema 4): one B-tree keyed by (point, seed, r),
+not a row table beside an index of its key.
 
 Only the client process writes the store; workers return plain arrays.
 """
@@ -44,7 +47,7 @@ if TYPE_CHECKING:  # pandas loads off the start-up path (clog.pipeline.screen)
     import pandas as pd
 
 DB_NAME = "study.sqlite"
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 _HEADER = b"SQLite format 3\x00"
 CACHE_KIB = 16384
 """SQLite's page cache per connection, KiB (SQLite's default: 2 MiB): a cap, not a reservation.
@@ -79,14 +82,8 @@ CREATE VIEW IF NOT EXISTS points AS
 """
 """The points as one table for readers: model, D, mu, variant, fingerprint by point_id."""
 
-_SCHEMA = (
-    """
-CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);"""
-    + _FAMILIES
-    + ";"
-    + _POINTS_VIEW
-    + """;
-CREATE TABLE IF NOT EXISTS realizations (
+_REALIZATIONS = """
+CREATE TABLE IF NOT EXISTS {name} (
     point_id INTEGER NOT NULL REFERENCES point_rows(point_id),
     seed INTEGER NOT NULL,
     r INTEGER NOT NULL,
@@ -99,16 +96,28 @@ CREATE TABLE IF NOT EXISTS realizations (
     t_jam_tau REAL,
     flow_rate_per_tau REAL,
     cpu_s REAL NOT NULL,
-    extra TEXT NOT NULL DEFAULT '{}',
-    code_version TEXT NOT NULL,
+    extra TEXT NOT NULL DEFAULT '{{}}',
+    code_version TEXT,
     created REAL NOT NULL,
     PRIMARY KEY (point_id, seed, r)
-);
+) WITHOUT ROWID
 """
+"""The realizations table (schema 4). ``code_version``: NULL for the point's own fingerprint
+(every row clog writes)."""
+
+_SCHEMA = (
+    """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);"""
+    + _FAMILIES
+    + ";"
+    + _POINTS_VIEW
+    + ";"
+    + _REALIZATIONS.format(name="realizations")
 )
 
 COLUMNS = RESULT_COLUMNS
 """The result columns of a realization row (:data:`clog.outcomes.RESULT_SCHEMA`)."""
+_REALIZATION_COLUMNS = ("point_id", "seed", "r", *COLUMNS, "extra", "code_version", "created")
 
 LEGACY_FINGERPRINT = "0.1.0 (schema 1, no fingerprint)"
 """The fingerprint given to points of a schema-1 study when it is upgraded."""
@@ -137,6 +146,9 @@ def _upgrade(conn: sqlite3.Connection, db: Path) -> None:
             now = 2
         if now == 2:
             _migrate_2_3(conn, db)
+            now = 3
+        if now == 3:
+            _migrate_3_4(conn)
 
 
 def _migrate_2_3(conn: sqlite3.Connection, db: Path) -> None:
@@ -177,6 +189,26 @@ def _migrate_2_3(conn: sqlite3.Connection, db: Path) -> None:
     conn.execute("DROP TABLE points")
     conn.execute(_POINTS_VIEW)
     conn.execute("UPDATE meta SET value = '3' WHERE key = 'schema_version'")
+
+
+def _migrate_3_4(conn: sqlite3.Connection) -> None:
+    """Schema 3 -> 4, inside the caller's transaction: the realizations are copied, row for
+    row, into a ``WITHOUT ROWID`` table, each ``code_version`` equal to its point's fingerprint
+    as NULL (a row whose point is missing keeps its own)."""
+    conn.execute(_REALIZATIONS.format(name="realizations_4"))
+    cols = ", ".join(_REALIZATION_COLUMNS)
+    conn.execute(
+        f"INSERT INTO realizations_4 ({cols}) SELECT "
+        + ", ".join(
+            "NULLIF(r.code_version, f.fingerprint)" if c == "code_version" else f"r.{c}"
+            for c in _REALIZATION_COLUMNS
+        )
+        + " FROM realizations r LEFT JOIN point_rows p USING (point_id)"
+        " LEFT JOIN families f USING (family_id)"
+    )
+    conn.execute("DROP TABLE realizations")
+    conn.execute("ALTER TABLE realizations_4 RENAME TO realizations")
+    conn.execute("UPDATE meta SET value = '4' WHERE key = 'schema_version'")
 
 
 def params_hash(model: str, params: Mapping, fp: str | None = None) -> str:
@@ -590,34 +622,23 @@ class Study:
         ``results`` may also hold ``extra``: a list of per-realization JSON-able dicts.
         """
         r = [int(x) for x in r]
-        n = len(r)
-        version = self.fingerprint_of(point_id)
-        return self._insert(n, [point_id] * n, int(seed), r, results, [version] * n)
+        self.fingerprint_of(point_id)  # KeyError for a point that is not in the study
+        return self._insert(len(r), [point_id] * len(r), int(seed), r, results)
 
-    def record_points(
-        self, point_ids, seed: int, r0, counts, results: Mapping, fingerprint: str | None = None
-    ) -> int:
+    def record_points(self, point_ids, seed: int, r0, counts, results: Mapping) -> int:
         """Store the realizations of several points at once (one transaction): point
         ``point_ids[i]`` gets realizations ``r0[i] .. r0[i] + counts[i] - 1``, the consecutive
-        rows of ``results`` (arrays keyed as :data:`COLUMNS`, as in :meth:`record`).
-
-        ``fingerprint``: the points' physics fingerprint when the caller knows it is the same
-        for all (points registered by this code: its own), else looked up per point."""
+        rows of ``results`` (arrays keyed as :data:`COLUMNS`, as in :meth:`record`)."""
         pids = np.repeat(np.asarray(point_ids, dtype=np.int64), counts)
         starts = np.repeat(np.asarray(r0, dtype=np.int64) - np.cumsum(counts) + counts, counts)
         rs = starts + np.arange(pids.size)
-        n = pids.size
-        if fingerprint is not None:
-            version = [fingerprint] * n
-        else:
-            fps = [self.fingerprint_of(int(p)) for p in np.asarray(point_ids)]
-            version = np.repeat(np.array(fps, dtype=object), counts).tolist()
-        return self._insert(n, pids.tolist(), int(seed), rs.tolist(), results, version)
+        return self._insert(pids.size, pids.tolist(), int(seed), rs.tolist(), results)
 
-    def _insert(self, n: int, pids: list, seed: int, rs: list, results: Mapping, version) -> int:
+    def _insert(self, n: int, pids: list, seed: int, rs: list, results: Mapping) -> int:
         """Insert n realization rows (one transaction); returns rows added. A result column
         that is absent or NULL in every row (a float column all NaN) and an absent ``extra``
-        are left to the columns' defaults (NULL, '{}'): the same rows, fewer values to bind."""
+        are left to the columns' defaults (NULL, '{}'): the same rows, fewer values to bind.
+        ``code_version`` is left NULL: the rows are the code's that registered their points."""
         names, cols = [], []
         for c in COLUMNS:
             if c in results:
@@ -630,19 +651,18 @@ class Study:
         if extra:
             names.append("extra")
             cols.append([json.dumps(_jsonable(e)) for e in extra])
-        rows = zip(pids, [seed] * n, rs, *cols, version, [time.time()] * n, strict=True)
+        rows = zip(pids, [seed] * n, rs, *cols, [time.time()] * n, strict=True)
         with _transaction(self._conn):
             before = self._conn.total_changes
             self._conn.executemany(
                 f"INSERT OR IGNORE INTO realizations (point_id, seed, r, {', '.join(names)}"
-                f"{', ' if names else ''}code_version, created)"
-                f" VALUES ({', '.join('?' * (len(names) + 5))})",
+                f"{', ' if names else ''}created) VALUES ({', '.join('?' * (len(names) + 4))})",
                 rows,
             )
             return self._conn.total_changes - before
 
     def fingerprint_of(self, point_id: int) -> str:
-        """The physics fingerprint of a point (recorded in each of its realization rows)."""
+        """The physics fingerprint of a point (that of the code that made its realizations)."""
         if point_id not in self._fp:
             row = self._conn.execute(
                 "SELECT f.fingerprint FROM point_rows p JOIN families f USING (family_id)"
@@ -678,7 +698,8 @@ class Study:
         q = (
             "SELECT p.model, p.D, p.mu, p.variant, p.fingerprint, r.point_id, r.seed, r.r, "
             + ", ".join(f"r.{c}" for c in COLUMNS)
-            + ", r.extra, r.code_version, r.created FROM realizations r "
+            + ", r.extra, COALESCE(r.code_version, p.fingerprint) AS code_version, r.created"
+            " FROM realizations r "
             "JOIN points p USING (point_id)"
         )
         args: tuple = ()

@@ -99,9 +99,7 @@ class PointsTask:
     """Realizations of several points in one task (a sweep of few runs per point): point
     ``point_ids[i]`` (seeding key ``keys[i]``, :func:`clog.rng.seeding_key`) gets realizations
     ``r0[i] .. r0[i] + counts[i] - 1``; ``args`` are the model's kernel arguments of the points
-    (:meth:`ModelSpec.run_points`). Plain arrays: cheap to build, to pickle and to record.
-    ``fingerprint``: the physics fingerprint all its points were registered under (each row's
-    code_version)."""
+    (:meth:`ModelSpec.run_points`). Plain arrays: cheap to build, to pickle and to record."""
 
     model: ModelSpec
     point_ids: np.ndarray
@@ -110,7 +108,6 @@ class PointsTask:
     counts: np.ndarray
     args: tuple
     seed: int
-    fingerprint: str
     where: np.ndarray | None = None  # the points' positions in their sweep (a screen's grid)
 
     @property
@@ -215,9 +212,7 @@ def execute(
     added = 0
     for task, result in executor.map_unordered(run_task, tasks):
         if isinstance(task, PointsTask):
-            added += study.record_points(
-                task.point_ids, task.seed, task.r0, task.counts, result, task.fingerprint
-            )
+            added += study.record_points(task.point_ids, task.seed, task.r0, task.counts, result)
         else:
             added += study.record(task.point_id, task.seed, task.rs, result)
         if on_result is not None:

@@ -48,6 +48,21 @@ def test_records_are_stored_once_and_read_back(tmp_path):
     assert (df["D"] == 2.0).all() and (df["mu"] == 0.3).all()
 
 
+def test_a_row_stores_no_fingerprint_of_its_own_and_the_table_has_no_rowid(tmp_path):
+    """A realization row leaves code_version NULL (read back as its point's fingerprint), and
+    the table is one B-tree keyed by (point, seed, r) (schema 4)."""
+    with Study.create(tmp_path / "s") as st:
+        pid = st.point_id("ca", {"D": 2.0, "mu": 0.3})
+        st.record(pid, 1, range(3), _chunk(3))
+        assert st._conn.execute("SELECT code_version FROM realizations").fetchall() == [(None,)] * 3
+        (sql,) = st._conn.execute(
+            "SELECT sql FROM sqlite_master WHERE name = 'realizations'"
+        ).fetchone()
+        assert sql.rstrip().endswith("WITHOUT ROWID")
+        with pytest.raises(sqlite3.OperationalError, match="rowid"):
+            st._conn.execute("SELECT rowid FROM realizations")
+
+
 def test_record_points_stores_the_rows_that_record_stores(tmp_path):
     # all-NaN columns and an absent extra are left to the defaults (NULL, '{}'): the same rows
     res = _chunk(6) | {"t_jam_steps": np.array([np.nan, 5.0, np.nan, np.inf, 7.0, np.nan])}
@@ -56,7 +71,7 @@ def test_record_points_stores_the_rows_that_record_stores(tmp_path):
         a, b = st.point_id("ca", {"D": 2.0, "mu": 0.3}), st.point_id("ca", {"D": 3.0, "mu": 0.3})
         assert st.record(a, 1, range(2), {k: v[:2] for k, v in res.items()}) == 2
         assert st.record(b, 1, range(4), {k: v[2:] for k, v in res.items()}) == 4
-        assert st.record_points([a, b], 2, [0, 0], [2, 4], res, fingerprint("ca")) == 6
+        assert st.record_points([a, b], 2, [0, 0], [2, 4], res) == 6
         flow = {k: v[:2] for k, v in res.items()} | {"extra": [{"exits": "1,2"}, {}]}
         assert st.record(a, 3, range(2), flow) == 2
         df = st.realizations("ca")
@@ -314,6 +329,64 @@ def _schema_2_study(folder, points):
             )
     con.commit()
     con.close()
+
+
+SCHEMA_3 = """
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE families (family_id INTEGER PRIMARY KEY, model TEXT NOT NULL,
+    fingerprint TEXT NOT NULL, template TEXT NOT NULL, family_hash TEXT NOT NULL UNIQUE);
+CREATE TABLE point_rows (point_id INTEGER PRIMARY KEY,
+    family_id INTEGER NOT NULL REFERENCES families(family_id), D REAL NOT NULL, mu REAL NOT NULL,
+    variant TEXT NOT NULL DEFAULT '', UNIQUE (family_id, D, mu));
+CREATE VIEW points AS SELECT p.point_id, f.model, p.D, p.mu, p.variant, f.fingerprint,
+    p.family_id FROM point_rows p JOIN families f USING (family_id);
+CREATE TABLE realizations (point_id INTEGER NOT NULL REFERENCES point_rows(point_id),
+    seed INTEGER NOT NULL, r INTEGER NOT NULL, outcome INTEGER NOT NULL, n_out INTEGER NOT NULL,
+    remaining INTEGER NOT NULL, arch_size INTEGER NOT NULL, n_steps INTEGER, t_jam_steps REAL,
+    t_jam_tau REAL, flow_rate_per_tau REAL, cpu_s REAL NOT NULL, extra TEXT NOT NULL DEFAULT '{}',
+    code_version TEXT NOT NULL, created REAL NOT NULL, PRIMARY KEY (point_id, seed, r));
+INSERT INTO meta VALUES ('schema_version', '3');
+INSERT INTO families VALUES (1, 'ca', 'fp-ca', '{{"D": {D}, "mu": {mu}}}', 'h1');
+INSERT INTO families VALUES (2, 'dem', 'fp-dem', '{{"D": {D}, "mu": {mu}}}', 'h2');
+INSERT INTO point_rows VALUES (1, 1, 2.0, 0.3, ''), (2, 2, 3.0, 0.5, 'x'), (3, 1, 2.5, 0.3, '');
+"""
+"""The schema clog wrote before the realizations lost their rowid (clog 0.3, schema 3)."""
+
+
+def test_a_schema_3_study_keeps_every_row_and_value_when_upgraded(tmp_path):
+    """Schema 3 -> 4: every realization, with every value, comes back as before; a row's
+    code_version equal to its point's fingerprint is stored as NULL, another is kept, and a row
+    whose point is missing survives the copy."""
+    folder = tmp_path / "s3"
+    folder.mkdir()
+    con = sqlite3.connect(folder / DB_NAME)
+    con.executescript(SCHEMA_3)
+    rows = []
+    for pid, version in [(1, "fp-ca"), (2, "fp-dem"), (3, "0.1.0"), (99, "lost")]:
+        for r in range(4):
+            rows.append((pid, 7, r, r % 3, 10 * pid + r, 5 - r, r, 100 + r, None if r else 2.5,
+                         1.25 * r, None, 0.01 * r, f'{{"k": {r}}}', version, 1e9 + r))  # fmt: skip
+    con.executemany(f"INSERT INTO realizations VALUES ({', '.join('?' * 15)})", rows)
+    con.commit()
+    before = con.execute("SELECT * FROM realizations ORDER BY point_id, seed, r").fetchall()
+    con.close()
+    with Study.open(folder) as st:
+        assert st.get_meta("schema_version") == SCHEMA_VERSION == 4
+        raw = st._conn.execute("SELECT * FROM realizations ORDER BY point_id, seed, r").fetchall()
+        df = st.realizations()
+        assert st.done(1, 7) == {0, 1, 2, 3} and st.count() == 12
+    kept = [row[:13] + (None if row[13] in ("fp-ca", "fp-dem") else row[13],) + row[14:]
+            for row in before]  # fmt: skip
+    assert raw == kept
+    assert df.groupby("point_id")["code_version"].first().to_dict() == {
+        1: "fp-ca",
+        2: "fp-dem",
+        3: "0.1.0",
+    }
+    assert df["n_out"].tolist() == [10 * p + r for p in (1, 2, 3) for r in range(4)]
+    with Study.open(folder) as st:  # opening again changes nothing
+        again = st._conn.execute("SELECT * FROM realizations ORDER BY point_id, seed, r")
+        assert again.fetchall() == raw
 
 
 def test_a_points_parameters_come_back_character_for_character(tmp_path):
