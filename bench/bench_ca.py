@@ -28,9 +28,8 @@ same invocation; the goals of the speed issue beside them):
      table's cpu_s), the overhead (goal <= 25 %), and its peak memory against a screen of a
      fifth of the points (bounded: the growth is the output table's). The overhead is also
      split into the process's fixed part (imports, the kernels' loading, the study's creation,
-     the map: about 2.5 CPU s whatever the number of points) and the per-point part: the
-     slope of the overhead against the CA's CPU between the two screens, in which the fixed
-     part cancels.
+     the map: whatever the number of points), measured as a one-point screen's whole process,
+     and the per-point part, the rest.
 """
 
 from __future__ import annotations
@@ -226,11 +225,12 @@ def pipeline_main(quick: bool) -> None:
         f"{big['cpu']:.1f} CPU s, CA {big['ca']:.1f} CPU s"
     )
     print(f"  RATIO overhead / CA CPU, 1 run per point: {over:6.2f} (goal <= 0.25)")
-    over_little = little["cpu"] - little["ca"]
-    slope = (big["cpu"] - big["ca"] - over_little) / (big["ca"] - little["ca"])
+    tiny = [screen_process(["--D", "3:3:1", "--mu", "0.5:0.5:1", "--runs", "1"]) for _ in range(3)]
+    fixed = float(np.median([t["cpu"] - t["ca"] for t in tiny]))
+    per_point = (big["cpu"] - big["ca"] - fixed) / big["ca"]
     print(
-        f"  RATIO per-point overhead / CA CPU (the slope between {n_small:,} and {n_big:,} "
-        f"points): {slope:6.2f}; the fixed part {over_little - slope * little['ca']:.1f} CPU s"
+        f"  RATIO per-point overhead / CA CPU, 1 run per point: {per_point:6.2f} (the fixed part "
+        f"subtracted: a one-point screen's process, {fixed:.2f} CPU s, median of three)"
     )
     per_k = (big["rss"] - little["rss"]) / (n_big - n_small) * 1000
     print(
