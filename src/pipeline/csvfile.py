@@ -32,11 +32,12 @@ KERNEL_ROWS = 16384
 
 def write_csv(path, table: pd.DataFrame, float_format: str = "%.6g") -> None:
     """``table.to_csv(path, index=False, float_format=float_format)``, byte for byte, for
-    tables of numeric columns with plain names (any other goes to pandas)."""
+    tables of NumPy numeric columns with plain names (any other goes to pandas)."""
     names = [str(c) for c in table.columns]
-    kinds = {table[c].dtype.kind for c in table.columns}
+    dtypes = [table[c].dtype for c in table.columns]
+    plain = all(isinstance(t, np.dtype) and t.kind in "fiu" for t in dtypes)  # not nullable
     awkward = any(any(ch in n for ch in ',"\n\r') for n in names)
-    if not names or not kinds <= {"f", "i", "u"} or awkward:
+    if not names or not plain or awkward:
         table.to_csv(path, index=False, float_format=float_format)
         return
     with open(path, "wb") as f:

@@ -35,11 +35,13 @@ def test_write_csv_writes_what_pandas_writes_byte_for_byte(tmp_path, monkeypatch
 
 
 def test_write_csv_leaves_other_tables_to_pandas(tmp_path):
-    """A text column, or a name that needs quoting, is written by pandas itself."""
+    """A text column, a nullable integer, or a name that needs quoting is written by pandas
+    itself."""
     import pandas as pd
 
     for t in (
         pd.DataFrame({"D": [1.5, np.nan], "label": ["a", "b,c"]}),
+        pd.DataFrame({"n": pd.array([1, None], dtype="Int64"), "D": [1.5, 2.0]}),
         pd.DataFrame({"a,b": [1.0, 2.0]}),
     ):
         csvfile.write_csv(tmp_path / "ours.csv", t)
