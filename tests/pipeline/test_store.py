@@ -283,18 +283,25 @@ def test_a_schema_1_study_is_upgraded_in_place_and_kept_apart(tmp_path):
         assert st.count() == 2
 
 
-SCHEMA_2 = """
-CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-CREATE TABLE points (point_id INTEGER PRIMARY KEY, model TEXT NOT NULL,
-    params_hash TEXT NOT NULL UNIQUE, params TEXT NOT NULL, D REAL NOT NULL, mu REAL NOT NULL,
-    variant TEXT NOT NULL DEFAULT '', fingerprint TEXT NOT NULL);
-CREATE TABLE realizations (point_id INTEGER NOT NULL REFERENCES points(point_id),
+OLD_REALIZATIONS = """
     seed INTEGER NOT NULL, r INTEGER NOT NULL, outcome INTEGER NOT NULL, n_out INTEGER NOT NULL,
     remaining INTEGER NOT NULL, arch_size INTEGER NOT NULL, n_steps INTEGER, t_jam_steps REAL,
     t_jam_tau REAL, flow_rate_per_tau REAL, cpu_s REAL NOT NULL, extra TEXT NOT NULL DEFAULT '{}',
     code_version TEXT NOT NULL, created REAL NOT NULL, PRIMARY KEY (point_id, seed, r));
-INSERT INTO meta VALUES ('schema_version', '2');
 """
+"""The realizations' columns after point_id in schemas 2 and 3 (a table with a rowid)."""
+
+SCHEMA_2 = (
+    """
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE points (point_id INTEGER PRIMARY KEY, model TEXT NOT NULL,
+    params_hash TEXT NOT NULL UNIQUE, params TEXT NOT NULL, D REAL NOT NULL, mu REAL NOT NULL,
+    variant TEXT NOT NULL DEFAULT '', fingerprint TEXT NOT NULL);
+CREATE TABLE realizations (point_id INTEGER NOT NULL REFERENCES points(point_id),"""
+    + OLD_REALIZATIONS
+    + """INSERT INTO meta VALUES ('schema_version', '2');
+"""
+)
 """The schema clog wrote before points were split into families (clog 0.3, schema 2)."""
 
 AWKWARD = [
@@ -331,7 +338,8 @@ def _schema_2_study(folder, points):
     con.close()
 
 
-SCHEMA_3 = """
+SCHEMA_3 = (
+    """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE families (family_id INTEGER PRIMARY KEY, model TEXT NOT NULL,
     fingerprint TEXT NOT NULL, template TEXT NOT NULL, family_hash TEXT NOT NULL UNIQUE);
@@ -340,16 +348,14 @@ CREATE TABLE point_rows (point_id INTEGER PRIMARY KEY,
     variant TEXT NOT NULL DEFAULT '', UNIQUE (family_id, D, mu));
 CREATE VIEW points AS SELECT p.point_id, f.model, p.D, p.mu, p.variant, f.fingerprint,
     p.family_id FROM point_rows p JOIN families f USING (family_id);
-CREATE TABLE realizations (point_id INTEGER NOT NULL REFERENCES point_rows(point_id),
-    seed INTEGER NOT NULL, r INTEGER NOT NULL, outcome INTEGER NOT NULL, n_out INTEGER NOT NULL,
-    remaining INTEGER NOT NULL, arch_size INTEGER NOT NULL, n_steps INTEGER, t_jam_steps REAL,
-    t_jam_tau REAL, flow_rate_per_tau REAL, cpu_s REAL NOT NULL, extra TEXT NOT NULL DEFAULT '{}',
-    code_version TEXT NOT NULL, created REAL NOT NULL, PRIMARY KEY (point_id, seed, r));
-INSERT INTO meta VALUES ('schema_version', '3');
+CREATE TABLE realizations (point_id INTEGER NOT NULL REFERENCES point_rows(point_id),"""
+    + OLD_REALIZATIONS
+    + """INSERT INTO meta VALUES ('schema_version', '3');
 INSERT INTO families VALUES (1, 'ca', 'fp-ca', '{{"D": {D}, "mu": {mu}}}', 'h1');
 INSERT INTO families VALUES (2, 'dem', 'fp-dem', '{{"D": {D}, "mu": {mu}}}', 'h2');
 INSERT INTO point_rows VALUES (1, 1, 2.0, 0.3, ''), (2, 2, 3.0, 0.5, 'x'), (3, 1, 2.5, 0.3, '');
 """
+)
 """The schema clog wrote before the realizations lost their rowid (clog 0.3, schema 3)."""
 
 
