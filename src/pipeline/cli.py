@@ -89,19 +89,25 @@ GC_THRESHOLDS = (20_000, 50, 100)
 """The cyclic collector's thresholds in a ``clog`` process (Python's are 700, 10, 10)."""
 
 
-BLAS_THREADS = "1"
-"""OPENBLAS_NUM_THREADS of a ``clog`` process unless the user set it: its work runs on its own
-thread pools (a Dask cluster it starts on this machine inherits the setting; remote workers
-keep their own), and its linear algebra is small fits, so OpenBLAS's pool of one thread per
-core is never used. NumPy's and SciPy's OpenBLAS each start that pool when imported: 0.43 CPU s
-for ``import numpy, scipy.linalg`` against 0.29 s with one thread (six runs each, 2 cores),
-for every command."""
+ENV_DEFAULTS = {"OPENBLAS_NUM_THREADS": "1", "ARROW_DEFAULT_MEMORY_POOL": "system"}
+"""Environment of a ``clog`` process where the user set none (a Dask cluster it starts on this
+machine inherits it; remote workers keep their own), set before anything imports NumPy:
+
+* ``OPENBLAS_NUM_THREADS``: clog's work runs on its own thread pools and its linear algebra is
+  small fits, so OpenBLAS's pool of one thread per core is never used; NumPy's and SciPy's
+  OpenBLAS each start that pool when imported: 0.43 CPU s for ``import numpy, scipy.linalg``
+  against 0.29 s with one thread (six runs each, 2 cores), for every command.
+* ``ARROW_DEFAULT_MEMORY_POOL``: pyarrow's default allocator (mimalloc) keeps the pages of the
+  Arrow copy of a table it wrote to Parquet for later use; a command writes each table once, so
+  they only raised its peak memory: a 192,001-point screen's by about 40 MiB (421 against 382
+  MiB), at the same speed (0.08 s for its Parquet file either way).
+"""
 
 
 def entry(args=None) -> None:
     """The ``clog`` script and ``python -m clog``: :func:`main` in a process of its own, with
-    the cyclic garbage collector set for a short-lived command and OpenBLAS on one thread
-    (:data:`BLAS_THREADS`; set before anything imports NumPy).
+    the cyclic garbage collector set for a short-lived command and the environment defaults of
+    :data:`ENV_DEFAULTS` (OpenBLAS on one thread, pyarrow on the system allocator).
 
     NumPy, Numba, pandas and matplotlib leave about 130,000 tracked objects that live until the
     process ends, and each full collection traverses all of them (0.09 s here). With Python's
@@ -117,7 +123,8 @@ def entry(args=None) -> None:
     chunk and survives even SIGKILL. :func:`main` called in a longer-lived process (tests, a
     notebook) leaves the collector as it is.
     """
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", BLAS_THREADS)
+    for name, value in ENV_DEFAULTS.items():
+        os.environ.setdefault(name, value)
     gc.set_threshold(*GC_THRESHOLDS)
     atexit.register(gc.freeze)
     main(args)

@@ -5,11 +5,13 @@ own: a 200,000-point screen's table (17 columns) takes it about 10 s. :func:`wri
 the same bytes in one of two ways:
 
 * a small table (under :data:`KERNEL_ROWS` rows), row by row with one ``%`` format string;
-* a large one from each column's *distinct* values, formatted once with the same ``%`` format
-  (told apart by their bits, so -0.0 keeps its sign); a compiled kernel lays the rows out from
-  them. The fine screen's table (192,001 rows) takes 0.27 CPU s this way, against 0.9-1.1 s row
-  by row. The kernel's first call in a process that has loaded no other kernel costs about
-  0.4 s (Numba's start), hence the small tables' way.
+* a large one, :data:`BLOCK_ROWS` rows at a time, from each column's *distinct* values in the
+  block, formatted once with the same ``%`` format (told apart by their bits, so -0.0 keeps its
+  sign); a compiled kernel lays the rows out from them. The fine screen's table (192,001 rows)
+  takes 0.24-0.27 CPU s this way, against 0.9-1.1 s row by row, and 5 MiB of peak memory
+  beyond the table's, against 55 MiB for the table in one block. The kernel's first call in a
+  process that has loaded no other kernel costs about 0.4 s (Numba's start), hence the small
+  tables' way.
 
 A NaN is an empty field, as pandas writes it.
 """
@@ -27,7 +29,9 @@ if TYPE_CHECKING:
 
 COMMA, NEWLINE = ord(","), ord("\n")
 KERNEL_ROWS = 16384
-"""Tables of at least this many rows are laid out by the compiled kernel."""
+"""Tables of at least this many rows are laid out by the compiled kernel..."""
+BLOCK_ROWS = 32768
+"""... this many rows at a time."""
 
 
 def write_csv(path, table: pd.DataFrame, float_format: str = "%.6g") -> None:
@@ -44,8 +48,9 @@ def write_csv(path, table: pd.DataFrame, float_format: str = "%.6g") -> None:
         f.write((",".join(names) + "\n").encode())
         if len(table) < KERNEL_ROWS:
             _write_rows(f, table, float_format)
-        else:
-            f.write(memoryview(_laid_out(table, float_format)))
+            return
+        for a in range(0, len(table), BLOCK_ROWS):  # the memory of a block, not of the table
+            f.write(memoryview(_laid_out(table.iloc[a : a + BLOCK_ROWS], float_format)))
 
 
 def _write_rows(f, table: pd.DataFrame, float_format: str) -> None:

@@ -1,6 +1,7 @@
 """The CLI as a user types it (click's CliRunner): results, files, and one-line errors."""
 
 import gc
+import os
 import subprocess
 import sys
 
@@ -46,26 +47,39 @@ def test_the_script_tunes_the_collector_and_main_in_process_does_not(tmp_path):
     assert len(pd.read_csv(out / "screen.csv")) == 4
 
 
-@pytest.mark.parametrize("user", [None, "3"])
-def test_the_script_runs_openblas_on_one_thread_unless_the_user_says(user):
-    """The entry sets OPENBLAS_NUM_THREADS before NumPy is imported (importing the CLI does not
-    import it) and keeps a value the user set."""
-    import os
+@pytest.mark.parametrize(
+    ("name", "user"),
+    [("OPENBLAS_NUM_THREADS", None), ("OPENBLAS_NUM_THREADS", "3"),
+     ("ARROW_DEFAULT_MEMORY_POOL", None), ("ARROW_DEFAULT_MEMORY_POOL", "jemalloc")],
+)  # fmt: skip
+def test_the_script_sets_its_environment_unless_the_user_says(name, user):
+    """The entry sets OPENBLAS_NUM_THREADS (1) and ARROW_DEFAULT_MEMORY_POOL (system) before
+    NumPy is imported (importing the CLI does not import it) and keeps a value the user set."""
+    from clog.pipeline.cli import ENV_DEFAULTS
 
     code = (
         "import os, sys\n"
         "import clog.pipeline.cli as cli\n"
         "assert 'numpy' not in sys.modules\n"
         "import atexit\n"
-        "atexit.register(lambda: print('blas', os.environ['OPENBLAS_NUM_THREADS']))\n"
+        f"atexit.register(lambda: print('env', os.environ[{name!r}]))\n"
         "cli.entry(['--version'])\n"
     )
-    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    env = {k: v for k, v in os.environ.items() if k != name}
     if user is not None:
-        env["OPENBLAS_NUM_THREADS"] = user
+        env[name] = user
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert p.returncode == 0, p.stderr
-    assert p.stdout.splitlines()[-1] == f"blas {user or '1'}"
+    assert p.stdout.splitlines()[-1] == f"env {user or ENV_DEFAULTS[name]}"
+
+
+def test_pyarrow_takes_the_system_allocator_from_the_environment():
+    """The variable the entry sets is the one pyarrow reads: its default pool is the system's."""
+    code = "import pyarrow as pa; print(pa.default_memory_pool().backend_name)"
+    env = os.environ | {"ARROW_DEFAULT_MEMORY_POOL": "system"}
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == ["system"]
 
 
 @pytest.fixture(scope="module")

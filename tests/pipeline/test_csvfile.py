@@ -6,14 +6,22 @@ import pytest
 from clog.pipeline import csvfile
 
 
-@pytest.mark.parametrize("kernel_rows", [0, 10**9], ids=["kernel", "row by row"])
-def test_write_csv_writes_what_pandas_writes_byte_for_byte(tmp_path, monkeypatch, kernel_rows):
-    """The CSV writer, both ways, against ``DataFrame.to_csv``: NaN (an empty field,
+@pytest.mark.parametrize(
+    ("kernel_rows", "block_rows"),
+    [(0, 10**9), (0, 7000), (10**9, 10**9)],
+    ids=["kernel", "kernel in blocks", "row by row"],
+)
+def test_write_csv_writes_what_pandas_writes_byte_for_byte(
+    tmp_path, monkeypatch, kernel_rows, block_rows
+):
+    """The CSV writer, all ways, against ``DataFrame.to_csv``: NaN (an empty field,
     also in the first and last columns), infinities, -0, tiny and huge floats, integers,
-    unsigned, more rows than one slice of 8192, and tables of no rows and of one."""
+    unsigned, more rows than one slice of 8192, blocks with a shorter last one, and tables of
+    no rows and of one."""
     import pandas as pd
 
     monkeypatch.setattr(csvfile, "KERNEL_ROWS", kernel_rows)
+    monkeypatch.setattr(csvfile, "BLOCK_ROWS", block_rows)
 
     rng = np.random.default_rng(5)
     n = 20_000
