@@ -13,6 +13,7 @@ import numpy as np
 
 from clog.fingerprint import fingerprint
 from clog.outcomes import FLOWED, JAMMED, TIMEOUT, UNSTABLE
+from clog.pipeline.csvfile import write_csv
 from clog.pipeline.errors import ClogError
 from clog.pipeline.models import get_model, params_dict
 from clog.pipeline.store import Study, is_being_created, is_study, write_atomic
@@ -417,8 +418,6 @@ KINDS = {"screen": "CA screen", "screen_calibrated": "calibrated CA screen"}
 
 
 def write_outputs(out: Path, table: pd.DataFrame, kind: str = "screen") -> dict[str, Path]:
-    from clog.pipeline.csvfile import write_csv
-
     paths = {"csv": out / f"{kind}.csv", "png": out / f"{kind}_pjam.png"}
     write_atomic(paths["csv"], lambda tmp: write_csv(tmp, table))
     paths["parquet"] = out / f"{kind}.parquet"
