@@ -405,7 +405,8 @@ def screen_table(
     if fresh is not None:
         sums = pd.concat([sums, fresh], ignore_index=True) if len(point_ids) else fresh
         order = np.lexsort((sums["mu"].to_numpy(), sums["D"].to_numpy()))
-        sums = sums.iloc[order].reset_index(drop=True)
+        if (np.diff(order) < 0).any():  # a grid's own points come in order: no copy then
+            sums = sums.iloc[order].reset_index(drop=True)
     table = from_sums(sums)
     if base is None:
         first = get_model("ca").params(D=float(spec.D[0]), mu=float(spec.mu[0]), **spec.ca)

@@ -162,8 +162,9 @@ def point_table(df: pd.DataFrame, by: list[str]) -> pd.DataFrame:
 
 
 def from_sums(sums: pd.DataFrame) -> pd.DataFrame:
-    """Point summaries (as :func:`summarize`) from :meth:`Study.summaries` sums."""
-    t = sums.copy()
+    """Point summaries (as :func:`summarize`) from :meth:`Study.summaries` sums (read, not
+    changed: no copy of them is made)."""
+    t = sums
     n = t["n_ok"].astype(float)
     lo, hi = wilson(t["n_jammed"], n)
     out = t[

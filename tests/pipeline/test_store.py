@@ -182,7 +182,10 @@ def test_sql_summaries_equal_the_pandas_summary(tmp_path):
             }
             st.record(pid, 1, range(n), chunk)
             st.record(pid, 2, range(5), {k: v[:5] for k, v in chunk.items()})
-        fast = from_sums(st.summaries("ca", seed=1, r_max=30))
+        sums = st.summaries("ca", seed=1, r_max=30)
+        kept = sums.copy()
+        fast = from_sums(sums)
+        assert sums.equals(kept)  # read, not changed
         df = st.realizations("ca")
     slow = point_table(df[(df.seed == 1) & (df.r < 30)], ["D", "mu"])
     for col in (
