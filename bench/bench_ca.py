@@ -26,10 +26,10 @@ same invocation; the goals of the speed issue beside them):
   6. a fine screen at 1 run per point (``--D 1:20:0.01 --mu 0:1:0.01``, 192,001 points; --quick
      ``--D 1:20:0.05``, 38,481): the process's CPU seconds over the CA's own (the sum of the
      table's cpu_s), the overhead (goal <= 25 %), and its peak memory against a screen of a
-     fifth of the points (bounded: the growth is the output table's). The overhead is also
-     split into the process's fixed part (imports, the kernels' loading, the study's creation,
-     the map: whatever the number of points), measured as a one-point screen's whole process,
-     and the per-point part, the rest.
+     fifth of the points (its growth per 1000 points beside the output table's). The overhead
+     is also split into the process's fixed part (imports, the kernels' loading, the study's
+     creation, the map: whatever the number of points), measured as a one-point screen's
+     whole process, and the per-point part, the rest.
 """
 
 from __future__ import annotations
