@@ -4,7 +4,9 @@ Same physics as dem (LAMMPS gran/hooke/history with the 2D scalar shear along t 
 velocity Verlet, shear advanced with the half-step velocities, dampers fed the predicted
 full-step velocities), written without lists, cells or compile-time variants: every pair i < j
 and every (grain, wall) is tested at every step. Shear histories live in dicts keyed by (i, j)
-and (i, wall).
+and (i, wall). A grain whose centre falls below p.y_exit after a drift leaves: it is marked dead
+in ``alive`` (None: all alive), its velocities are zeroed, and it takes no part in any force or
+kick again.
 """
 
 from __future__ import annotations
@@ -30,6 +32,10 @@ class NaiveState:
     fx: np.ndarray | None = None
     fy: np.ndarray | None = None
     tq: np.ndarray | None = None
+    alive: np.ndarray | None = None
+
+    def live(self) -> np.ndarray:
+        return np.ones(self.x.size, bool) if self.alive is None else self.alive
 
 
 def _tangential(kt, gt, meff, mu, fn, u, up, s, dt):
@@ -63,8 +69,12 @@ def forces(st: NaiveState, p, rotation=True, pvel=None, pw=None, shear_dt=None):
     pw = w if (pw is None or not rotation) else pw
     friction = p.mu > 0.0
     sdt = p.dt if shear_dt is None else shear_dt
+    live = st.live()
     for i in range(n):
         for j in range(i + 1, n):
+            if not (live[i] and live[j]):
+                st.shear.pop((i, j), None)
+                continue
             d = pos[i] - pos[j]
             r = math.hypot(*d)
             rs = st.rad[i] + st.rad[j]
@@ -96,6 +106,9 @@ def forces(st: NaiveState, p, rotation=True, pvel=None, pw=None, shear_dt=None):
             f[j] -= fc
     for i in range(n):
         for k, (ax, ay, bx, by) in enumerate(st.walls):
+            if not live[i]:
+                st.wshear.pop((i, k), None)
+                continue
             a = np.array([ax, ay])
             e = np.array([bx - ax, by - ay])
             tt = min(1.0, max(0.0, np.dot(pos[i] - a, e) / np.dot(e, e)))
@@ -132,21 +145,30 @@ def init(st: NaiveState, p, rotation=True):
 
 def step(st: NaiveState, p, rotation=True):
     """One velocity Verlet step (gravity p.g along -y, I = m R^2 / 2); dampers see the
-    predicted velocity v(t + dt/2) + (dt/2) a(t)."""
+    predicted velocity v(t + dt/2) + (dt/2) a(t). Grains below p.y_exit after the drift leave
+    (their velocities zeroed); dead grains do not move."""
     h = 0.5 * p.dt
+    live = st.live()
     inertia = 0.5 * st.mass * st.rad**2
     ax = h * st.fx / st.mass
     ay = h * (st.fy / st.mass - p.g)
     aw = h * st.tq / inertia
-    st.vx = st.vx + ax
-    st.vy = st.vy + ay
+    st.vx = np.where(live, st.vx + ax, st.vx)
+    st.vy = np.where(live, st.vy + ay, st.vy)
     if rotation:
-        st.w = st.w + aw
-    st.x = st.x + p.dt * st.vx
-    st.y = st.y + p.dt * st.vy
+        st.w = np.where(live, st.w + aw, st.w)
+    st.x = np.where(live, st.x + p.dt * st.vx, st.x)
+    st.y = np.where(live, st.y + p.dt * st.vy, st.y)
     pvel = np.stack([st.vx + ax, st.vy + ay], axis=1)
-    st.fx, st.fy, st.tq = forces(st, p, rotation, pvel, st.w + aw)
-    st.vx = st.vx + h * st.fx / st.mass
-    st.vy = st.vy + h * (st.fy / st.mass - p.g)
+    pw = st.w + aw
+    gone = live & (st.y < p.y_exit)
+    if gone.any():
+        live = live & ~gone
+        st.alive = live
+        for a in (st.vx, st.vy, st.w, pvel[:, 0], pvel[:, 1], pw):
+            a[gone] = 0.0
+    st.fx, st.fy, st.tq = forces(st, p, rotation, pvel, pw)
+    st.vx = np.where(live, st.vx + h * st.fx / st.mass, st.vx)
+    st.vy = np.where(live, st.vy + h * (st.fy / st.mass - p.g), st.vy)
     if rotation:
-        st.w = st.w + h * st.tq / inertia
+        st.w = np.where(live, st.w + h * st.tq / inertia, st.w)

@@ -1,5 +1,7 @@
 """Verlet/cell-list forces against the naive all-pairs reference (tests/naive_dem.py)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -129,3 +131,45 @@ def test_a_frictionless_system_keeps_its_spins_and_runs_without_them():
     ig.init(spun)
     assert ig.step(spun, 250) == 0
     assert np.array_equal(spun.gr[:5], s.gr[:5])  # x, y, vx, vy, w
+
+
+def test_grains_leaving_in_any_index_order_match_all_pairs():
+    """Grains fall through the exit line in an order unrelated to their indices (the first and
+    the last grain among the first to go): the live grains follow the all-pairs reference,
+    which removes a grain as the kernel does, and the dead ones, on both sides of and among
+    the live, stay where they left, at rest and without force."""
+    x, y, _, _, w, rad, mass, box = packing(11, n_side=6)
+    rng = np.random.default_rng(5)
+    order = rng.permutation(x.size)
+    low = np.argsort(y[order])[:2]  # the two lowest grains become the first and the last
+    order[[low[0], 0]] = order[[0, low[0]]]
+    low = np.argsort(y[order])[:2]
+    order[[low[1], x.size - 1]] = order[[x.size - 1, low[1]]]
+    x, y, w, rad, mass = x[order], y[order], w[order], rad[order], mass[order]
+    vx = rng.normal(0.0, 1.0, x.size)
+    vy = -10.0 - 10.0 * rng.random(x.size)  # a fast fall, grains overtaking each other
+    p = dataclasses.replace(P, y_exit=1.2)
+    walls = box[[1, 3]]  # the side walls
+    s = ig.make_system(x, y, vx, vy, rad, mass, walls, p, w=w)
+    ig.init(s)
+    nv = naive_dem.NaiveState(x.copy(), y.copy(), vx.copy(), vy.copy(), w.copy(), rad, mass, walls)
+    naive_dem.init(nv, p)
+    inside = outside = False
+    dead = np.zeros(x.size, bool)
+    left_at = s.gr.copy()
+    for _ in range(8):
+        for _ in range(50):
+            naive_dem.step(nv, p)
+        assert ig.step(s, 50) == 0
+        assert np.array_equal(s.alive.astype(bool), nv.live())
+        compare(s, nv, 1e-9)
+        np.testing.assert_array_equal(s.gr[:, dead], left_at[:, dead])  # untouched since
+        for a in (s.vx, s.vy, s.w, s.fx, s.fy, s.tq):
+            assert not a[s.alive == 0].any()
+        dead = s.alive == 0
+        left_at = s.gr.copy()
+        live = np.flatnonzero(s.alive)
+        inside |= live[-1] - live[0] + 1 > live.size  # dead grains among the live
+        outside |= live[0] > 0 and live[-1] < x.size - 1  # and on both sides of them
+    assert inside and outside
+    assert x.size // 3 < s.n_out < x.size
