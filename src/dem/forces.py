@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
 from clog._jit import jit
@@ -71,7 +70,7 @@ def add_brownian_forces(fx, fy, alive, amp, rng):
     rng[0], rng[1], rng[2], rng[3] = s0, s1, s2, s3
 
 
-@jit
+@jit(inline="always")
 def accumulate_forces(
     x, y, vx, vy, w, vxp, vyp, wp, fx, fy, tq, rad, mass, alive,
     nbi, nbj, psx, own, wl_i, wl_w, wsx, walls, par, dt_shear, counts, obs,
@@ -104,10 +103,11 @@ def accumulate_forces(
     accurate when the contact normal turns);
     vp, wp: predicted full-step velocities v(t+dt/2) + (dt/2) a(t) (they enter the dampers), so
     that the dissipative forces are second-order accurate in dt.
+
+    Inlined into ``integrate._advance`` (``inline="always"``): the flags are the caller's
+    literals there, and the step pays no call with some 180 scalar arguments (each array is
+    seven) per force evaluation.
     """
-    numba.literally(friction)
-    numba.literally(rotation)
-    numba.literally(poly)
     n = x.size
     k_n, g_n, k_t, g_t, mu, mu_w = par[0], par[1], par[2], par[3], par[4], par[11]
     n_pairs = counts[0]

@@ -53,16 +53,17 @@ STATUS_TEXT = {
 }
 
 
-@jit
+@jit(inline="always")
 def _kick_drift(gr, alive, h, dt, g, hs2, y_exit, rotation, poly, lammps_damp):
     """The first half kick and the drift of every grain (rows of gr as in :func:`_advance`),
     the dead ones' values kept by selects: no branch, so the loop is vectorised. Returns
     (need, gone): some grain moved more than skin / 2 since the list was built, some live grain
     is below y_exit (it is removed by the caller).
+
+    Inlined into :func:`_advance` (Numba's ``inline="always"``; the flags are the caller's
+    literals), as :func:`_kick` and ``forces.accumulate_forces``: the whole step is one
+    compiled function (docs/dem.md, "How the step's loops are laid out").
     """
-    numba.literally(rotation)
-    numba.literally(poly)
-    numba.literally(lammps_damp)
     n = gr.shape[1]
     invm0 = 1.0 / gr[9, 0]
     invi0 = 2.0 / (gr[9, 0] * gr[8, 0] * gr[8, 0])
@@ -112,11 +113,10 @@ def _kick_drift(gr, alive, h, dt, g, hs2, y_exit, rotation, poly, lammps_damp):
     return need, gone
 
 
-@jit
+@jit(inline="always")
 def _kick(gr, alive, h, g, rotation, poly):
-    """The second half kick of every live grain (selects, vectorised as :func:`_kick_drift`)."""
-    numba.literally(rotation)
-    numba.literally(poly)
+    """The second half kick of every live grain (selects, vectorised as :func:`_kick_drift`;
+    inlined as it is)."""
     n = gr.shape[1]
     invm0 = 1.0 / gr[9, 0]
     invi0 = 2.0 / (gr[9, 0] * gr[8, 0] * gr[8, 0])
