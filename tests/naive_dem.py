@@ -160,14 +160,13 @@ def step(st: NaiveState, p, rotation=True):
     st.x = np.where(live, st.x + p.dt * st.vx, st.x)
     st.y = np.where(live, st.y + p.dt * st.vy, st.y)
     pvel = np.stack([st.vx + ax, st.vy + ay], axis=1)
-    pw = st.w + aw
     gone = live & (st.y < p.y_exit)
     if gone.any():
         live = live & ~gone
         st.alive = live
-        for a in (st.vx, st.vy, st.w, pvel[:, 0], pvel[:, 1], pw):
+        for a in (st.vx, st.vy, st.w):
             a[gone] = 0.0
-    st.fx, st.fy, st.tq = forces(st, p, rotation, pvel, pw)
+    st.fx, st.fy, st.tq = forces(st, p, rotation, pvel, st.w + aw)
     st.vx = np.where(live, st.vx + h * st.fx / st.mass, st.vx)
     st.vy = np.where(live, st.vy + h * (st.fy / st.mass - p.g), st.vy)
     if rotation:

@@ -80,8 +80,9 @@ def accumulate_forces(
 
     par: the parameters of :func:`dem.integrate._advance` (k_n, gamma_n, k_t, gamma_t, mu at 0-4,
     mu_wall at 11); counts[0], counts[1]: the listed pairs and wall contacts; wsx holds
-    wsx.size // n wall slots per grain. Under 30 arguments: Python compiles a call with more
-    through a tuple, and the tuple's reference counting cost a third of a microsecond a step.
+    wsx.size // n wall slots per grain. Under 30 arguments, which mattered while it was a call
+    of its own (Python compiles a call with more through a tuple, whose reference counting cost
+    a third of a microsecond a step); it is now inlined (below).
 
     Pairs: listed pair k is (nbi[k], nbj[k]), nbi[k] < nbj[k], k < counts[0], sorted by nbi as
     the neighbour list stores them. One flat loop over the pairs, with no branch on the grain:
