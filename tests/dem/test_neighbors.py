@@ -135,16 +135,16 @@ def test_a_frictionless_system_keeps_its_spins_and_runs_without_them():
 
 def test_grains_leaving_in_any_index_order_match_all_pairs():
     """Grains fall through the exit line in an order unrelated to their indices (the first and
-    the last grain among the first to go): the live grains follow the all-pairs reference,
-    which removes a grain as the kernel does, and the dead ones, on both sides of and among
-    the live, stay where they left, at rest and without force."""
+    the last grain leave early, after some steps alive): the live grains follow the all-pairs
+    reference, which removes a grain as the kernel does, and the dead ones, on both sides of
+    and among the live, stay where they left, at rest and without force."""
     x, y, _, _, w, rad, mass, box = packing(11, n_side=6)
     rng = np.random.default_rng(5)
-    order = rng.permutation(x.size)
-    low = np.argsort(y[order])[:2]  # the two lowest grains become the first and the last
-    order[[low[0], 0]] = order[[0, low[0]]]
-    low = np.argsort(y[order])[:2]
-    order[[low[1], x.size - 1]] = order[[x.size - 1, low[1]]]
+    # two grains of the third row from the bottom become the first and the last: the two rows
+    # below it start under the exit line, and the rows above outlast it
+    third = np.argsort(y)[[2 * 6, 2 * 6 + 1]]
+    rest = rng.permutation(np.setdiff1d(np.arange(x.size), third))
+    order = np.concatenate([third[:1], rest, third[1:]])
     x, y, w, rad, mass = x[order], y[order], w[order], rad[order], mass[order]
     vx = rng.normal(0.0, 1.0, x.size)
     vy = -10.0 - 10.0 * rng.random(x.size)  # a fast fall, grains overtaking each other
