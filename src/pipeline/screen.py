@@ -107,12 +107,12 @@ BATCH_POINTS = 16384
 
 
 def _grid_batches(n_D: int, n_mu: int, size: int = BATCH_POINTS):
-    """Indices (iD, imu) of the grid's points in :meth:`ScreenSpec.params` order (D outer, mu
-    inner), ``size`` at a time."""
+    """Flat indices ``idx`` of the grid's points in :meth:`ScreenSpec.params` order (D outer,
+    mu inner), ``size`` at a time, with their (iD, imu)."""
     total = n_D * n_mu
     for a in range(0, total, size):
         idx = np.arange(a, min(a + size, total))
-        yield idx // n_mu, idx % n_mu
+        yield idx, idx // n_mu, idx % n_mu
 
 
 class _Warm(threading.Thread):
@@ -208,7 +208,7 @@ class _ScreenPlan:
         self.base_params = first
         self.base = params_dict(first)
         self.args = self.model.grid_args(first, self.D, self.mu)
-        self.point_ids: list[int] = []
+        self._ids: list[np.ndarray] = []  # the point ids, batch by batch
         self.old_ids: list[int] = []  # points registered before this screen
         # in-memory sums of the points it registers (a grid of distinct values: one point each)
         distinct = np.unique(self.D).size == self.D.size and np.unique(self.mu).size == self.mu.size
@@ -231,6 +231,11 @@ class _ScreenPlan:
             self._warm = _Warm(self.model, self.base_params, self._then)
         return self._warm
 
+    @property
+    def point_ids(self) -> np.ndarray:
+        """The ids of the grid points planned so far, in the grid's order."""
+        return np.concatenate(self._ids) if self._ids else np.zeros(0, dtype=np.int64)
+
     def join_warm(self) -> bool:
         """Wait for the kernels' loading (and ``then``) if it started; True if it did."""
         if self._warm is None:
@@ -242,17 +247,16 @@ class _ScreenPlan:
         spec, runs, chunk = self.spec, self.spec.runs, self.chunk
         pending: list[tuple] = []
         size = 0
-        for iD, imu in _grid_batches(self.D.size, self.mu.size):
+        for flat, iD, imu in _grid_batches(self.D.size, self.mu.size):
             Ds, mus = self.D[iD], self.mu[imu]
             known = self.study.max_point_id()
-            ids = self.study.grid_point_ids("ca", self.base, Ds, mus)
-            self.point_ids.extend(ids)
-            old = [i for i in ids if i <= known]  # only points seen before can hold runs
+            ids = self.study.grid_block_ids("ca", self.base, self.D, self.mu, flat[0], flat[-1] + 1)
+            self._ids.append(ids)
+            old = ids[ids <= known].tolist()  # only points seen before can hold runs
             self.old_ids.extend(old)
-            flat = iD * self.mu.size + imu
             if self.sums is not None:
                 self.sums.pid[flat] = ids
-                self.sums.fresh[flat] = np.asarray(ids) > known
+                self.sums.fresh[flat] = ids > known
             done = self.study.done_all(old, spec.seed) if old else {}
             stored = sum(sum(1 for r in done[i] if r < runs) for i in old)
             if stored:
@@ -265,7 +269,7 @@ class _ScreenPlan:
             self._warm_up().wait()
             keys = grid_seeding_keys("ca", self.base, Ds, mus)
             if not old and runs <= chunk:  # new points: each misses its runs, in one item
-                cols = (np.asarray(ids, np.int64), keys, np.zeros(len(ids), np.int64),
+                cols = (ids, keys, np.zeros(len(ids), np.int64),
                         np.full(len(ids), runs, np.int64), iD, imu, flat)  # fmt: skip
                 per, a = chunk // runs, 0  # a task takes per whole points
                 if pending:
@@ -282,7 +286,7 @@ class _ScreenPlan:
                 pending = list(zip(*(c[a:] for c in cols), strict=True))
                 size = len(pending) * runs
                 continue
-            for k, pid in enumerate(ids):
+            for k, pid in enumerate(ids.tolist()):
                 for rg in _missing_ranges(done.get(pid, ()), runs):
                     for a in range(rg.start, rg.stop, chunk):
                         b = min(a + chunk, rg.stop)

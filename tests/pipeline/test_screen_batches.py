@@ -146,7 +146,13 @@ def test_the_sums_kept_in_memory_give_the_table_of_the_sql_sums(tmp_path, monkey
         # a grid with a repeated value has one point twice: its sums come from SQL
         rep = ScreenSpec(D=(1.0, 1.0), mu=(0.25,), runs=2, seed=2)
         t3 = run_screen(out, rep, ex)
-    assert calls[2] == (2, None) and len(t3) == 1 and int(t3["runs"].iloc[0]) == 2
+        assert calls[2] == (2, None) and len(t3) == 1 and int(t3["runs"].iloc[0]) == 2
+        # one run a point (a chunk adds each point's row where it is: no repeated positions)
+        one = ScreenSpec(D=(4.0, 5.0, 6.0, 7.0), mu=(0.1, 0.2, 0.3), runs=1, seed=2)
+        t4 = run_screen(out, one, ex)
+        assert calls[3] == (0, 12) and (t4["runs"] == 1).all()
+        assert t4["n_jammed"].sum() + t4["n_flowed"].sum() + t4["n_timeout"].sum() > 0
+        _assert_same_table(t4, _sql_table(out, one))
 
 
 def _greedy(items, chunk):

@@ -86,6 +86,48 @@ def test_record_points_stores_the_rows_that_record_stores(tmp_path):
     assert df[df["seed"] == 3]["extra"].tolist() == ['{"exits": "1,2"}', "{}"]
 
 
+def test_a_chunk_of_many_statements_stores_the_rows_of_one_insert_a_row(tmp_path):
+    """A chunk is inserted some rows a statement (SQLite's 999 bound values at most): the rows
+    of a plain INSERT a row, every value, its types, NULLs, and the count of rows added when
+    some were stored before (INSERT OR IGNORE across statement boundaries)."""
+    from clog.pipeline.store import _MAX_VARIABLES
+
+    n = 3 * _MAX_VARIABLES // 10 + 7  # 13 values a row: four statements and a bit
+    rng = np.random.default_rng(5)
+    res = _chunk(n) | {
+        "n_out": rng.integers(0, 2**40, n),
+        "t_jam_steps": np.where(rng.random(n) < 0.3, np.nan, rng.random(n) * 1e3),
+        "cpu_s": rng.random(n) / 3,
+    }
+    with Study.create(tmp_path / "s") as st:
+        a, b = st.point_id("ca", {"D": 2.0, "mu": 0.3}), st.point_id("ca", {"D": 3.0, "mu": 0.3})
+        assert st.record(a, 1, range(40, 45), {k: v[40:45] for k, v in res.items()}) == 5
+        assert st.record_points([a, b], 1, [0, 0], [n - 100, 100], res) == n - 5
+        got = st._conn.execute(
+            "SELECT point_id, seed, r, outcome, n_out, remaining, arch_size, n_steps,"
+            " t_jam_steps, t_jam_tau, flow_rate_per_tau, cpu_s, typeof(t_jam_steps)"
+            " FROM realizations ORDER BY point_id, seed, r"
+        ).fetchall()
+    ref = sqlite3.connect(":memory:")
+    ref.execute(
+        "CREATE TABLE t (point_id, seed, r, outcome, n_out, remaining, arch_size, n_steps,"
+        " t_jam_steps, t_jam_tau, flow_rate_per_tau, cpu_s)"
+    )
+    pid = [a] * (n - 100) + [b] * 100
+    rs = list(range(n - 100)) + list(range(100))
+    for i in range(n):
+        tj = res["t_jam_steps"][i]
+        ref.execute(
+            "INSERT INTO t VALUES (?, 1, ?, ?, ?, ?, ?, ?, ?, NULL, ?, ?)",
+            (pid[i], rs[i], int(res["outcome"][i]), int(res["n_out"][i]),
+             int(res["remaining"][i]), int(res["arch_size"][i]), int(res["n_steps"][i]),
+             None if np.isnan(tj) else float(tj), float(res["flow_rate_per_tau"][i]),
+             float(res["cpu_s"][i])),
+        )  # fmt: skip
+    want = ref.execute("SELECT *, typeof(t_jam_steps) FROM t ORDER BY point_id, seed, r").fetchall()
+    assert len(got) == n and got == want
+
+
 def test_reopen_keeps_everything(tmp_path):
     with Study.create(tmp_path / "s") as st:
         pid = st.point_id("dem", {"D": 3.0, "mu": 0.5})
@@ -427,6 +469,42 @@ def test_a_points_parameters_come_back_character_for_character(tmp_path):
         with pytest.raises(ValueError, match="-0.0"):
             st.grid_point_ids("ca", base, np.array([1.0]), np.array([-0.0]))
         assert st.max_point_id() == max(more)
+
+
+def test_a_grids_block_of_points_is_registered_in_sql_with_the_ids_of_the_point_path(tmp_path):
+    """grid_block_ids makes a block's rows in SQLite from the axes: the same points (ids,
+    parameter texts) as the per-point path, in the grid's order (D outer), whether the block
+    is all new, partly registered before (those keep their ids) or spans rows of the grid."""
+    base = {"n_grains": 50, "p_geo": 0.1}
+    D = np.array([1.0, 1.25, 2.0, 0.1 + 0.2])
+    mu = np.array([0.0, 0.3, 1e-17])
+    flat = np.arange(D.size * mu.size)
+    Dp, mup = D[flat // mu.size], mu[flat % mu.size]
+    with Study.create(tmp_path / "a") as a, Study.create(tmp_path / "b") as b:
+        want = a.grid_point_ids("ca", base, Dp, mup)
+        known = b.grid_point_ids("ca", base, Dp[4:6], mup[4:6])  # two points before the blocks
+        blocks = [b.grid_block_ids("ca", base, D, mu, s, e) for s, e in ((0, 5), (5, 12))]
+        got = np.concatenate(blocks)
+        assert got.dtype == np.int64 and len(set(got.tolist())) == D.size * mu.size
+        assert got[4:6].tolist() == known  # found again, not registered twice
+        new = np.delete(got, [4, 5])
+        assert np.array_equal(new, np.arange(3, 3 + new.size))  # the others in the grid's order
+        texts_a = a.points("ca").set_index("point_id")["params"]
+        texts_b = b.points("ca").set_index("point_id")["params"]
+        assert [texts_b[i] for i in got] == [texts_a[i] for i in want]
+        assert np.array_equal(b.grid_block_ids("ca", base, D, mu, 2, 9), got[2:9])  # looked up
+        assert b.max_point_id() == D.size * mu.size and len(b.points()) == D.size * mu.size
+        # a repeated value is one point, at each of its places
+        rep = b.grid_block_ids("ca", base, np.array([7.0, 7.0]), np.array([0.5]), 0, 2)
+        assert rep[0] == rep[1] and b.max_point_id() == D.size * mu.size + 1
+        assert b.grid_block_ids("ca", base, D, mu, 3, 3).size == 0
+        with pytest.raises(ValueError, match="-0.0"):
+            b.grid_block_ids("ca", base, np.array([1.0]), np.array([-0.0]), 0, 1)
+        with pytest.raises(ValueError, match="finite"):
+            b.grid_block_ids("ca", base, np.array([np.nan]), np.array([0.0]), 0, 1)
+        with pytest.raises(ValueError, match="outside"):
+            b.grid_block_ids("ca", base, D, mu, 0, 13)
+        assert b.max_point_id() == D.size * mu.size + 1  # a refused block registers nothing
 
 
 def test_a_schema_2_study_is_upgraded_to_families_keeping_ids_and_texts(tmp_path):
