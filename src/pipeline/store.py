@@ -50,10 +50,13 @@ if TYPE_CHECKING:  # pandas loads off the start-up path (clog.pipeline.screen)
 DB_NAME = "study.sqlite"
 SCHEMA_VERSION = 4
 _HEADER = b"SQLite format 3\x00"
-CACHE_KIB = 16384
-"""SQLite's page cache per connection, KiB (SQLite's default: 2 MiB): a cap, not a reservation.
-Schema 2 keyed points by a hash, whose index a screen filled in random order; with the default
-cache an index of 200,000 points no longer fitted and each insert read pages back."""
+CACHE_KIB = 2048
+"""SQLite's page cache per connection, KiB (its default, 2 MiB): a cap, not a reservation.
+Schema 2 keyed points by a hash, whose index a screen filled in random order, and needed 16 MiB
+(with 2 MiB each insert read pages back). Since schema 3 a screen appends: its points' ids and
+(D, mu) keys and its realizations' keys all grow, so an insert touches the right-hand edge of
+each B-tree. The fine screen (192,001 points) inserts as fast with 2 MiB as with 16 and peaks
+16 MiB lower; the SQL sums and the done look-ups of its study take the same time."""
 
 _FAMILIES = """
 CREATE TABLE IF NOT EXISTS families (
