@@ -247,16 +247,17 @@ def _do_screen(out, scfg, ex, yes=False, calibration=None):
     with _executor(ex) as executor:
         table = run_screen(
             out, spec, executor, progress=_progress(label), confirm=_confirm(yes, label),
-            kind=kind,
+            kind=kind, frame=False,
         )  # fmt: skip
-    for fp, n in table.attrs.get("other_fingerprints", {}).items():
+    for fp, n in table.other_fingerprints.items():
         click.echo(
             f"screen: {n} stored realizations of these points were made by other CA code ({fp});"
             " they are kept apart, not pooled",
             err=True,
         )
     click.echo(
-        f"{label}: {len(table)} points x {scfg.runs} runs, {table['cpu_s'].sum():.1f} CPU s;"
+        f"{label}: {len(table)} points x {scfg.runs} runs,"
+        f" {table.columns['cpu_s'].sum():.1f} CPU s;"
         f" wrote {out}/{kind}.csv and {out}/{kind}_pjam.png"
     )
     return table
@@ -553,7 +554,7 @@ def run(
     )
     screened = _do_screen(out, scfg, ex, yes)
     workers = _local_workers(ex)
-    allowance = screen_allowance(screened["cpu_s"].sum(), workers)
+    allowance = screen_allowance(screened.columns["cpu_s"].sum(), workers)
     stop_at = Deadline.for_study(out, end, allowance, workers, MAIN_JOB_CALIBRATION)
     refined = _do_refine(out, cfg, ex, stop_at=stop_at)
     if refined.attrs.get("stopped_by") == "deadline":

@@ -18,14 +18,9 @@ A NaN is an empty field, as pandas writes it.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from clog._jit import jit
-
-if TYPE_CHECKING:
-    import pandas as pd
 
 COMMA, NEWLINE = ord(","), ord("\n")
 KERNEL_ROWS = 16384
@@ -34,32 +29,58 @@ BLOCK_ROWS = 32768
 """... this many rows at a time."""
 
 
-def write_csv(path, table: pd.DataFrame, float_format: str = "%.6g") -> None:
+def write_csv(path, table, float_format: str = "%.6g") -> None:
     """``table.to_csv(path, index=False, float_format=float_format)``, byte for byte, for
-    tables of NumPy numeric columns with plain names (any other goes to pandas)."""
-    names = [str(c) for c in table.columns]
-    dtypes = [table[c].dtype for c in table.columns]
-    plain = all(isinstance(t, np.dtype) and t.kind in "fiu" for t in dtypes)  # not nullable
+    tables of NumPy numeric columns with plain names (any other goes to pandas). ``table`` is a
+    DataFrame or a mapping of column names to equal-length 1-D arrays (written without
+    importing pandas, unless a column is not numeric)."""
+    names, arrays = _columns(table)
+    plain = all(isinstance(a, np.ndarray) and a.dtype.kind in "fiu" for a in arrays)
     awkward = any(any(ch in n for ch in ',"\n\r') for n in names)
     if not names or not plain or awkward:
+        if not hasattr(table, "to_csv"):
+            import pandas as pd
+
+            table = pd.DataFrame(dict(table))
         table.to_csv(path, index=False, float_format=float_format)
         return
+    n = len(arrays[0])
     with open(path, "wb") as f:
         f.write((",".join(names) + "\n").encode())
-        if len(table) < KERNEL_ROWS:
-            _write_rows(f, table, float_format)
+        if n < KERNEL_ROWS:
+            _write_rows(f, arrays, float_format)
             return
-        for a in range(0, len(table), BLOCK_ROWS):  # the memory of a block, not of the table
-            f.write(memoryview(_laid_out(table.iloc[a : a + BLOCK_ROWS], float_format)))
+        for a in range(0, n, BLOCK_ROWS):  # the memory of a block, not of the table
+            block = [arr[a : a + BLOCK_ROWS] for arr in arrays]
+            f.write(memoryview(_laid_out(block, float_format)))
 
 
-def _write_rows(f, table: pd.DataFrame, float_format: str) -> None:
+def _columns(table) -> tuple[list[str], list]:
+    """The names and arrays of a DataFrame's or a mapping's columns (NumPy arrays where the
+    column is a NumPy dtype; pandas's extension arrays are left as they are)."""
+    if hasattr(table, "to_csv"):  # a DataFrame
+        names = [str(c) for c in table.columns]
+        arrays = [
+            table[c].to_numpy() if isinstance(table[c].dtype, np.dtype) else table[c].array
+            for c in table.columns
+        ]
+        return names, arrays
+    names = [str(c) for c in table]
+    arrays = [
+        np.asarray(v) if isinstance(v, np.ndarray | list | tuple) else v for v in table.values()
+    ]
+    if len({len(a) for a in arrays}) > 1 or any(getattr(a, "ndim", 1) != 1 for a in arrays):
+        raise ValueError("a table's columns must be 1-D and of one length")
+    return names, arrays
+
+
+def _write_rows(f, arrays: list[np.ndarray], float_format: str) -> None:
     """The rows, formatted row by row with one ``%`` string, 8192 rows at a time."""
-    arrays = [(table[c].to_numpy(), table[c].dtype.kind == "f") for c in table.columns]
-    row = ",".join(float_format if is_float else "%d" for _, is_float in arrays) + "\n"
-    floats = [arr for arr, is_float in arrays if is_float]
-    for a in range(0, len(table), 8192):
-        values = [arr[a : a + 8192].tolist() for arr, _ in arrays]
+    kinds = [(arr, arr.dtype.kind == "f") for arr in arrays]
+    row = ",".join(float_format if is_float else "%d" for _, is_float in kinds) + "\n"
+    floats = [arr for arr, is_float in kinds if is_float]
+    for a in range(0, len(arrays[0]), 8192):
+        values = [arr[a : a + 8192].tolist() for arr in arrays]
         text = "".join([row % r for r in zip(*values, strict=True)])
         if any(np.isnan(arr[a : a + 8192]).any() for arr in floats):
             # a NaN field is empty ('%g' gives 'nan'; no number starts with n, so a field that
@@ -68,9 +89,9 @@ def _write_rows(f, table: pd.DataFrame, float_format: str) -> None:
         f.write(text.encode())
 
 
-def _laid_out(table: pd.DataFrame, float_format: str) -> np.ndarray:
+def _laid_out(arrays: list[np.ndarray], float_format: str) -> np.ndarray:
     """The rows, from each column's distinct values' texts, laid out by :func:`_rows`."""
-    texts, codes = _distinct_texts(table, float_format)
+    texts, codes = _distinct_texts(arrays, float_format)
     encoded = [t.encode() for t in texts]
     length = np.fromiter(map(len, encoded), np.int64, len(encoded))
     start = np.zeros(len(encoded), np.int64)
@@ -79,23 +100,20 @@ def _laid_out(table: pd.DataFrame, float_format: str) -> np.ndarray:
     return _rows(codes, blob, start, length)
 
 
-def _distinct_texts(table: pd.DataFrame, float_format: str) -> tuple[list[str], np.ndarray]:
+def _distinct_texts(arrays: list[np.ndarray], float_format: str) -> tuple[list[str], np.ndarray]:
     """The texts of every column's distinct values (one list, column after column) and
     ``codes[j, i]``: the index in it of row i's value in column j."""
-    import pandas as pd
-
     texts: list[str] = []
-    codes = np.empty((table.shape[1], len(table)), np.int64)
-    for j, c in enumerate(table.columns):
-        a = table[c].to_numpy()
+    codes = np.empty((len(arrays), len(arrays[0])), np.int64)
+    for j, a in enumerate(arrays):
         is_float = a.dtype.kind == "f"
-        code, distinct = pd.factorize(a.view(f"u{a.itemsize}") if is_float else a)
+        distinct, code = np.unique(a.view(f"u{a.itemsize}") if is_float else a, return_inverse=True)
         if is_float:
             values = distinct.view(a.dtype).tolist()
             texts_j = ["" if v != v else float_format % v for v in values]
         else:
             texts_j = [str(v) for v in distinct.tolist()]  # as "%d" writes an integer
-        codes[j] = code + len(texts)
+        codes[j] = code.reshape(-1) + len(texts)
         texts.extend(texts_j)
     return texts, codes
 

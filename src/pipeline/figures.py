@@ -14,11 +14,15 @@ import matplotlib
 
 matplotlib.use("Agg")
 
+from typing import TYPE_CHECKING  # noqa: E402
+
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
 
 from clog.pipeline.stats import Z95, logistic  # noqa: E402
+
+if TYPE_CHECKING:  # the frames come from the callers (a screen's map needs no pandas)
+    import pandas as pd
 
 
 def usable_logistic(fit) -> bool:
@@ -88,7 +92,24 @@ def cell_edges(centres, lone: float) -> np.ndarray:
     return np.concatenate([[c[0] - half[0]], c[:-1] + half, [c[-1] + half[-1]]])
 
 
-def pjam_heatmap(table: pd.DataFrame, ax=None, title: str | None = None, d50=None):
+def grid_of(D, mu, value) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The distinct D and mu (ascending) and ``z[j, i]``, the mean of the non-NaN ``value`` at
+    (mu_j, D_i): NaN where there is none. A width or friction whose points all lack an
+    estimate keeps its cells (as ``pivot_table(index="mu", columns="D", dropna=False)``)."""
+    D, mu = np.asarray(D, dtype=float), np.asarray(mu, dtype=float)
+    value = np.asarray(value, dtype=float)
+    Ds, iD = np.unique(D, return_inverse=True)
+    mus, imu = np.unique(mu, return_inverse=True)
+    cell = imu.reshape(-1) * Ds.size + iD.reshape(-1)
+    ok = ~np.isnan(value)
+    total = np.bincount(cell[ok], weights=value[ok], minlength=Ds.size * mus.size)
+    count = np.bincount(cell[ok], minlength=Ds.size * mus.size)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z = np.where(count > 0, total / count, np.nan)
+    return Ds, mus, z.reshape(mus.size, Ds.size)
+
+
+def pjam_heatmap(table, ax=None, title: str | None = None, d50=None):
     """P_jam(D, mu) as a colour map with the P_jam = 0.5 contour (where the table's ``runs``,
     if it has them, are :data:`HALF_LINE_MIN_RUNS` or more at the median point).
 
@@ -96,17 +117,14 @@ def pjam_heatmap(table: pd.DataFrame, ax=None, title: str | None = None, d50=Non
     one otherwise) on the cells of :func:`cell_edges`, not a mesh of quadrilaterals: the
     192,001 cells of a fine screen draw in about 0.4x a mesh's time.
 
-    ``table`` has columns D, mu, p_jam (one row per grid point). ``d50`` optionally overlays
+    ``table`` has columns D, mu, p_jam (one row per grid point): a DataFrame or a mapping of
+    arrays (:func:`grid_of` lays them out). ``d50`` optionally overlays
     transition lines: a dict ``label -> DataFrame(mu, D50, D50_se)``, or with columns
     ``D50_low`` and ``D50_high`` instead of ``D50_se``: an interval (e.g. a posterior's 95 %
     quantiles), drawn as asymmetric error bars.
     """
     ax = _axes(ax)
-    # dropna=False: a friction or width whose points all lack an estimate keeps its cells
-    piv = table.pivot_table(index="mu", columns="D", values="p_jam", dropna=False)
-    Ds = piv.columns.to_numpy(float)
-    mus = piv.index.to_numpy(float)
-    z = piv.to_numpy(float)
+    Ds, mus, z = grid_of(table["D"], table["mu"], table["p_jam"])
     mesh = ax.pcolorfast(
         cell_edges(Ds, LONE_HALF_WIDTH["D"]),
         cell_edges(mus, LONE_HALF_WIDTH["mu"]),

@@ -179,16 +179,22 @@ class _GridSums:
         cpu = np.asarray(result["cpu_s"], dtype=np.float64)[keep]
         np.add.at(self.cpu, at, np.where(np.isfinite(cpu), cpu, 0.0))  # NULL in the store
 
+    def columns(self, D: np.ndarray, mu: np.ndarray) -> dict[str, np.ndarray]:
+        """The sums of the fresh points, the columns of :meth:`Study.summaries` but variant (a
+        screen's points have none), in the grid's order."""
+        idx = np.flatnonzero(self.fresh)
+        cols = {"point_id": self.pid[idx], "D": D[idx // mu.size], "mu": mu[idx % mu.size]}
+        cols.update({c: self.ints[k, idx] for k, c in enumerate(SUM_COUNTS)})
+        cols["cpu_s"] = self.cpu[idx]
+        return cols
+
     def frame(self, D: np.ndarray, mu: np.ndarray) -> pd.DataFrame:
         """The sums of the fresh points as :meth:`Study.summaries` gives them."""
         import pandas as pd
 
-        idx = np.flatnonzero(self.fresh)
-        cols = {"point_id": self.pid[idx], "D": D[idx // mu.size], "mu": mu[idx % mu.size]}
-        cols["variant"] = np.full(idx.size, "", dtype=object)
-        cols.update({c: self.ints[k, idx] for k, c in enumerate(SUM_COUNTS)})
-        cols["cpu_s"] = self.cpu[idx]
-        return pd.DataFrame(cols)
+        items = list(self.columns(D, mu).items())
+        variant = ("variant", np.full(len(items[0][1]), "", dtype=object))
+        return pd.DataFrame(dict([*items[:3], variant, *items[3:]]))
 
 
 class _ScreenPlan:
@@ -324,6 +330,45 @@ class _ScreenPlan:
         self.sums = None  # its arrays go before the table's are made
         return screen_table(self.study, self.old_ids, self.spec, self.base, fresh=fresh)
 
+    def columns(self) -> dict[str, np.ndarray]:
+        """:meth:`table`'s columns as arrays; where every point is the screen's own (a new
+        grid: its sums are all in memory) they are made without pandas."""
+        if self.sums is None or self.old_ids:
+            table = self.table()
+            return {c: table[c].to_numpy() for c in table.columns}
+        from clog.pipeline.stats import sums_columns
+
+        sums = self.sums.columns(self.D, self.mu)
+        self.sums = None  # its arrays go before the table's are made
+        order = np.lexsort((sums["mu"], sums["D"]))
+        if (np.diff(order) < 0).any():  # by D, then mu, as the SQL sums are ordered
+            sums = {c: v[order] for c, v in sums.items()}
+        cols = sums_columns(sums)
+        del cols["point_id"]
+        n_grains = np.full(len(cols["D"]), int(self.base["n_grains"]), dtype=np.int64)
+        return {"D": cols.pop("D"), "mu": cols.pop("mu"), "n_grains": n_grains, **cols}
+
+
+@dataclasses.dataclass(frozen=True)
+class ScreenTable:
+    """A screen's table as NumPy arrays, the columns of ``screen.csv`` in its order (one row
+    per grid point, by D then mu), and the realizations of its points that other code made
+    (:func:`run_screen`'s ``other_fingerprints``)."""
+
+    columns: dict[str, np.ndarray]
+    other_fingerprints: dict[str, int]
+
+    def __len__(self) -> int:
+        return len(self.columns["D"])
+
+    def frame(self) -> pd.DataFrame:
+        """The table as :func:`run_screen` returns it by default."""
+        import pandas as pd
+
+        table = pd.DataFrame(self.columns)
+        table.attrs["other_fingerprints"] = dict(self.other_fingerprints)
+        return table
+
 
 def run_screen(
     out: Path,
@@ -332,7 +377,8 @@ def run_screen(
     progress: Callable[[int, int], Callable[[int], None]] | None = None,
     confirm: Callable[[SweepSize], None] | None = None,
     kind: str = "screen",
-) -> pd.DataFrame:
+    frame: bool = True,
+) -> pd.DataFrame | ScreenTable:
     """Run (or resume) the screen into the study ``out``; write its table and map; return the table.
 
     ``kind`` names the screen: "screen" (the raw CA: ``screen.csv``, the map the refine starts
@@ -351,6 +397,9 @@ def run_screen(
     Points are registered and planned in batches of :data:`BATCH_POINTS` while the first ones
     run, and a task carries many points when ``runs`` is below the model's chunk, so memory
     and per-point work do not grow with the grid beyond its output table.
+
+    ``frame=False`` returns the table as a :class:`ScreenTable` of arrays instead: a screen of
+    new points then never loads pandas (about half a CPU second, ``clog screen``'s way).
     """
     spec.validate()
     if confirm is not None:
@@ -369,21 +418,20 @@ def run_screen(
         chunk = executor.chunk(get_model("ca").chunk)
         tasks = _ScreenPlan(study, spec, chunk, on_stored, then=preload.start)
         execute(study, tasks, executor, cb, on_result=tasks.on_result)
-        table = tasks.table()
+        table = ScreenTable(tasks.columns(), tasks.others)
         meta = spec.as_meta()
         screens = [m for m in study.get_meta("screens", []) if m != meta]
         study.set_meta("screens", [*screens, meta])
         study.set_meta(kind, meta)
-    table.attrs["other_fingerprints"] = tasks.others
     if tasks.join_warm():  # it starts the preload
         preload.join()
-    write_outputs(Path(out), table, kind)
-    return table
+    write_outputs(Path(out), table.columns, kind)
+    return table.frame() if frame else table
 
 
 def _preload_outputs() -> None:
-    """Import what :func:`screen_table` and :func:`write_outputs` need (pandas, matplotlib, the
-    parquet engine): about a second of a small screen's wall time when done at the end."""
+    """Import what :func:`write_outputs` needs (matplotlib, pyarrow's Parquet writer): about a
+    second of a small screen's wall time when done at the end."""
     import pyarrow.parquet  # noqa: F401
 
     from clog.pipeline import figures, stats  # noqa: F401
@@ -419,15 +467,42 @@ def screen_table(
     return table.drop(columns=["point_id", "variant"]).reset_index(drop=True)
 
 
+def _write_parquet(path: Path, columns: dict) -> None:
+    """The columns (NumPy numeric arrays) as a Parquet file, NaN as null (as pandas's
+    ``to_parquet`` stores it), through Arrow arrays on the columns' own buffers: ``pa.array``
+    would load pandas to look for its types (0.3-0.5 CPU s)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    arrays = {}
+    for c, v in columns.items():
+        v = np.ascontiguousarray(v)
+        valid, nulls = None, 0
+        if v.dtype.kind == "f":
+            missing = np.isnan(v)
+            nulls = int(missing.sum())
+            if nulls:
+                valid = pa.py_buffer(np.packbits(~missing, bitorder="little"))
+        typ = pa.from_numpy_dtype(v.dtype)
+        arrays[c] = pa.Array.from_buffers(typ, len(v), [valid, pa.py_buffer(v)], null_count=nulls)
+    pq.write_table(pa.table(arrays), path)
+
+
 KINDS = {"screen": "CA screen", "screen_calibrated": "calibrated CA screen"}
 
 
-def write_outputs(out: Path, table: pd.DataFrame, kind: str = "screen") -> dict[str, Path]:
+def write_outputs(out: Path, table, kind: str = "screen") -> dict[str, Path]:
+    """``{kind}.csv``, ``{kind}.parquet`` and the map ``{kind}_pjam.png`` of a screen's table
+    (a DataFrame or a mapping of its columns' arrays), each written atomically. The Parquet
+    file is pyarrow's own, without pandas's index metadata (there is no index to keep): pandas
+    reads it back as the same frame."""
+    if hasattr(table, "to_csv"):
+        table = {str(c): table[c].to_numpy() for c in table.columns}
     paths = {"csv": out / f"{kind}.csv", "png": out / f"{kind}_pjam.png"}
     write_atomic(paths["csv"], lambda tmp: write_csv(tmp, table))
     paths["parquet"] = out / f"{kind}.parquet"
-    write_atomic(paths["parquet"], lambda tmp: table.to_parquet(tmp, index=False))
-    if len(table):
+    write_atomic(paths["parquet"], lambda tmp: _write_parquet(tmp, table))
+    if len(table["D"]):
         from clog.pipeline import figures
 
         ax = figures.pjam_heatmap(

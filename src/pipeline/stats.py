@@ -8,11 +8,14 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from clog.outcomes import FLOWED, JAMMED, TIMEOUT, UNSTABLE
+
+if TYPE_CHECKING:  # pandas loads where a frame is made (a screen's process needs none)
+    import pandas as pd
 
 Z95 = 1.959963984540054  # float(scipy.stats.norm.ppf(0.975)), without importing scipy
 
@@ -153,6 +156,8 @@ def _hessian(f, x, eps=1e-4):
 
 def point_table(df: pd.DataFrame, by: list[str]) -> pd.DataFrame:
     """Summaries of a realization table grouped by the point columns ``by``."""
+    import pandas as pd
+
     rows = []
     for key, g in df.groupby(by, sort=True):
         key = key if isinstance(key, tuple) else (key,)
@@ -161,35 +166,43 @@ def point_table(df: pd.DataFrame, by: list[str]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def from_sums(sums: pd.DataFrame) -> pd.DataFrame:
-    """Point summaries (as :func:`summarize`) from :meth:`Study.summaries` sums (read, not
-    changed: no copy of them is made)."""
-    t = sums
-    n = t["n_ok"].astype(float)
-    lo, hi = wilson(t["n_jammed"], n)
-    out = t[
-        [
-            "point_id",
-            "D",
-            "mu",
-            "variant",
-            "runs",
-            "n_jammed",
-            "n_flowed",
-            "n_timeout",
-            "n_unstable",
-        ]
-    ].copy()
+SUMMARY_KEPT = (
+    "point_id", "D", "mu", "variant", "runs", "n_jammed", "n_flowed", "n_timeout", "n_unstable",
+)  # fmt: skip
+"""The columns of :meth:`Study.summaries` that a point summary keeps as they are."""
+
+
+def sums_columns(sums) -> dict[str, np.ndarray]:
+    """The columns of :func:`from_sums` as NumPy arrays, in its order, from a mapping of the
+    sums' columns (those of :meth:`Study.summaries`; any of :data:`SUMMARY_KEPT` it lacks is
+    left out). ``p_jam = n_jammed / n_ok`` with its Wilson interval (:func:`wilson`), the means
+    of n_out and remaining over the n_ok classified runs and their standard errors
+    ``sqrt(var / n)``, var the unbiased variance ``(ss - n mean^2) / (n - 1)``."""
+    out = {c: np.asarray(sums[c]) for c in SUMMARY_KEPT if c in sums}
+    n = np.asarray(sums["n_ok"], dtype=float)
+    k = np.asarray(sums["n_jammed"])
+    lo, hi = wilson(k, n)
     with np.errstate(invalid="ignore", divide="ignore"):
-        out["p_jam"] = np.where(n > 0, t["n_jammed"] / n, np.nan)
+        out["p_jam"] = np.where(n > 0, k / n, np.nan)
         out["p_jam_low"], out["p_jam_high"] = lo, hi
         out["p_jam_halfwidth"] = (hi - lo) / 2
         for col in ("n_out", "remaining"):
-            mean = t[f"s_{col}"] / n
-            var = (t[f"ss_{col}"] - n * mean**2) / (n - 1)
+            mean = np.asarray(sums[f"s_{col}"]) / n
+            var = (np.asarray(sums[f"ss_{col}"]) - n * mean**2) / (n - 1)
             out[f"{col}_mean"] = np.where(n > 0, mean, np.nan)
             out[f"{col}_sem"] = np.where(n > 1, np.sqrt(np.clip(var, 0, None) / n), np.nan)
-    out["cpu_s"] = t["cpu_s"].astype(float)
+    out["cpu_s"] = np.asarray(sums["cpu_s"], dtype=float)
+    return out
+
+
+def from_sums(sums: pd.DataFrame) -> pd.DataFrame:
+    """Point summaries (as :func:`summarize`) from :meth:`Study.summaries` sums (read, not
+    changed): :func:`sums_columns` as a frame."""
+    t = sums
+    out = t[list(SUMMARY_KEPT)].copy()
+    for c, v in sums_columns({c: t[c].to_numpy() for c in t.columns}).items():
+        if c not in SUMMARY_KEPT:
+            out[c] = v
     return out
 
 

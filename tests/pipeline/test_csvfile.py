@@ -17,7 +17,7 @@ def test_write_csv_writes_what_pandas_writes_byte_for_byte(
     """The CSV writer, all ways, against ``DataFrame.to_csv``: NaN (an empty field,
     also in the first and last columns), infinities, -0, tiny and huge floats, integers,
     unsigned, more rows than one slice of 8192, blocks with a shorter last one, and tables of
-    no rows and of one."""
+    no rows and of one; each given as a DataFrame and as a mapping of NumPy columns."""
     import pandas as pd
 
     monkeypatch.setattr(csvfile, "KERNEL_ROWS", kernel_rows)
@@ -40,6 +40,8 @@ def test_write_csv_writes_what_pandas_writes_byte_for_byte(
         csvfile.write_csv(tmp_path / "ours.csv", t)
         t.to_csv(tmp_path / "pandas.csv", index=False, float_format="%.6g")
         assert (tmp_path / "ours.csv").read_bytes() == (tmp_path / "pandas.csv").read_bytes()
+        csvfile.write_csv(tmp_path / "columns.csv", {c: t[c].to_numpy() for c in t.columns})
+        assert (tmp_path / "columns.csv").read_bytes() == (tmp_path / "pandas.csv").read_bytes()
 
 
 def test_write_csv_leaves_other_tables_to_pandas(tmp_path):
@@ -55,3 +57,12 @@ def test_write_csv_leaves_other_tables_to_pandas(tmp_path):
         csvfile.write_csv(tmp_path / "ours.csv", t)
         t.to_csv(tmp_path / "pandas.csv", index=False, float_format="%.6g")
         assert (tmp_path / "ours.csv").read_bytes() == (tmp_path / "pandas.csv").read_bytes()
+    # a mapping with a text column: pandas too, the same bytes as the DataFrame's
+    t = pd.DataFrame({"D": [1.5, np.nan], "label": ["a", "b,c"]})
+    csvfile.write_csv(
+        tmp_path / "ours.csv", {"D": t["D"].to_numpy(), "label": t["label"].to_numpy()}
+    )
+    t.to_csv(tmp_path / "pandas.csv", index=False, float_format="%.6g")
+    assert (tmp_path / "ours.csv").read_bytes() == (tmp_path / "pandas.csv").read_bytes()
+    with pytest.raises(ValueError, match="one length"):
+        csvfile.write_csv(tmp_path / "bad.csv", {"D": np.zeros(2), "mu": np.zeros(3)})

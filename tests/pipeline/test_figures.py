@@ -391,6 +391,33 @@ def test_pjam_heatmap_paints_each_point_on_its_own_cell(Ds):
         assert np.array_equal(z[mus.index(mu), col], p, equal_nan=True)
 
 
+def test_the_maps_grid_is_pandas_pivot_table_and_a_mapping_draws_the_frames_map():
+    """grid_of lays a table out as ``pivot_table(index="mu", columns="D", dropna=False)`` does:
+    repeated points averaged, NaN skipped, a cell without points or a width whose points all
+    lack an estimate kept blank; the map drawn from a mapping of arrays is the frame's."""
+    rng = np.random.default_rng(3)
+    n = 300
+    t = pd.DataFrame(
+        {
+            "D": rng.choice([1.0, 1.25, 2.0, 3.5, 7.0], n),
+            "mu": rng.choice([0.0, 0.05, 0.5, 1.0], n),
+            "p_jam": np.where(rng.random(n) < 0.2, np.nan, rng.random(n)),
+        }
+    )
+    t.loc[t["D"] == 7.0, "p_jam"] = np.nan  # a width without any estimate
+    t = t[~((t["D"] == 1.25) & (t["mu"] == 0.5))]  # a cell without points
+    Ds, mus, z = figures.grid_of(t["D"], t["mu"], t["p_jam"])
+    want = t.pivot_table(index="mu", columns="D", values="p_jam", dropna=False)
+    assert Ds.tolist() == want.columns.tolist() and mus.tolist() == want.index.tolist()
+    np.testing.assert_allclose(z, want.to_numpy(float), rtol=1e-14)
+    assert np.isnan(z[mus.tolist().index(0.5), 1]) and np.isnan(z[:, -1]).all()
+    a = figures.pjam_heatmap(t)
+    b = figures.pjam_heatmap({c: t[c].to_numpy() for c in t.columns})
+    za, zb = (np.ma.filled(np.ma.asarray(x.images[0].get_array(), float), np.nan) for x in (a, b))
+    np.testing.assert_array_equal(za, zb)
+    assert a.images[0].get_extent() == b.images[0].get_extent()
+
+
 def test_d50_difference_plots_each_friction_with_its_error():
     d50 = pd.DataFrame(
         {"mu": [0.4, 0.2, 0.6], "dD50": [0.3, -0.1, np.nan], "dD50_se": [0.1, 0.2, 0.1]}

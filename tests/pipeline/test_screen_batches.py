@@ -136,21 +136,23 @@ def test_the_sums_kept_in_memory_give_the_table_of_the_sql_sums(tmp_path, monkey
     monkeypatch.setattr(screen_mod, "screen_table", spy)
     with LocalExecutor(2) as ex:
         t1 = run_screen(out, first, ex)
-        assert calls == [(0, 4)]  # all four points from memory
+        assert calls == []  # all four points from memory, as arrays (no frame is summed)
         _assert_same_table(t1, _sql_table(out, first))
         t2 = run_screen(out, second, ex)
-        assert calls[1] == (4, 8)  # the first screen's four points from SQL, eight from memory
+        assert calls[0] == (4, 8)  # the first screen's four points from SQL, eight from memory
         _assert_same_table(t2, _sql_table(out, second))
         assert (t2["runs"] == 1300).all() and len(t2) == 12
         assert t2["D"].is_monotonic_increasing
         # a grid with a repeated value has one point twice: its sums come from SQL
         rep = ScreenSpec(D=(1.0, 1.0), mu=(0.25,), runs=2, seed=2)
         t3 = run_screen(out, rep, ex)
-        assert calls[2] == (2, None) and len(t3) == 1 and int(t3["runs"].iloc[0]) == 2
-        # one run a point (a chunk adds each point's row where it is: no repeated positions)
-        one = ScreenSpec(D=(4.0, 5.0, 6.0, 7.0), mu=(0.1, 0.2, 0.3), runs=1, seed=2)
-        t4 = run_screen(out, one, ex)
-        assert calls[3] == (0, 12) and (t4["runs"] == 1).all()
+        assert calls[1] == (2, None) and len(t3) == 1 and int(t3["runs"].iloc[0]) == 2
+        # new points, one run each, D out of order: the arrays' table, ordered as SQL's
+        one = ScreenSpec(D=(5.0, 4.0, 7.0, 6.0), mu=(0.3, 0.1, 0.2), runs=1, seed=2)
+        t4 = run_screen(out, one, ex, frame=False)
+        assert len(calls) == 2 and isinstance(t4, screen_mod.ScreenTable) and len(t4) == 12
+        t4 = t4.frame()
+        assert t4.attrs["other_fingerprints"] == {} and (t4["runs"] == 1).all()
         assert t4["n_jammed"].sum() + t4["n_flowed"].sum() + t4["n_timeout"].sum() > 0
         _assert_same_table(t4, _sql_table(out, one))
 
@@ -195,3 +197,51 @@ def test_new_points_are_grouped_into_tasks_as_the_per_point_loop_groups_them(
         )
         assert np.array_equal(t.keys, keys)
         assert [ids[f] for f in flat] == t.point_ids.tolist()
+
+
+def test_the_parquet_file_of_a_tables_arrays_is_pandass_own(tmp_path):
+    """write_outputs writes the Parquet file from the columns' arrays, NaN as null, with the
+    values and types pandas's to_parquet stores (its index metadata apart)."""
+    import pandas as pd
+    import pyarrow.parquet as pq
+
+    rng = np.random.default_rng(2)
+    n = 1000
+    table = pd.DataFrame(
+        {
+            "D": np.repeat(np.arange(10.0), 100),
+            "mu": np.tile(np.linspace(0, 1, 100), 10),
+            "runs": rng.integers(0, 5, n),
+            "p_jam": np.where(rng.random(n) < 0.3, np.nan, rng.random(n)),
+            "n_out_sem": np.full(n, np.nan),
+        }
+    )
+    screen_mod.write_outputs(tmp_path, {c: table[c].to_numpy() for c in table}, "screen")
+    table.to_parquet(tmp_path / "pandas.parquet", index=False)
+    ours = pq.read_table(tmp_path / "screen.parquet")
+    theirs = pq.read_table(tmp_path / "pandas.parquet").replace_schema_metadata(None)
+    assert ours.equals(theirs) and ours.column("p_jam").null_count == int(
+        table["p_jam"].isna().sum()
+    )
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "screen.parquet"), table)
+
+
+def test_a_screen_of_new_points_loads_no_pandas(tmp_path):
+    """``clog screen`` on a new study makes its table, CSV, Parquet file and map from arrays:
+    pandas (0.3-0.5 CPU s to import) is never loaded."""
+    import subprocess
+    import sys
+
+    out = str(tmp_path / "s")
+    code = (
+        "import atexit, sys\n"
+        "atexit.register(lambda: print('pandas' in sys.modules, 'matplotlib' in sys.modules))\n"
+        "from clog.pipeline import cli\n"
+        "cli.main(['screen', '--D', '1:2:0.5', '--mu', '0:1:0.5', '--runs', '3',"
+        f" '--out', {out!r}])"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert res.stdout.split()[-2:] == ["False", "True"]
+    assert (tmp_path / "s" / "screen.parquet").exists() and (
+        tmp_path / "s" / "screen_pjam.png"
+    ).exists()
