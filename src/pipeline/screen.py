@@ -477,6 +477,9 @@ def _write_parquet(path: Path, columns: dict) -> None:
     arrays = {}
     for c, v in columns.items():
         v = np.ascontiguousarray(v)
+        if v.dtype.kind not in "fiu" or not v.dtype.isnative:  # booleans are bits in Arrow
+            arrays[c] = pa.array(v, from_pandas=True)
+            continue
         valid, nulls = None, 0
         if v.dtype.kind == "f":
             missing = np.isnan(v)

@@ -214,6 +214,7 @@ def test_the_parquet_file_of_a_tables_arrays_is_pandass_own(tmp_path):
             "runs": rng.integers(0, 5, n),
             "p_jam": np.where(rng.random(n) < 0.3, np.nan, rng.random(n)),
             "n_out_sem": np.full(n, np.nan),
+            "flag": rng.random(n) < 0.5,  # not a NumPy number: pyarrow's own conversion
         }
     )
     screen_mod.write_outputs(tmp_path, {c: table[c].to_numpy() for c in table}, "screen")
