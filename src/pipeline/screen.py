@@ -340,8 +340,8 @@ class _ScreenPlan:
 
         sums = self.sums.columns(self.D, self.mu)
         self.sums = None  # its arrays go before the table's are made
-        order = np.lexsort((sums["mu"], sums["D"]))
-        if (np.diff(order) < 0).any():  # by D, then mu, as the SQL sums are ordered
+        order = _order_by_D_mu(sums["D"], sums["mu"])
+        if order is not None:
             sums = {c: v[order] for c, v in sums.items()}
         cols = sums_columns(sums)
         del cols["point_id"]
@@ -437,6 +437,13 @@ def _preload_outputs() -> None:
     from clog.pipeline import figures, stats  # noqa: F401
 
 
+def _order_by_D_mu(D: np.ndarray, mu: np.ndarray) -> np.ndarray | None:
+    """The rows' order by D, then mu (stable, as the SQL sums are ordered), or None where they
+    are in it already (a grid's own points, ascending axes: no copy then)."""
+    order = np.lexsort((mu, D))
+    return order if (np.diff(order) < 0).any() else None
+
+
 def screen_table(
     study: Study,
     point_ids: Sequence[int],
@@ -456,8 +463,8 @@ def screen_table(
         sums = study.summaries("ca", seed=spec.seed, r_max=spec.runs, point_ids=point_ids)
     if fresh is not None:
         sums = pd.concat([sums, fresh], ignore_index=True) if len(point_ids) else fresh
-        order = np.lexsort((sums["mu"].to_numpy(), sums["D"].to_numpy()))
-        if (np.diff(order) < 0).any():  # a grid's own points come in order: no copy then
+        order = _order_by_D_mu(sums["D"].to_numpy(), sums["mu"].to_numpy())
+        if order is not None:
             sums = sums.iloc[order].reset_index(drop=True)
     table = from_sums(sums)
     if base is None:
