@@ -6,7 +6,8 @@ One invocation measures, one after the other on the same machine:
   3. realizations per second of a batch on all cores;
   4. LAMMPS single-core (OMP_NUM_THREADS=1, no mpirun) on bench/lammps/reference.in, and the
      ratio ours / LAMMPS for the settling phase (and the discharge phase);
-  5. the noisy scene (sigma = 0.05) against the noiseless one (its cost ratio), and the cost of
+  5. the noisy scene (sigma = 0.05) against the noiseless one (its cost ratio), with Gaussian
+     impulses (the default) and with the uniform law (noise_law="uniform"), and the cost of
      one Brownian deviate against the plain ziggurat loop it must equal; the ratios of 2
      and 5 are medians over the seeds of runs made right beside the reference scene's run of
      the same seed (a noisy pile is another pile: the cost of noise varies with the seed);
@@ -149,7 +150,7 @@ def our_settle_rates(scene, seeds: np.ndarray) -> list[tuple[float, float]]:
 
     settle_only(replace(scene, t_settle=0.01), seeds[0])  # compile or load the kernel variant
     expected = int(round(scene.t_settle / scene.dt_eff))
-    key = repr((scene.mu, scene.sigma))
+    key = repr((scene.mu, scene.sigma, scene.noise_law))
     rates = []
     for st in seeds:
         s = build_system(scene, st)
@@ -231,15 +232,17 @@ DT = 1e-4
 """Time step of both codes (tau), as in the reference scene and bench/lammps/reference.in."""
 
 
-def deviate_costs(n_calls: int, repeats: int) -> tuple[list[float], list[float]]:
-    """ns per Brownian deviate: (ours, the plain ziggurat), ``repeats`` runs of each alternating.
+def deviate_costs(n_calls: int, repeats: int) -> tuple[list[float], list[float], list[float]]:
+    """ns per Brownian deviate: (ours, the plain ziggurat, the uniform law), ``repeats`` runs of
+    each alternating.
 
     Ours is ``dem.forces.add_brownian_forces`` (200 alive grains, two deviates each per call);
     the baseline is the same loop drawing with ``clog.rng.ziggurat_normal4`` (the stream it
-    must equal bit for bit, tests/dem/test_forces.py), compiled in this invocation.
+    must equal bit for bit, tests/dem/test_forces.py), compiled in this invocation; the uniform
+    law is ``dem.forces.add_uniform_forces``.
     """
     from clog._jit import jit
-    from clog.dem.forces import add_brownian_forces
+    from clog.dem.forces import add_brownian_forces, add_uniform_forces
     from clog.rng import ziggurat_normal4
 
     @jit
@@ -263,11 +266,16 @@ def deviate_costs(n_calls: int, repeats: int) -> tuple[list[float], list[float]]
         for _ in range(n):
             plain(fx, fy, alive, amp, rng)
 
+    @jit
+    def uniform_loop(fx, fy, alive, amp, rng, n):
+        for _ in range(n):
+            add_uniform_forces(fx, fy, alive, amp, rng)
+
     n = 200
     alive = np.ones(n, dtype=np.uint8)
-    out: tuple[list[float], list[float]] = ([], [])
+    out: tuple[list[float], list[float], list[float]] = ([], [], [])
     for rep in range(repeats + 1):
-        for k, loop in enumerate((ours_loop, plain_loop)):
+        for k, loop in enumerate((ours_loop, plain_loop, uniform_loop)):
             fx, fy = np.zeros(n), np.zeros(n)
             rng = np.array([1, 2, 3, 4], dtype=np.uint64)
             calls = 10 if rep == 0 else n_calls  # the first round compiles
@@ -334,7 +342,7 @@ def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats, va
         osw = [r[0] for r in o_set]
         odw = [r[0] for r in o_dis]
         ref_rate = float(np.median(osw))
-        stops = EARLY_STOPS.get(repr((ref.mu, ref.sigma)), 0)
+        stops = EARLY_STOPS.get(repr((ref.mu, ref.sigma, ref.noise_law)), 0)
         extra = f"; {stops} of {repeats} stopped early" if stops else ""
         rows.append(
             (f"ours: settle, mu={mu:g} sigma=0", _fmt(ref_rate), _spread(osw, note) + extra)
@@ -353,8 +361,11 @@ def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats, va
         variants = {
             "ours: settle, mu=0 sigma=0 (frictionless, noiseless)": replace(ref, mu=0.0),
             f"ours: settle, mu={mu:g} sigma={sigma:g} (noise on)": replace(ref, sigma=sigma),
+            f"ours: settle, mu={mu:g} sigma={sigma:g} noise_law=uniform": replace(
+                ref, sigma=sigma, noise_law="uniform"
+            ),
         }
-        goals = ["rate ratio; goal >= 2", "rate ratio; goal >= 0.8 (cost <= 1.25x)"]
+        goals = ["rate ratio; goal >= 2"] + ["rate ratio; goal >= 0.8 (cost <= 1.25x)"] * 2
         # each variant beside the reference scene, seed by seed (the same seed, one after the
         # other): the ratio of two runs a second apart, not of runs a minute apart
         for sc in variants.values():
@@ -367,7 +378,7 @@ def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats, va
                 paired[name][1].append(paired[name][0][-1] / base)
         for (name, sc), goal in zip(variants.items(), goals, strict=True):
             rv, ratios = paired[name]
-            stops = EARLY_STOPS.get(repr((sc.mu, sc.sigma)), 0)
+            stops = EARLY_STOPS.get(repr((sc.mu, sc.sigma, sc.noise_law)), 0)
             extra = f"; {stops} of {len(rv)} stopped early" if stops else ""
             vnote = f"median of {n_var}, 1 core"
             rows.append((name, _fmt(np.median(rv)), _spread(rv, vnote) + extra))
@@ -378,13 +389,19 @@ def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats, va
             )  # fmt: skip
             if sc.sigma > 0:
                 rows.append(("  RATIO cost, noise on / off", f"{1 / ratio:.2f}", "goal <= 1.25"))
-                ours_ns, plain_ns = deviate_costs(20_000 if quick else 100_000, 5)
+            if sc.sigma > 0 and sc.noise_law == "gaussian":
+                ours_ns, plain_ns, uni_ns = deviate_costs(20_000 if quick else 100_000, 5)
                 rows.append(
                     ("  Brownian deviate, ns each", f"{np.median(ours_ns):.3g}",
                      _spread(ours_ns, f"dem.forces, median of {len(ours_ns)}")
                      + "; the plain ziggurat "
                      f"{np.median(plain_ns):.3g} ns, RATIO "
                      f"{np.median(np.array(ours_ns) / np.array(plain_ns)):.2f}")
+                )  # fmt: skip
+                rows.append(
+                    ("  uniform deviate, ns each", f"{np.median(uni_ns):.3g}",
+                     _spread(uni_ns, f"dem.forces, median of {len(uni_ns)}") + "; RATIO to "
+                     f"the Gaussian {np.median(np.array(uni_ns) / np.array(ours_ns)):.2f}")
                 )  # fmt: skip
         n_real = 4 if quick else 2 * (os.cpu_count() or 1)
         full = replace(ref, t_settle=settle, t_max=5.0 if quick else 100.0)

@@ -1,4 +1,5 @@
-"""Slow, obviously correct references for the CA (pure Python on a 2D NumPy lattice).
+"""Slow, obviously correct references for the CA (pure Python on a 2D NumPy lattice), and for
+the DEM's uniform Brownian forces.
 
 Everything here is written from the rules as stated in docs/ca.md and ca.rules, on (row, column)
 coordinates, with a pure-Python xoshiro256** (Python integers), so that the compiled kernels can
@@ -42,6 +43,25 @@ class Xoshiro:
 
 def _rotl(x: int, k: int) -> int:
     return ((x << k) | (x >> (64 - k))) & _M
+
+
+def uniform_impulses(state, alive, amp: float, n_calls: int) -> np.ndarray:
+    """The DEM's uniform Brownian forces, written from their definition (docs/dem.md, "Noise
+    laws"): per call and alive grain, one 64-bit draw; x from its low 32 bits, y from its high
+    32 bits, each read as a signed integer k, force amp (k + 1/2) sqrt(12 / (2^64 - 1)).
+    Returns (n_calls, 2, n); ``state`` (uint64[4]) is advanced in place."""
+    rng = Xoshiro(state)
+    scale = amp * math.sqrt(12.0 / (2.0**64 - 1.0))
+    out = np.zeros((n_calls, 2, len(alive)))
+    for c in range(n_calls):
+        for i, a in enumerate(alive):
+            if a:
+                r = rng.next()
+                for comp, word in enumerate((r & 0xFFFFFFFF, r >> 32)):
+                    k = word - (1 << 32) if word >= 1 << 31 else word
+                    out[c, comp, i] = scale * (k + 0.5)
+    state[:] = rng.state()
+    return out
 
 
 def funnel_lattice(n_rows: int, n_cols: int, k0: int, n0: int, closed: bool) -> np.ndarray:

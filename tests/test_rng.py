@@ -138,3 +138,27 @@ def test_grid_keys_are_the_seeding_keys_of_the_points():
         assert np.array_equal(got, np.array(one, dtype=np.int64))
         assert not np.array_equal(got[imu == 0], got[imu == 1])  # -0.0 has keys of its own
     assert grid_seeding_keys("ca", bases[0], [], []).shape == (0, 4)
+
+
+def test_a_late_field_enters_the_key_only_away_from_its_default():
+    """Scene.noise_law came after the streams were fixed: at its default ("gaussian") every
+    point keeps the key (and streams) it had without the field, in both key paths; another law
+    is another point."""
+    import dataclasses
+
+    from clog.dem import Scene
+    from clog.rng import LATE_FIELDS, grid_seeding_keys, point_key, seeding_key
+
+    assert LATE_FIELDS == {"noise_law": "gaussian"}
+    sc = Scene(sigma=0.05)
+    before = {f.name: getattr(sc, f.name) for f in dataclasses.fields(sc)}
+    del before["noise_law"]  # the fields as they were
+    assert seeding_key("dem", sc) == point_key(model="dem", **before)
+    assert seeding_key("dem", dataclasses.asdict(sc)) == seeding_key("dem", before)
+    uni = Scene(sigma=0.05, noise_law="uniform")
+    assert seeding_key("dem", uni) != seeding_key("dem", sc)
+    assert seeding_key("dem", uni) == point_key(model="dem", **dataclasses.asdict(uni))
+    for base in (dataclasses.asdict(sc), dataclasses.asdict(uni)):
+        grid = grid_seeding_keys("dem", base, [3.0, 4.5], [0.5, 0.25])
+        one = [seeding_key("dem", base | {"D": D, "mu": mu}) for D, mu in ((3.0, 0.5), (4.5, 0.25))]
+        assert np.array_equal(grid, np.array(one, dtype=np.int64))

@@ -184,17 +184,30 @@ def _canon(v) -> str:
     return str(v)
 
 
-def seeding_key(model: str, params) -> tuple[int, ...]:
-    """The key of a model's point: :func:`point_key` of ``model`` and every parameter field.
+LATE_FIELDS = {"noise_law": "gaussian"}
+"""Parameters added after the streams were fixed, with their defaults: each enters a point's key
+only away from its default, so every point that existed before keeps its streams."""
 
-    ``params`` is the model's frozen parameters (:class:`clog.ca.CAParams`,
-    :class:`clog.dem.Scene`) or the dict of their fields (as stored in a study).
-    """
+
+def _key_fields(params) -> dict:
     if dataclasses.is_dataclass(params):  # flat dataclasses of scalars: asdict without its copy
         d = {f.name: getattr(params, f.name) for f in dataclasses.fields(params)}
     else:
         d = dict(params)
-    return point_key(model=model, **d)
+    for k, default in LATE_FIELDS.items():
+        if k in d and d[k] == default:
+            del d[k]
+    return d
+
+
+def seeding_key(model: str, params) -> tuple[int, ...]:
+    """The key of a model's point: :func:`point_key` of ``model`` and every parameter field
+    (those of :data:`LATE_FIELDS` only away from their defaults).
+
+    ``params`` is the model's frozen parameters (:class:`clog.ca.CAParams`,
+    :class:`clog.dem.Scene`) or the dict of their fields (as stored in a study).
+    """
+    return point_key(model=model, **_key_fields(params))
 
 
 def grid_seeding_keys(model: str, base, D, mu) -> np.ndarray:
@@ -205,7 +218,7 @@ def grid_seeding_keys(model: str, base, D, mu) -> np.ndarray:
     repr(mu) + C encoded once per distinct mu (distinct by bits: -0.0 is not 0.0), so a grid's
     key costs one copy, one update and one digest.
     """
-    d = dict(base) | {"model": model, "D": "\0D\0", "mu": "\0mu\0"}
+    d = _key_fields(base) | {"model": model, "D": "\0D\0", "mu": "\0mu\0"}
     text = ";".join(f"{k}={_canon(d[k])}" for k in sorted(d))  # as point_key
     a, rest = text.split("=\0D\0", 1)
     b, c = rest.split("=\0mu\0", 1)

@@ -7,9 +7,11 @@ is reset when a contact opens. Walls act the same way with m_eff = m_i. With sig
 grain also gets a Gaussian force sigma xi / sqrt(dt) per component, so that its impulse over
 dt has variance sigma^2 dt (:func:`add_brownian_forces`); xi comes from the ziggurat (exact
 N(0, 1), about one 64-bit draw per deviate) rather than Box-Muller's log, sqrt, cos and sin.
+With the uniform law (:func:`add_uniform_forces`) xi is uniform on [-sqrt 3, sqrt 3]: the same
+mean and variance, a third of the cost.
 
 Kernel flags (compile-time literals): friction, rotation, poly (per-grain radii/masses); the
-Brownian force is added afterwards by :func:`add_brownian_forces`.
+Brownian force is added afterwards by :func:`add_brownian_forces` or :func:`add_uniform_forces`.
 """
 
 from __future__ import annotations
@@ -67,6 +69,37 @@ def add_brownian_forces(fx, fy, alive, amp, rng):
             fx[i] += amp * z
             z, s0, s1, s2, s3 = _normal(s0, s1, s2, s3)
             fy[i] += amp * z
+    rng[0], rng[1], rng[2], rng[3] = s0, s1, s2, s3
+
+
+UNIFORM_SCALE = math.sqrt(12.0 / (2.0**64 - 1.0))
+"""The scale that gives (k + 1/2) UNIFORM_SCALE, k a signed 32-bit integer, variance 1: the 2^32
+points k + 1/2 are symmetric about 0 with variance (2^64 - 1) / 12."""
+
+
+@jit
+def add_uniform_forces(fx, fy, alive, amp, rng):
+    """Add amp xi to fx, fy of every alive grain, xi uniform with mean 0 and variance 1: from one
+    64-bit draw per grain, x from its low 32 bits and y from its high 32 bits, each read as a
+    signed integer k and xi = (k + 1/2) :data:`UNIFORM_SCALE` (2^32 equally likely values in
+    (-sqrt 3, sqrt 3)).
+
+    The impulse over dt has the Gaussian law's mean 0 and variance sigma^2 dt, and independent
+    impulses, so the process converges to the same Brownian forcing as dt -> 0 (weak order 1,
+    Duenweg & Paul, Int. J. Mod. Phys. C 2, 817, 1991); every second moment of a linear system
+    (a grain on a linear spring-dashpot) is the same as with Gaussian impulses. LAMMPS's fix
+    langevin draws its random forces this way (uniform, scaled to the variance). What differs
+    is the fourth cumulant of one step's impulse (kurtosis 9/5 instead of 3), which a sum of m
+    steps dilutes as -1.2 / m: a rare fluctuation of k standard deviations over a relaxation
+    time of m steps is less likely by about exp(-k^4 / (20 m)) (docs/dem.md, "Noise laws").
+    """
+    s0, s1, s2, s3 = rng[0], rng[1], rng[2], rng[3]
+    a = amp * UNIFORM_SCALE
+    for i in range(fx.size):
+        if alive[i]:
+            r, s0, s1, s2, s3 = xoshiro_step(s0, s1, s2, s3)
+            fx[i] += a * (np.float64(np.int32(r & np.uint64(0xFFFFFFFF))) + 0.5)
+            fy[i] += a * (np.float64(np.int32(r >> np.uint64(32))) + 0.5)
     rng[0], rng[1], rng[2], rng[3] = s0, s1, s2, s3
 
 

@@ -25,7 +25,7 @@ import numpy as np
 from numba import types
 
 from clog._jit import jit
-from clog.dem.forces import OVERLAP, accumulate_forces, add_brownian_forces
+from clog.dem.forces import OVERLAP, accumulate_forces, add_brownian_forces, add_uniform_forces
 from clog.dem.neighbors import (
     CELL_OVERFLOW,
     NOT_FINITE,
@@ -35,10 +35,16 @@ from clog.dem.neighbors import (
     PAIR_OVERFLOW,
     rebuild,
 )
+from clog.dem.scene import NOISE_LAWS
 
 N_WALLS_MAX = 6
 """Wall slots per grain in the wall-history arrays (a flat-bottomed silo: two floor segments,
 two side walls, the shutter and the lid)."""
+
+NOISE_OFF, NOISE_GAUSSIAN, NOISE_UNIFORM = 0, 1, 2
+"""The kernel's ``noise`` flag: no Brownian force (sigma = 0), Gaussian or uniform impulses."""
+NOISE_FLAGS = dict(zip(NOISE_LAWS, (NOISE_GAUSSIAN, NOISE_UNIFORM), strict=True))
+"""Params.noise_law -> the kernel's noise flag (with sigma > 0)."""
 
 # ctl: int64 control array shared between Python and the kernel
 C_STEPS, C_NOUT, C_LASTEXIT, C_STATUS, C_MID, C_NEED, C_REBUILDS = 0, 1, 2, 3, 4, 5, 6
@@ -236,8 +242,10 @@ def _advance(
             nbi, nbj, psx, own, wl_i, wl_w, wsx, walls, par, dt_shear, counts, obs,
             friction, rotation, poly,
         )  # fmt: skip
-        if noise:
+        if noise == NOISE_GAUSSIAN:
             add_brownian_forces(fx, fy, alive, amp, rng)
+        elif noise == NOISE_UNIFORM:
+            add_uniform_forces(fx, fy, alive, amp, rng)
         if init:
             if st != 0:
                 ctl[C_STATUS] = st
@@ -256,7 +264,9 @@ class Params:
     """Contact and integration parameters (units d, m, g, tau); mu_wall: the grain-wall
     friction (None: mu). damper_predict: the dampers see the predicted v(t + dt/2) +
     (dt/2) F(t)/m (second order, the default); False: v(t + dt/2), as LAMMPS (first order;
-    kept to measure the difference, docs/dem.md "Against LAMMPS")."""
+    kept to measure the difference, docs/dem.md "Against LAMMPS"). noise_law: the Brownian
+    impulses' law, "gaussian" (:func:`dem.forces.add_brownian_forces`) or "uniform" (the same
+    mean and variance, :func:`dem.forces.add_uniform_forces`)."""
 
     k_n: float
     gamma_n: float
@@ -270,6 +280,7 @@ class Params:
     y_exit: float = -math.inf
     mu_wall: float | None = None
     damper_predict: bool = True
+    noise_law: str = "gaussian"
 
     @property
     def mu_wall_eff(self) -> float:
@@ -364,6 +375,10 @@ def make_system(
         raise ValueError(
             f"params must have k_n > 0, dt > 0, mu >= 0, mu_wall >= 0, sigma >= 0, got {params}"
         )
+    if not isinstance(params.noise_law, str) or params.noise_law not in NOISE_LAWS:
+        raise ValueError(
+            f"noise_law must be one of {', '.join(NOISE_LAWS)}, got {params.noise_law!r}"
+        )
     if (params.mu > 0 or mu_w > 0) and not params.k_t > 0:
         raise ValueError(f"params.k_t must be positive when mu > 0, got {params.k_t}")
     s = System()
@@ -380,7 +395,7 @@ def make_system(
     s.poly = bool(np.any(rad != rad[0]) or np.any(np.asarray(mass) != mass[0]))
     s.friction = params.mu > 0.0 or mu_w > 0.0
     s.rotation = bool(rotation) and s.friction  # no friction: no torque, the spins stay put
-    s.noise = params.sigma > 0.0
+    s.noise = NOISE_FLAGS[params.noise_law] if params.sigma > 0.0 else NOISE_OFF
     s.lammps_damp = not params.damper_predict
     s.par = np.array(
         [params.k_n, params.gamma_n, params.k_t, params.gamma_t, params.mu, params.g, params.dt,

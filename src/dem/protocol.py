@@ -239,7 +239,7 @@ def build_system(scene: Scene, state) -> ig.System:
     p = ig.Params(
         k_n=scene.k_n, gamma_n=scene.gamma_n_eff, k_t=scene.k_t, gamma_t=scene.gamma_t,
         mu=scene.mu, g=1.0, dt=scene.dt_eff, sigma=scene.sigma, skin=scene.skin, y_exit=Y_EXIT,
-        mu_wall=getattr(scene, "mu_wall", None),
+        mu_wall=getattr(scene, "mu_wall", None), noise_law=scene.noise_law,
         damper_predict=getattr(scene, "damper_predict", True),
     )  # fmt: skip
     silo = silo_of(scene)

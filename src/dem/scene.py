@@ -22,6 +22,9 @@ import math
 import warnings
 from dataclasses import dataclass, field
 
+NOISE_LAWS = ("gaussian", "uniform")
+"""The laws of a step's Brownian impulse (:attr:`Scene.noise_law`)."""
+
 STABILITY_SAFETY = 1.0
 """dt must be below STABILITY_SAFETY x the velocity Verlet limit (see :func:`stability_limit`)."""
 
@@ -100,6 +103,9 @@ class Scene:
     kt_over_kn, gammat_over_gamman: tangential spring and damping ratios.
     rotation: integrate spins (I = m R^2 / 2).
     sigma: Brownian force strength (m d tau^-3/2; its impulse over dt has variance sigma^2 dt).
+    noise_law: the law of each step's Brownian impulse: "gaussian" (exact normal deviates) or
+        "uniform" (uniform deviates of the same mean and variance, as LAMMPS's fix langevin;
+        the same process as dt -> 0, a third of the noise's cost; docs/dem.md, "Noise laws").
     radius_noise: relative half width of uniform radii, R = 0.5 (1 + radius_noise U(-1, 1)) d.
     dt: time step (tau); None -> t_c / 50.
     t_settle: settling time behind the shutter; t_max: longest discharge; jam_window: the jam
@@ -121,6 +127,7 @@ class Scene:
     gammat_over_gamman: float = 0.5
     rotation: bool = True
     sigma: float = 0.0
+    noise_law: str = "gaussian"
     radius_noise: float = 0.0
     dt: float | None = None
     t_settle: float = 20.0
@@ -155,6 +162,10 @@ class Scene:
         if not isinstance(self.lid, bool):
             raise ValueError(f"lid must be True or False, got {self.lid!r}")
         _positive("sigma", self.sigma, allow_zero=True)
+        if not isinstance(self.noise_law, str) or self.noise_law not in NOISE_LAWS:
+            raise ValueError(
+                f"noise_law must be one of {', '.join(NOISE_LAWS)}, got {self.noise_law!r}"
+            )
         _positive("radius_noise", self.radius_noise, allow_zero=True)
         if self.radius_noise >= 0.5:
             raise ValueError(f"radius_noise must be below 0.5, got {self.radius_noise!r}")

@@ -140,9 +140,11 @@ def test_noiseless_scene_never_touches_its_random_stream():
     assert not np.array_equal(noisy.rng, before)
 
 
-def test_noise_impulse_has_variance_sigma_squared_dt():
+@pytest.mark.parametrize("law", ["gaussian", "uniform"])
+def test_noise_impulse_has_variance_sigma_squared_dt(law):
     sigma = 2.0
-    p = ig.Params(k_n=2e5, gamma_n=0.0, k_t=0.0, gamma_t=0.0, mu=0.0, g=0.0, dt=1e-3, sigma=sigma)
+    p = ig.Params(k_n=2e5, gamma_n=0.0, k_t=0.0, gamma_t=0.0, mu=0.0, g=0.0, dt=1e-3, sigma=sigma,
+                  noise_law=law)  # fmt: skip
     n = 4000
     s = ig.make_system(np.arange(n) * 2.0, np.zeros(n), np.zeros(n), np.zeros(n), np.full(n, 0.5),
                        np.ones(n), np.zeros((0, 4)), p, rng_state=SEEDS[7].copy())  # fmt: skip
@@ -168,6 +170,55 @@ def test_noise_impulse_of_one_step_is_normal():
     assert abs(np.corrcoef(s.vx, s.vy)[0, 1]) < 5 / math.sqrt(n)
 
 
+def test_noise_impulse_of_one_step_is_the_sum_of_two_uniform_impulses():
+    # the uniform law: v = (dt/2) (F(0) + F(dt)) / m is the sum of two independent uniform
+    # forces, so v / sqrt(sigma^2 dt / 2) has the triangular law on [-sqrt 6, sqrt 6]
+    sigma, dt, n = 2.0, 1e-3, 20000
+    p = ig.Params(k_n=2e5, gamma_n=0.0, k_t=0.0, gamma_t=0.0, mu=0.0, g=0.0, dt=dt, sigma=sigma,
+                  noise_law="uniform")  # fmt: skip
+    s = ig.make_system(np.arange(n) * 2.0, np.zeros(n), np.zeros(n), np.zeros(n), np.full(n, 0.5),
+                       np.ones(n), np.zeros((0, 4)), p, rng_state=SEEDS[5].copy())  # fmt: skip
+    ig.init(s)
+    ig.step(s, 1)
+    v = np.concatenate([s.vx, s.vy]) / math.sqrt(0.5 * sigma**2 * dt)
+    r6 = math.sqrt(6.0)
+    assert stats.kstest(v, stats.triang(0.5, loc=-r6, scale=2 * r6).cdf).pvalue > 1e-3
+    assert stats.kstest(v, "norm").pvalue < 1e-6  # not the Gaussian law's step
+    assert abs(v.var() - 1.0) < 5 * math.sqrt(1.4 / v.size)  # var(v^2) = 2.4 - 1
+    assert np.max(np.abs(v)) < r6
+
+
+def _floor_oscillators(law, n=1000, sigma=1e-3, burn=1000, every=200, samples=60):
+    """Mean v_y^2 over time and grains of n grains resting apart on a floor under gravity and
+    the Brownian force, over sigma^2 / (2 gamma_n): each is a damped linear oscillator
+    (m = m_eff = 1, overlap g / k_n = 5e-6 d against an rms motion of 2e-7 d: it never leaves)."""
+    gamma_n = 50.0
+    p = ig.Params(k_n=2e5, gamma_n=gamma_n, k_t=0.0, gamma_t=0.0, mu=0.0, g=1.0, dt=1e-4,
+                  sigma=sigma, noise_law=law)  # fmt: skip
+    x = 2.0 * np.arange(n) - n
+    floor = np.array([[-n - 10.0, 0.0, n + 10.0, 0.0]])
+    s = ig.make_system(x, np.full(n, 0.5 - 1.0 / 2e5), np.zeros(n), np.zeros(n), np.full(n, 0.5),
+                       np.ones(n), floor, p, rng_state=SEEDS[3].copy())  # fmt: skip
+    ig.init(s)
+    ig.step(s, burn)
+    v2 = np.zeros(n)
+    for _ in range(samples):
+        ig.step(s, every)
+        v2 += s.vy**2
+    assert s.ctl[ig.C_STATUS] == 0
+    return float(v2.mean() / samples / (sigma**2 / (2.0 * gamma_n)))
+
+
+def test_both_noise_laws_give_a_linear_contact_the_same_stationary_velocity_variance():
+    # A linear system's second moments depend only on the impulses' covariance, which both laws
+    # share; the Ornstein-Uhlenbeck value sigma^2 / (2 gamma) holds to the step's O(dt) error.
+    # The estimate is tight (energy balance): its spread over seeds is about 0.5 %.
+    g = _floor_oscillators("gaussian")
+    u = _floor_oscillators("uniform")
+    assert abs(g - 1.0) < 0.04 and abs(u - 1.0) < 0.04
+    assert abs(g - u) < 0.04
+
+
 def test_each_variant_is_compiled_once_with_literal_flags():
     sc = Scene(**SMALL)
     s1 = build_system(sc, SEEDS[0])
@@ -180,7 +231,8 @@ def test_each_variant_is_compiled_once_with_literal_flags():
     s3 = build_system(Scene(**SMALL, mu=0.0), SEEDS[1])
     assert ig.kernel_for(s3) is not k1
     for sig in ig._advance.overloads:
-        assert all(str(t).startswith("Literal[bool]") for t in sig[-len(s1.flags) :])
+        kinds = [str(t).split("(")[0] for t in sig[-len(s1.flags) :]]
+        assert kinds == ["Literal[bool]"] * 2 + ["Literal[int]"] + ["Literal[bool]"] * 2
     flags = {tuple(t.literal_value for t in sig[-len(s1.flags) :]) for sig in ig._advance.overloads}
     assert len(flags) == len(ig._advance.overloads)  # one compiled kernel per flag set
 

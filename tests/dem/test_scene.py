@@ -59,6 +59,8 @@ def test_dt_past_a_tenth_of_tc_warns():
         ({"gamma_n": None, "e": 1.5}, "e must"),
         ({"radius_noise": 0.7}, "radius_noise"),
         ({"sigma": -1.0}, "sigma"),
+        ({"noise_law": "cauchy"}, "noise_law must be one of gaussian, uniform"),
+        ({"noise_law": ["uniform"]}, "noise_law"),
         ({"wall_angle_deg": 95.0}, "wall_angle_deg"),
         ({"dt": -1e-4}, "dt"),
         ({"rotation": 1}, "rotation"),

@@ -116,6 +116,7 @@ def test_the_example_study_files_load():
         ({"silo": {"n_grains": 0}}, "silo.n_grains must be in"),
         ({"silo": {"wall_angle_deg": 90}}, "silo.wall_angle_deg must be below 90"),
         ({"silo": {"colour": 1}}, "unknown key silo.colour"),
+        ({"dem": {"noise_law": "cauchy"}}, "dem: noise_law must be one of gaussian, uniform"),
     ],
 )
 def test_bad_refine_and_silo_settings_are_one_clear_line(data, needle):
@@ -129,3 +130,8 @@ def test_a_variant_runs_at_its_own_frictions():
     v = cfg.variants[0]
     assert v.mu == (0.6,) and v.overrides == {"radius_noise": 0.1}
     assert cfg.dem_params(v)["radius_noise"] == 0.1
+
+
+def test_the_dem_table_takes_the_noise_law():
+    cfg = from_dict({"dem": {"sigma": 0.05, "noise_law": "uniform"}})
+    assert cfg.dem_params()["noise_law"] == "uniform"
