@@ -22,15 +22,17 @@ from pathlib import Path
 import click
 
 from clog import __version__
-from clog.pipeline.errors import ClogError
+from clog.pipeline.errors import (
+    ClogError,
+    Terminated,
+    clear_stop_signals,
+    note_signal,
+    stop_signal,
+)
 
 
-class _Terminated(KeyboardInterrupt):
-    """SIGTERM (a batch scheduler's time limit, ``kill``): stop as on Ctrl-C, exit 143."""
-
-
-def _terminate(signum, frame):
-    raise _Terminated
+def _on_signal(signum, frame):
+    note_signal(signum)
 
 
 class _Group(click.Group):
@@ -40,12 +42,18 @@ class _Group(click.Group):
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         warnings.formatwarning = lambda message, *a, **k: f"clog: warning: {message}\n"
         on_main = threading.current_thread() is threading.main_thread()
-        before = signal.signal(signal.SIGTERM, _terminate) if on_main else None
+        before = {}
+        if on_main:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                if sig == signal.SIGINT and signal.getsignal(sig) is signal.SIG_IGN:
+                    continue  # a background job's ignored Ctrl-C stays ignored (as Python's own)
+                before[sig] = signal.signal(sig, _on_signal)
         try:
             self._main(args, prog_name, complete_var, **extra)
         finally:
-            if on_main and before is not None:
-                signal.signal(signal.SIGTERM, before)
+            for sig, handler in before.items():
+                signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
+            clear_stop_signals()
 
     def _main(self, args, prog_name, complete_var, **extra):
         try:
@@ -64,14 +72,20 @@ class _Group(click.Group):
             click.echo(f"clog: error: {exc.format_message()}", err=True)
             sys.exit(exc.exit_code)
         except (KeyboardInterrupt, click.Abort) as exc:
-            term = isinstance(exc, _Terminated) or isinstance(exc.__cause__, _Terminated)
-            how = "terminated" if term else "interrupted"
-            click.echo(
-                f"\nclog: {how}; finished realizations are saved, rerun the same command to resume",
-                err=True,
-            )
-            sys.exit(143 if term else 130)
+            term = isinstance(exc, Terminated) or isinstance(exc.__cause__, Terminated)
+            _stopped(term)
+        if stop_signal() is not None:  # a signal whose exception was dropped (errors.note_signal)
+            _stopped(stop_signal() == signal.SIGTERM)
         sys.exit(rv if isinstance(rv, int) else 0)
+
+
+def _stopped(term: bool):
+    how = "terminated" if term else "interrupted"
+    click.echo(
+        f"\nclog: {how}; finished realizations are saved, rerun the same command to resume",
+        err=True,
+    )
+    sys.exit(143 if term else 130)
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})

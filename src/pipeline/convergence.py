@@ -42,7 +42,7 @@ from clog.dem.validation import (
     system_energy,
 )
 from clog.outcomes import UNSTABLE
-from clog.pipeline.errors import ClogError
+from clog.pipeline.errors import ClogError, raise_if_stopped
 from clog.pipeline.executors import LocalExecutor
 from clog.pipeline.models import params_dict
 from clog.pipeline.stats import Z95, summarize
@@ -159,6 +159,7 @@ def _execute(study, executor, tasks, seed, t_energy, progress) -> None:
         study.record(pid, seed, [task[3]], rec)
         if progress is not None:
             progress(1)
+        raise_if_stopped()
 
 
 def _mean_sem(v: np.ndarray) -> tuple[float, float]:

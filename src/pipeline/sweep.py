@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from clog.pipeline.errors import raise_if_stopped
 from clog.pipeline.models import ModelSpec, params_dict
 from clog.pipeline.store import Study
 from clog.rng import point_seeds, realization_seeds, seeding_key
@@ -219,4 +220,5 @@ def execute(
             on_result(task, result)
         if progress is not None:
             progress(task_size(task))
+        raise_if_stopped()  # a stop signal whose exception a finaliser dropped: stop here
     return added

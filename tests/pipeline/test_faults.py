@@ -148,3 +148,41 @@ def test_two_writers_at_once_lose_and_corrupt_nothing(tmp_path, reference):
     conn = sqlite3.connect(study / DB_NAME)
     assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
     conn.close()
+
+
+class _Landmine:
+    """An object whose finaliser receives Ctrl-C: CPython drops the exception raised there."""
+
+    def __del__(self):
+        from clog.pipeline import cli
+
+        cli._on_signal(signal.SIGINT, None)
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_ctrl_c_dropped_in_a_finaliser_still_stops_the_screen(tmp_path, monkeypatch):
+    """A Ctrl-C whose KeyboardInterrupt lands in a __del__ is dropped by CPython ("Exception
+    ignored in"); the run stops anyway at the next finished chunk, saves what finished and
+    exits 130."""
+    from cli_helpers import invoke
+
+    from clog.pipeline import errors, sweep
+
+    real = sweep.run_task
+    fired = []
+
+    def run_task(task):
+        if not fired:
+            fired.append(True)
+            _Landmine()  # collected at once: its KeyboardInterrupt is dropped
+        return real(task)
+
+    monkeypatch.setattr(sweep, "run_task", run_task)
+    study = tmp_path / "study"
+    res = invoke("screen", *GRID, "--runs", RUNS, "--out", study, "--workers", "1")
+    assert fired and res.exit_code == 130, res.output
+    assert res.output.strip().splitlines()[-1].startswith("clog: interrupted")
+    assert 0 < count(study) < 8 * int(RUNS)  # stopped early, with the finished chunks saved
+    assert errors.stop_signal() is None  # forgotten when the command ended
+    res = invoke("screen", *GRID, "--runs", RUNS, "--out", study, "--workers", "1")
+    assert res.exit_code == 0 and count(study) == 8 * int(RUNS)  # the rerun resumes
