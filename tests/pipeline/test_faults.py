@@ -165,7 +165,6 @@ def test_a_ctrl_c_dropped_in_a_finaliser_still_stops_the_screen(tmp_path, monkey
     ignored in"); the run stops anyway at the next finished chunk, saves what finished and
     exits 130."""
     from cli_helpers import invoke
-
     from clog.pipeline import errors, sweep
 
     real = sweep.run_task
