@@ -26,26 +26,14 @@ def _reference(s, alive, amp, n_calls):
 
 
 @jit
-def _ours(s, alive, amp, n_calls):
+def _collect(add, s, alive, amp, n_calls):
+    """The forces ``add`` (a kernel of dem.forces) gives zeroed fx, fy in n_calls calls."""
     n = alive.size
     out = np.zeros((n_calls, 2, n))
     for c in range(n_calls):
         fx = np.zeros(n)
         fy = np.zeros(n)
-        add_brownian_forces(fx, fy, alive, amp, s)
-        out[c, 0] = fx
-        out[c, 1] = fy
-    return out
-
-
-@jit
-def _ours_uniform(s, alive, amp, n_calls):
-    n = alive.size
-    out = np.zeros((n_calls, 2, n))
-    for c in range(n_calls):
-        fx = np.zeros(n)
-        fy = np.zeros(n)
-        add_uniform_forces(fx, fy, alive, amp, s)
+        add(fx, fy, alive, amp, s)
         out[c, 0] = fx
         out[c, 1] = fy
     return out
@@ -60,7 +48,7 @@ def test_brownian_forces_are_the_ziggurat_stream_bit_for_bit():
     s_ref = np.array([3, 5, 7, 11], dtype=np.uint64)
     s_ours = s_ref.copy()
     ref = _reference(s_ref, alive, amp, 40)
-    ours = _ours(s_ours, alive, amp, 40)
+    ours = _collect(add_brownian_forces, s_ours, alive, amp, 40)
     assert np.array_equal(ours, ref)
     assert np.array_equal(s_ours, s_ref)  # the same number of draws, retries included
     z = ref[:, :, alive == 1].ravel() / amp
@@ -75,7 +63,7 @@ def test_uniform_forces_are_the_written_out_law_bit_for_bit():
     s_ref = np.array([13, 17, 19, 23], dtype=np.uint64)
     s_ours = s_ref.copy()
     ref = uniform_impulses(s_ref, alive, amp, 30)
-    ours = _ours_uniform(s_ours, alive, amp, 30)
+    ours = _collect(add_uniform_forces, s_ours, alive, amp, 30)
     assert np.array_equal(ours, ref)
     assert np.array_equal(s_ours, s_ref)  # one draw per alive grain and call
     assert np.all(ours[:, :, alive == 0] == 0.0)
@@ -85,7 +73,8 @@ def test_uniform_forces_have_mean_zero_variance_one_and_the_uniform_law():
     # 400,000 deviates: their mean, variance and kurtosis against a uniform law of variance 1,
     # each within 5 standard errors; and the law itself (Kolmogorov-Smirnov on [-sqrt 3, sqrt 3])
     alive = np.ones(2000, dtype=np.uint8)
-    z = _ours_uniform(np.array([29, 31, 37, 41], dtype=np.uint64), alive, 1.0, 100).ravel()
+    z = _collect(add_uniform_forces, np.array([29, 31, 37, 41], dtype=np.uint64), alive, 1.0, 100)
+    z = z.ravel()
     n = z.size
     assert abs(z.mean()) < 5 / math.sqrt(n)
     assert abs(z.var() - 1.0) < 5 * math.sqrt(0.8 / n)  # var(z^2) = 9/5 - 1 for this law
