@@ -35,7 +35,7 @@ from clog.dem.neighbors import (
     PAIR_OVERFLOW,
     rebuild,
 )
-from clog.dem.scene import NOISE_LAWS
+from clog.dem.scene import NOISE_LAWS, check_noise_law
 
 N_WALLS_MAX = 6
 """Wall slots per grain in the wall-history arrays (a flat-bottomed silo: two floor segments,
@@ -375,10 +375,7 @@ def make_system(
         raise ValueError(
             f"params must have k_n > 0, dt > 0, mu >= 0, mu_wall >= 0, sigma >= 0, got {params}"
         )
-    if not isinstance(params.noise_law, str) or params.noise_law not in NOISE_LAWS:
-        raise ValueError(
-            f"noise_law must be one of {', '.join(NOISE_LAWS)}, got {params.noise_law!r}"
-        )
+    check_noise_law(params.noise_law)
     if (params.mu > 0 or mu_w > 0) and not params.k_t > 0:
         raise ValueError(f"params.k_t must be positive when mu > 0, got {params.k_t}")
     s = System()

@@ -25,6 +25,13 @@ from dataclasses import dataclass, field
 NOISE_LAWS = ("gaussian", "uniform")
 """The laws of a step's Brownian impulse (:attr:`Scene.noise_law`)."""
 
+
+def check_noise_law(law) -> None:
+    """ValueError (one line) unless ``law`` is one of :data:`NOISE_LAWS`."""
+    if not isinstance(law, str) or law not in NOISE_LAWS:
+        raise ValueError(f"noise_law must be one of {', '.join(NOISE_LAWS)}, got {law!r}")
+
+
 STABILITY_SAFETY = 1.0
 """dt must be below STABILITY_SAFETY x the velocity Verlet limit (see :func:`stability_limit`)."""
 
@@ -162,10 +169,7 @@ class Scene:
         if not isinstance(self.lid, bool):
             raise ValueError(f"lid must be True or False, got {self.lid!r}")
         _positive("sigma", self.sigma, allow_zero=True)
-        if not isinstance(self.noise_law, str) or self.noise_law not in NOISE_LAWS:
-            raise ValueError(
-                f"noise_law must be one of {', '.join(NOISE_LAWS)}, got {self.noise_law!r}"
-            )
+        check_noise_law(self.noise_law)
         _positive("radius_noise", self.radius_noise, allow_zero=True)
         if self.radius_noise >= 0.5:
             raise ValueError(f"radius_noise must be below 0.5, got {self.radius_noise!r}")

@@ -1,5 +1,7 @@
 """User-facing errors: one clear line, a non-zero exit, never a traceback."""
 
+import signal
+
 
 class ClogError(Exception):
     """An error the user can fix (bad input, a missing or foreign study, ...).
@@ -23,10 +25,12 @@ def note_signal(signum: int) -> None:
     which it reports as "Exception ignored in ...", and a signal's exception can land there.
     The record lets the run stop anyway at its next chunk (:func:`raise_if_stopped`).
     """
-    import signal
-
     _PENDING.append(signum)
-    raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
+    raise _exception(signum)
+
+
+def _exception(signum: int) -> type[KeyboardInterrupt]:
+    return Terminated if signum == signal.SIGTERM else KeyboardInterrupt
 
 
 def stop_signal() -> int | None:
@@ -37,10 +41,8 @@ def stop_signal() -> int | None:
 def raise_if_stopped() -> None:
     """Raise the exception of a stop signal already received (its first raise was dropped, or
     it came while the code that would have raised it was not running)."""
-    import signal
-
     if _PENDING:
-        raise Terminated if _PENDING[0] == signal.SIGTERM else KeyboardInterrupt
+        raise _exception(_PENDING[0])
 
 
 def clear_stop_signals() -> None:

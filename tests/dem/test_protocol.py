@@ -1,6 +1,7 @@
 """The protocol end to end: outcomes, extreme scenes, determinism, specialisation, snapshots,
 observers (they never change a realization) and chunked stepping (bit-identical)."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -182,6 +183,9 @@ def test_noise_impulse_of_one_step_is_the_sum_of_two_uniform_impulses():
     ig.step(s, 1)
     v = np.concatenate([s.vx, s.vy]) / math.sqrt(0.5 * sigma**2 * dt)
     r6 = math.sqrt(6.0)
+    with pytest.raises(ValueError, match="noise_law must be one of gaussian, uniform, got 'x'"):
+        ig.make_system([0.0], [0.0], [0.0], [0.0], [0.5], [1.0], np.zeros((0, 4)),
+                       dataclasses.replace(p, noise_law="x"))  # fmt: skip
     assert stats.kstest(v, stats.triang(0.5, loc=-r6, scale=2 * r6).cdf).pvalue > 1e-3
     assert stats.kstest(v, "norm").pvalue < 1e-6  # not the Gaussian law's step
     assert abs(v.var() - 1.0) < 5 * math.sqrt(1.4 / v.size)  # var(v^2) = 2.4 - 1
