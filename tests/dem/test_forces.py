@@ -39,34 +39,36 @@ def _collect(add, s, alive, amp, n_calls):
     return out
 
 
+def _matches_reference(add, reference, alive, amp, state, n_calls):
+    """The kernel ``add`` and its reference give the same forces bit for bit from the same
+    state, leave the stream in the same state (the same number of draws) and give the dead
+    grains nothing. Returns the reference's forces (n_calls, 2, n)."""
+    s_ref = np.array(state, dtype=np.uint64)
+    s_ours = s_ref.copy()
+    ref = reference(s_ref, alive, amp, n_calls)
+    ours = _collect(add, s_ours, alive, amp, n_calls)
+    assert np.array_equal(ours, ref)
+    assert np.array_equal(s_ours, s_ref)
+    assert np.all(ours[:, :, alive == 0] == 0.0)
+    return ref
+
+
 def test_brownian_forces_are_the_ziggurat_stream_bit_for_bit():
     # 40 calls x 2 x 1900 alive grains = 152,000 deviates: about 1,800 leave the inner box on
-    # their first try (the wedge, or the tail beyond r), where the fast path hands over
+    # their first try (the wedge, or the tail beyond r), where the fast path hands over; the
+    # stream's state after them counts the retries too
     alive = np.ones(2000, dtype=np.uint8)
     alive[::20] = 0
     amp = 3.5
-    s_ref = np.array([3, 5, 7, 11], dtype=np.uint64)
-    s_ours = s_ref.copy()
-    ref = _reference(s_ref, alive, amp, 40)
-    ours = _collect(add_brownian_forces, s_ours, alive, amp, 40)
-    assert np.array_equal(ours, ref)
-    assert np.array_equal(s_ours, s_ref)  # the same number of draws, retries included
+    ref = _matches_reference(add_brownian_forces, _reference, alive, amp, [3, 5, 7, 11], 40)
     z = ref[:, :, alive == 1].ravel() / amp
     assert np.count_nonzero(np.abs(z) > ZIG_R) >= 10  # the tail was exercised
-    assert np.all(ours[:, :, alive == 0] == 0.0)
 
 
 def test_uniform_forces_are_the_written_out_law_bit_for_bit():
     alive = np.ones(300, dtype=np.uint8)
-    alive[::7] = 0
-    amp = 2.5
-    s_ref = np.array([13, 17, 19, 23], dtype=np.uint64)
-    s_ours = s_ref.copy()
-    ref = uniform_impulses(s_ref, alive, amp, 30)
-    ours = _collect(add_uniform_forces, s_ours, alive, amp, 30)
-    assert np.array_equal(ours, ref)
-    assert np.array_equal(s_ours, s_ref)  # one draw per alive grain and call
-    assert np.all(ours[:, :, alive == 0] == 0.0)
+    alive[::7] = 0  # one draw per alive grain and call
+    _matches_reference(add_uniform_forces, uniform_impulses, alive, 2.5, [13, 17, 19, 23], 30)
 
 
 def test_uniform_forces_have_mean_zero_variance_one_and_the_uniform_law():
