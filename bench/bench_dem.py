@@ -131,7 +131,13 @@ def _scene(D: float, mu: float, sigma: float, settle: float, tmax: float):
 
 
 EARLY_STOPS: dict[str, int] = {}
-"""Settling runs that stopped before t_settle (a blow-up or a grain out of the silo), by scene."""
+"""Settling runs that stopped before t_settle (a blow-up or a grain out of the silo), by scene
+(:func:`_stops_key`)."""
+
+
+def _stops_key(scene) -> str:
+    """The key of a scene's variant in EARLY_STOPS: what the benchmark's variants change."""
+    return repr((scene.mu, scene.sigma, scene.noise_law))
 
 
 def _clocks():
@@ -150,7 +156,7 @@ def our_settle_rates(scene, seeds: np.ndarray) -> list[tuple[float, float]]:
 
     settle_only(replace(scene, t_settle=0.01), seeds[0])  # compile or load the kernel variant
     expected = int(round(scene.t_settle / scene.dt_eff))
-    key = repr((scene.mu, scene.sigma, scene.noise_law))
+    key = _stops_key(scene)
     rates = []
     for st in seeds:
         s = build_system(scene, st)
@@ -342,7 +348,7 @@ def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats, va
         osw = [r[0] for r in o_set]
         odw = [r[0] for r in o_dis]
         ref_rate = float(np.median(osw))
-        stops = EARLY_STOPS.get(repr((ref.mu, ref.sigma, ref.noise_law)), 0)
+        stops = EARLY_STOPS.get(_stops_key(ref), 0)
         extra = f"; {stops} of {repeats} stopped early" if stops else ""
         rows.append(
             (f"ours: settle, mu={mu:g} sigma=0", _fmt(ref_rate), _spread(osw, note) + extra)
@@ -378,7 +384,7 @@ def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats, va
                 paired[name][1].append(paired[name][0][-1] / base)
         for (name, sc), goal in zip(variants.items(), goals, strict=True):
             rv, ratios = paired[name]
-            stops = EARLY_STOPS.get(repr((sc.mu, sc.sigma, sc.noise_law)), 0)
+            stops = EARLY_STOPS.get(_stops_key(sc), 0)
             extra = f"; {stops} of {len(rv)} stopped early" if stops else ""
             vnote = f"median of {n_var}, 1 core"
             rows.append((name, _fmt(np.median(rv)), _spread(rv, vnote) + extra))
