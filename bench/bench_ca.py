@@ -43,6 +43,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
+from _host import host_line  # noqa: E402
+
 import naive  # noqa: E402
 from clog.ca import CAParams, run_batch  # noqa: E402
 from clog.ca.run import kernel_args, realize_many  # noqa: E402
@@ -242,6 +244,7 @@ def pipeline_main(quick: bool) -> None:
 
 if __name__ == "__main__":
     args = sys.argv[1:]
+    print(host_line())
     if "--pipeline-only" not in args:
         main(quick="--quick" in args)
     if "--kernel-only" not in args:

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import click
 import numpy as np
+from _host import host_line
 
 from clog.rng import realization_seeds
 
@@ -439,6 +440,7 @@ def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats, va
             for t, rate, npairs in profile_settle(ref, seeds[0]):
                 rows.append((f"  profile t={t:5.1f} tau", _fmt(rate), f"{npairs} listed pairs"))
     w = max(len(r[0]) for r in rows)
+    print(host_line())
     print(f"reference scene, D={D:g}, mu={mu:g}, 200 grains, dt={DT:g}, settle {settle:g} tau")
     print(f"{'quantity':<{w}}  {'value':>10}  note (particle-steps/s unless said)")
     for name, val, note in rows:
