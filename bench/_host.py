@@ -1,10 +1,11 @@
 """The machine a benchmark ran on, as one line printed at the head of its output.
 
 The ratios of ``bench_dem.py`` and ``bench_ca.py`` move with the host (docs/benchmarks.md): the
-same code measured 9.0-9.7x LAMMPS on the settle on an AVX-512 host (Zen 5) and 7.0x on an
+same code measured 9.0-9.7x LAMMPS on the settle on an AVX-512 host (Zen 5) and 6.8-7.0x on an
 AVX2 one (Zen 3). The line names the CPU as the kernel reports it, the CPU that LLVM compiles
-the kernels for (Numba's target, ``NUMBA_CPU_NAME`` if set) and its widest vector extension, and
-the cores, so that a figure can be read beside the host that gave it.
+the kernels for (Numba's target: ``NUMBA_CPU_NAME`` and ``NUMBA_CPU_FEATURES`` where set, else
+the host) and that target's widest vector extension, and the cores, so that a figure can be
+read beside the host that gave it.
 """
 
 from __future__ import annotations
@@ -36,13 +37,22 @@ def vector_isa(features: str) -> str:
 
 
 def host_line() -> str:
-    """'host: <model>, LLVM target <cpu> (<ISA>), <n> cores, <machine>'."""
+    """'host: <model>, LLVM target <cpu> (<ISA>), <n> cores, <machine>'; with ``NUMBA_CPU_NAME``
+    set and no ``NUMBA_CPU_FEATURES``, '(the host has <ISA>)' instead."""
     import llvmlite.binding as ll
 
-    target = os.environ.get("NUMBA_CPU_NAME") or ll.get_host_cpu_name()
-    isa = vector_isa(ll.get_host_cpu_features().flatten())
+    named = os.environ.get("NUMBA_CPU_NAME")
+    features = os.environ.get("NUMBA_CPU_FEATURES")
+    target = named or ll.get_host_cpu_name()
+    host_isa = vector_isa(ll.get_host_cpu_features().flatten())
+    if features is not None:
+        isa = vector_isa(features)
+        isa_text = f" ({isa})" if isa else ""
+    elif named:  # the named CPU's own extensions: LLVM's, which the line does not look up
+        isa_text = f" (the host has {host_isa})" if host_isa else ""
+    else:
+        isa_text = f" ({host_isa})" if host_isa else ""
     model = cpu_model() or platform.processor() or "unknown CPU"
-    isa_text = f" ({isa})" if isa else ""
     return (
         f"host: {model}, LLVM target {target}{isa_text}, {os.cpu_count() or 1} cores, "
         f"{platform.machine()}"

@@ -23,6 +23,7 @@ def test_the_widest_vector_extension_of_a_feature_string():
 
 def test_the_line_names_the_target_the_isa_and_the_cores(monkeypatch):
     monkeypatch.delenv("NUMBA_CPU_NAME", raising=False)
+    monkeypatch.delenv("NUMBA_CPU_FEATURES", raising=False)
     line = host.host_line()
     assert line.startswith("host: ")
     assert f"LLVM target {ll.get_host_cpu_name()}" in line
@@ -30,4 +31,8 @@ def test_the_line_names_the_target_the_isa_and_the_cores(monkeypatch):
     isa = host.vector_isa(ll.get_host_cpu_features().flatten())
     assert (f"({isa})" in line) == bool(isa)
     monkeypatch.setenv("NUMBA_CPU_NAME", "znver3")
-    assert "LLVM target znver3" in host.host_line()
+    line = host.host_line()
+    assert "LLVM target znver3" in line
+    assert (f"(the host has {isa})" in line) == bool(isa)  # not the named CPU's own
+    monkeypatch.setenv("NUMBA_CPU_FEATURES", "+sse2,+avx,+avx2,+fma")
+    assert "LLVM target znver3 (AVX2), " in host.host_line()
