@@ -47,11 +47,11 @@ def host_line() -> str:
     host_isa = vector_isa(ll.get_host_cpu_features().flatten())
     if features is not None:
         isa = vector_isa(features)
-        isa_text = f" ({isa})" if isa else ""
     elif named:  # the named CPU's own extensions: LLVM's, which the line does not look up
-        isa_text = f" (the host has {host_isa})" if host_isa else ""
+        isa = f"the host has {host_isa}" if host_isa else ""
     else:
-        isa_text = f" ({host_isa})" if host_isa else ""
+        isa = host_isa
+    isa_text = f" ({isa})" if isa else ""
     model = cpu_model() or platform.processor() or "unknown CPU"
     return (
         f"host: {model}, LLVM target {target}{isa_text}, {os.cpu_count() or 1} cores, "
