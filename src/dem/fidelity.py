@@ -261,6 +261,29 @@ def intervals_overlap(a: dict, b: dict) -> bool:
     return a["low"] <= b["high"] and b["low"] <= a["high"]
 
 
+THREE_SIGMA = float(2.0 * stats.norm.sf(3.0))
+"""The two-sided tail of three standard deviations (0.0027): a point's tests fail below it."""
+
+
+def rate_welch(a: dict, b: dict) -> tuple[float, float, float]:
+    """Welch's t test of equal mean rates at one point: (t, its Welch-Satterthwaite degrees of
+    freedom, the two-sided p), from two :func:`point_summary` dicts (NaN where a side has fewer
+    than two rates). With the few flowing runs of a point that mostly jams (3-5), a rate's
+    standard error is itself uncertain, so t is read against Student's distribution, not the
+    normal one (Welch, Biometrika 34, 28, 1947; ``scipy.stats.ttest_ind_from_stats``)."""
+    if a["rate_n"] < 2 or b["rate_n"] < 2:
+        return math.nan, math.nan, math.nan
+    va, vb = a["rate_se"] ** 2, b["rate_se"] ** 2
+    if not va + vb > 0:
+        return math.nan, math.nan, math.nan
+    res = stats.ttest_ind_from_stats(
+        a["rate"], a["rate_se"] * math.sqrt(a["rate_n"]), a["rate_n"],
+        b["rate"], b["rate_se"] * math.sqrt(b["rate_n"]), b["rate_n"], equal_var=False,
+    )  # fmt: skip
+    df = (va + vb) ** 2 / (va**2 / (a["rate_n"] - 1) + vb**2 / (b["rate_n"] - 1))
+    return float(res.statistic), float(df), float(res.pvalue)
+
+
 def rate_test(summaries, min_runs: int = 3) -> tuple[float, int, float, float, float]:
     """Pooled test of equal discharge rates: z_i = (r_a - r_b) / sqrt(se_a^2 + se_b^2) at every
     point where both sides measured the rate in at least ``min_runs`` runs, X = sum z_i^2 ~

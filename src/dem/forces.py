@@ -106,16 +106,17 @@ def add_uniform_forces(fx, fy, alive, amp, rng):
 @jit(inline="always")
 def accumulate_forces(
     x, y, vx, vy, w, vxp, vyp, wp, fx, fy, tq, rad, mass, alive,
-    nbi, nbj, psx, own, wl_i, wl_w, wsx, walls, par, dt_shear, counts, obs,
+    nbi, nbj, psx, own, wl_i, wl_w, wsx, walls, wfr, par, dt_shear, counts, obs,
     friction, rotation, poly,
 ):  # fmt: skip
     """Zero and accumulate fx, fy, tq. Returns 0, or OVERLAP (grain index in counts[3]).
 
     par: the parameters of :func:`dem.integrate._advance` (k_n, gamma_n, k_t, gamma_t, mu at 0-4,
-    mu_wall at 11); counts[0], counts[1]: the listed pairs and wall contacts; wsx holds
-    wsx.size // n wall slots per grain. Under 30 arguments, which mattered while it was a call
-    of its own (Python compiles a call with more through a tuple, whose reference counting cost
-    a third of a microsecond a step); it is now inlined (below).
+    mu_wall at 11); walls, wfr: the wall rows (ax, ay, bx, by) and their frames (t_x, t_y, L,
+    :func:`dem.walls.wall_frames`); counts[0], counts[1]: the listed pairs and wall contacts;
+    wsx holds wsx.size // n wall slots per grain. Its 30 arguments are free: it is inlined
+    (below). While it was a call of its own, a call of 30 arguments or more went through a
+    tuple, whose reference counting cost a third of a microsecond a step.
 
     Pairs: listed pair k is (nbi[k], nbj[k]), nbi[k] < nbj[k], k < counts[0], sorted by nbi as
     the neighbour list stores them. One flat loop over the pairs, with no branch on the grain:
@@ -245,24 +246,41 @@ def accumulate_forces(
         h = i * n_wmax + wv
         xi = x[i]
         yi = y[i]
-        cx, cy = closest_point(xi, yi, walls[wv, 0], walls[wv, 1], walls[wv, 2], walls[wv, 3])
-        dx = xi - cx
-        dy = yi - cy
-        rsq = dx * dx + dy * dy
         if poly:
             ri = rad[i]
             mi = mass[i]
         else:
             ri = r0
             mi = m0
-        if rsq >= ri * ri:
-            if friction:
-                wsx[h] = 0.0
-            continue
-        r = math.sqrt(rsq)
-        rinv = 1.0 / r
-        nx = dx * rinv
-        ny = dy * rinv
+        ax = walls[wv, 0]
+        ay = walls[wv, 1]
+        tx = wfr[wv, 0]
+        ty = wfr[wv, 1]
+        ln = wfr[wv, 2]
+        sa = (xi - ax) * tx + (yi - ay) * ty  # along the wall from a
+        line = sa >= 0.0 and sa <= ln
+        if line:  # the straight part: the distance to the wall's line, no square root
+            ha = (yi - ay) * tx - (xi - ax) * ty
+            r = abs(ha)
+            if r >= ri:
+                if friction:
+                    wsx[h] = 0.0
+                continue
+            nx = -ty if ha > 0.0 else ty
+            ny = tx if ha > 0.0 else -tx
+        else:  # an end point
+            cx, cy = closest_point(xi, yi, ax, ay, walls[wv, 2], walls[wv, 3])
+            dx = xi - cx
+            dy = yi - cy
+            rsq = dx * dx + dy * dy
+            if rsq >= ri * ri:
+                if friction:
+                    wsx[h] = 0.0
+                continue
+            r = math.sqrt(rsq)
+            rinv = 1.0 / r
+            nx = dx * rinv
+            ny = dy * rinv
         overlap = ri - r
         if overlap > wmax:
             wmax = overlap
@@ -276,13 +294,21 @@ def accumulate_forces(
         fcx = fn * nx
         fcy = fn * ny
         if friction:
-            mxi = xi - hs * vx[i]
-            myi = yi - hs * vy[i]
-            cx, cy = closest_point(mxi, myi, walls[wv, 0], walls[wv, 1], walls[wv, 2], walls[wv, 3])
-            mx = mxi - cx
-            my = myi - cy
-            mr = 1.0 / math.sqrt(mx * mx + my * my)
-            u = (mx * vy[i] - my * vx[i]) * mr
+            vxi = vx[i]
+            vyi = vy[i]
+            # the shear advances along the tangent at the midpoint x - (dt/2) v: on the
+            # straight part, where the midpoint is too, its normal is the wall's own
+            sm = sa - hs * (vxi * tx + vyi * ty)
+            if line and sm >= 0.0 and sm <= ln:
+                u = nx * vyi - ny * vxi
+            else:
+                mxi = xi - hs * vxi
+                myi = yi - hs * vyi
+                cx, cy = closest_point(mxi, myi, ax, ay, walls[wv, 2], walls[wv, 3])
+                mx = mxi - cx
+                my = myi - cy
+                mr = 1.0 / math.sqrt(mx * mx + my * my)
+                u = (mx * vyi - my * vxi) * mr
             up = nx * pry - ny * prx
             if rotation:
                 u -= ri * w[i]

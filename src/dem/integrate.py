@@ -36,6 +36,7 @@ from clog.dem.neighbors import (
     rebuild,
 )
 from clog.dem.scene import NOISE_LAWS, check_noise_law
+from clog.dem.walls import wall_frames
 
 N_WALLS_MAX = 6
 """Wall slots per grain in the wall-history arrays (a flat-bottomed silo: two floor segments,
@@ -147,7 +148,7 @@ def _kick(gr, alive, h, g, rotation, poly):
 
 @jit
 def _advance(
-    gr, alive, walls, n_walls, geo, par, rng, ctl, counts, obs,
+    gr, alive, walls, wfr, n_walls, geo, par, rng, ctl, counts, obs,
     start, nbj, nbi, psx, nstart, nnbj, nnbi, nsx, head, nxt, wl_i, wl_w, wsx, own,
     n_steps, friction, rotation, noise, poly, lammps_damp,
 ):  # fmt: skip
@@ -155,6 +156,7 @@ def _advance(
 
     gr rows: x, y, vx, vy, w, fx, fy, tq, rad, mass, xref, yref, vxp, vyp, wp, tout (the
     step count, ctl[C_STEPS], just after each grain's last exit; written only at an exit).
+    walls: rows (ax, ay, bx, by); wfr: their frames (:func:`dem.walls.wall_frames`).
     par: k_n, gamma_n, k_t, gamma_t, mu, g, dt, sigma, skin, rmax, y_exit, mu_wall.
     lammps_damp: the dampers see v(t + dt/2), as LAMMPS, instead of the predicted
     v(t + dt/2) + (dt/2) F(t)/m (a compile-time flag, like the others: the default code is
@@ -239,7 +241,7 @@ def _advance(
                 wp[i] = w[i]
         st = accumulate_forces(
             x, y, vx, vy, w, vxp, vyp, wp, fx, fy, tq, rad, mass, alive,
-            nbi, nbj, psx, own, wl_i, wl_w, wsx, walls, par, dt_shear, counts, obs,
+            nbi, nbj, psx, own, wl_i, wl_w, wsx, walls, wfr, par, dt_shear, counts, obs,
             friction, rotation, poly,
         )  # fmt: skip
         if noise == NOISE_GAUSSIAN:
@@ -435,6 +437,7 @@ def set_walls(s: System, walls) -> None:
             s.wsx[wv::N_WALLS_MAX] = 0.0
         s.ctl[C_NEED] = 1
     s.walls = new
+    s.wfr = wall_frames(new)
     s.n_walls = walls.shape[0]
 
 
@@ -443,7 +446,7 @@ _ENTRIES: dict = {}
 
 def _kernel_args(s: System, n_steps: int):
     return (
-        s.gr, s.alive, s.walls, s.n_walls, s.geo, s.par, s.rng, s.ctl, s.counts, s.obs,
+        s.gr, s.alive, s.walls, s.wfr, s.n_walls, s.geo, s.par, s.rng, s.ctl, s.counts, s.obs,
         s.start, s.nbj, s.nbi, s.psx, s.nstart, s.nnbj, s.nnbi, s.nsx, s.head, s.nxt,
         s.wl_i, s.wl_w, s.wsx, s.own, n_steps, *s.flags,
     )  # fmt: skip

@@ -14,6 +14,11 @@ A wall is a segment (ax, ay) -> (bx, by), end points included. A grain touches i
 is closer than its radius to the segment's closest point c = a + t (b - a), t clamped to [0, 1]:
 on the flat part the normal is the segment's normal, at an end point it points from the end to
 the centre. Walls use the grain-pair contact laws with m_eff = m_i (infinite wall mass).
+
+On the straight part the closest point is the foot of the perpendicular, so the force loop
+takes each wall's frame (:func:`wall_frames`: the unit tangent t = (b - a) / L and the length
+L): with p - a = s t + h n, n = (-t_y, t_x), a centre with 0 <= s <= L is at distance |h| along
+the normal sign(h) n, without a square root or a division.
 """
 
 from __future__ import annotations
@@ -41,6 +46,22 @@ def closest_point(px, py, ax, ay, bx, by):
     elif t > 1.0:
         t = 1.0
     return ax + t * ex, ay + t * ey
+
+
+def wall_frames(walls: np.ndarray) -> np.ndarray:
+    """Each wall's frame, rows (t_x, t_y, L, 0) for the rows (ax, ay, bx, by) of ``walls``: the
+    unit tangent t = (b - a) / L and the length L = |b - a| (d). A row of zero length (a point,
+    or an unused row) gets t = 0 and L = -1: no straight part, every centre is off it."""
+    walls = np.asarray(walls, dtype=np.float64).reshape(-1, 4)
+    ex = walls[:, 2] - walls[:, 0]
+    ey = walls[:, 3] - walls[:, 1]
+    length = np.hypot(ex, ey)
+    frames = np.zeros((walls.shape[0], 4))
+    line = length > 0.0
+    frames[line, 0] = ex[line] / length[line]
+    frames[line, 1] = ey[line] / length[line]
+    frames[:, 2] = np.where(line, length, -1.0)
+    return frames
 
 
 def funnel_walls(

@@ -5,8 +5,10 @@ file, seeds and date in tests/data/fidelity_lammps.json); this test needs no LAM
 DEM at a few of the stored points with fixed seeds (clog.dem.fidelity.our_point, root
 ROOT_SEED, realizations 0 .. RUNS-1, so it is deterministic) and requires, at every point, that
 the Wilson 95 % intervals of P_jam overlap and the mean discharge rate (170 -> 50 grains left)
-agrees within 3 combined standard errors, and over all points that the pooled likelihood-ratio
-test of equal P_jam gives p > 0.05. A physics change that moves P_jam or the rate fails it.
+agrees at three sigma (Welch's t test, p >= 0.0027: a point that mostly jams has 3-5 flowing
+runs, too few to take a rate's standard error as known), and over all points that the pooled
+likelihood-ratio test of equal P_jam gives p > 0.05. A physics change that moves P_jam or the
+rate fails it.
 """
 
 import csv
@@ -16,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from clog.dem import fidelity as fd
 
@@ -58,6 +61,24 @@ def test_stored_lammps_data_has_its_provenance():
         assert {r["outcome"] for r in recs[p]} <= {"jammed", "flowed", "timeout"}
 
 
+def test_rate_welch_reads_few_runs_against_student():
+    a = {"rate": 3.538, "rate_se": 0.093, "rate_n": 3}
+    b = {"rate": 2.87, "rate_se": 0.12, "rate_n": 5}
+    t, df, p = fd.rate_welch(a, b)
+    # by hand: t = 0.668 / hypot(0.093, 0.12) = 4.40 (4.4 "standard errors"), and the
+    # Welch-Satterthwaite df = (va + vb)^2 / (va^2 / 2 + vb^2 / 4) = 5.95
+    assert t == pytest.approx(0.668 / math.hypot(0.093, 0.12))
+    assert df == pytest.approx(5.953, abs=1e-3)
+    assert p == pytest.approx(2 * stats.t.sf(t, df), rel=1e-9)  # Student's tail, not the normal's
+    assert 0.004 < p < 0.006 and fd.THREE_SIGMA == pytest.approx(0.0026998, rel=1e-4)
+    assert p > fd.THREE_SIGMA > 2 * stats.norm.sf(t)  # the normal tail would call it significant
+    # many runs: Student's tail tends to the normal one
+    big = {"rate": 3.2, "rate_se": 0.01, "rate_n": 4000}
+    t, df, p = fd.rate_welch(big, {**big, "rate": 3.15})
+    assert p == pytest.approx(2 * stats.norm.sf(abs(t)), rel=0.02)
+    assert all(math.isnan(v) for v in fd.rate_welch(a, {**b, "rate_n": 1}))
+
+
 def test_pooled_lr_test_and_rate_between():
     # equal fractions: G = 0; very different ones: p tiny
     assert fd.pooled_lr_test([(5, 10, 10, 20)])[0] == pytest.approx(0.0, abs=1e-12)
@@ -97,9 +118,10 @@ def test_dem_agrees_with_lammps_on_the_reference_scene():
         if not fd.intervals_overlap(a, b):
             bad.append(f"D={D} mu={mu}: P_jam intervals do not overlap")
         if a["rate_n"] >= 3 and b["rate_n"] >= 3:
-            z = (a["rate"] - b["rate"]) / math.hypot(a["rate_se"], b["rate_se"])
-            if abs(z) > 3:
-                bad.append(f"D={D} mu={mu}: rate differs by {z:.1f} standard errors")
+            t, df, p = fd.rate_welch(a, b)
+            if p < fd.THREE_SIGMA:
+                bad.append(f"D={D} mu={mu}: rate differs: Welch t = {t:.1f} on {df:.1f} df, "
+                           f"p = {p:.4f}")  # fmt: skip
     g, df, p = fd.pooled_lr_test(pairs)
     if p <= 0.05:
         bad.append(f"pooled likelihood-ratio test: G={g:.2f}, df={df}, p={p:.3f}")

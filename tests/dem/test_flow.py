@@ -174,7 +174,9 @@ def test_taps_break_clogs_on_their_schedule():
         if ev.tapped:
             at_tap.append(ev.system.y[ev.system.alive != 0].min())
 
-    r = run_flow(sc, SEEDS[3], observer=watch)
+    # a run whose first clog comes after two exits or more (the feeble tap's check below
+    # compares the exits before it); which runs do changes with the trajectories' round-off
+    r = run_flow(sc, SEEDS[5], observer=watch)
     av = check_record(r, sc)
     assert r.outcome == outcomes.FLOWED and len(av) == sc.avalanches + 2
     P, lag = sc.tap_period, pr.steps_of(2.5, sc.dt_eff)  # lag: a grain's fall to the exit
@@ -194,7 +196,7 @@ def test_taps_break_clogs_on_their_schedule():
     assert n_taps == taps.size  # no tap during an avalanche
     assert on_schedule == taps.size  # here no tap was put off
     # the same run with a feeble tap: identical up to the first tap, then that clog holds
-    weak = run_flow(replace(sc, tap=1e-3), SEEDS[3])
+    weak = run_flow(replace(sc, tap=1e-3), SEEDS[5])
     assert weak.outcome == outcomes.TIMEOUT
     before = r.exit_steps[r.exit_steps < taps[0]]
     assert before.size >= 2 and np.array_equal(weak.exit_steps, before)  # its first clog

@@ -260,12 +260,21 @@ def test_batch_is_independent_of_the_thread_count():
 
 
 def test_settled_pile_stays_at_rest():
+    # A pile comes to rest (every speed below 1e-7 d/tau), and then static friction holds it:
+    # no creep over 3 tau. How long it takes varies with the pile: a slow stick-slip creep
+    # outlasts 30 tau in about one pile of five, so it settles 5 tau at a time, up to 150.
     s = build_system(Scene(n_grains=60), SEEDS[0])
-    assert ig.step(s, int(30.0 / Scene().dt_eff)) == 0
+    steps = int(5.0 / Scene().dt_eff)
+    assert ig.step(s, 6 * steps) == 0
+    for _ in range(24):
+        if np.max(np.hypot(s.vx, s.vy)) < 1e-7:
+            break
+        assert ig.step(s, steps) == 0
+    assert np.max(np.hypot(s.vx, s.vy)) < 1e-7  # at rest within 150 tau
     x0, y0 = s.x.copy(), s.y.copy()
     assert ig.step(s, int(3.0 / Scene().dt_eff)) == 0
     assert np.max(np.hypot(s.x - x0, s.y - y0)) < 1e-6  # no creep over 3 tau
-    assert np.max(np.hypot(s.vx, s.vy)) < 1e-5
+    assert np.max(np.hypot(s.vx, s.vy)) < 1e-7
 
 
 @pytest.mark.parametrize(
