@@ -104,6 +104,14 @@ def add_uniform_forces(fx, fy, alive, amp, rng):
 
 
 @jit(inline="always")
+def _unit(dx, dy, rsq):
+    """(r, n_x, n_y): the length r = sqrt(rsq) of (dx, dy) and its direction (dx, dy) / r."""
+    r = math.sqrt(rsq)
+    rinv = 1.0 / r
+    return r, dx * rinv, dy * rinv
+
+
+@jit(inline="always")
 def accumulate_forces(
     x, y, vx, vy, w, vxp, vyp, wp, fx, fy, tq, rad, mass, alive,
     nbi, nbj, psx, own, wl_i, wl_w, wsx, walls, wfr, par, dt_shear, counts, obs,
@@ -183,10 +191,7 @@ def accumulate_forces(
             if friction:
                 psx[k] = 0.0
             continue
-        r = math.sqrt(rsq)
-        rinv = 1.0 / r
-        nx = dx * rinv
-        ny = dy * rinv
+        r, nx, ny = _unit(dx, dy, rsq)
         overlap = radsum - r
         if overlap > omax:
             omax = overlap
@@ -277,10 +282,7 @@ def accumulate_forces(
                 if friction:
                     wsx[h] = 0.0
                 continue
-            r = math.sqrt(rsq)
-            rinv = 1.0 / r
-            nx = dx * rinv
-            ny = dy * rinv
+            r, nx, ny = _unit(dx, dy, rsq)
         overlap = ri - r
         if overlap > wmax:
             wmax = overlap
