@@ -173,3 +173,59 @@ def test_grains_leaving_in_any_index_order_match_all_pairs():
         outside |= live[0] > 0 and live[-1] < x.size - 1  # and on both sides of them
     assert inside and outside
     assert x.size // 3 < s.n_out < x.size
+
+
+def test_wall_contacts_on_the_straight_part_and_at_the_ends_match_all_pairs():
+    """The force loop takes a wall's straight part by the wall's frame and its end points by
+    the closest point; the reference takes the closest point everywhere. Grains touching a
+    funnel wall's straight part (sliding along it), its lower end from below, its top end from
+    beyond, and its straight part moving over the end, so that the step's midpoint (which
+    advances the shear) lies past the end, follow the reference to round-off."""
+    from clog.dem.walls import funnel_walls, wall_frames
+
+    walls = funnel_walls(4.0, 60.0, 10.0, shutter=False)
+    (tx, ty, length, _), (ux, uy, _, _) = wall_frames(walls)
+    left, right = walls
+    n_left, n_right = np.array([-ty, tx]), np.array([-uy, ux])
+    t_left, t_right = np.array([tx, ty]), np.array([ux, uy])
+    centres = [
+        left[:2] + 3.0 * t_left - 0.499 * n_left,  # on the straight part
+        left[:2] + np.array([0.3, -0.39]),  # below the lower end
+        right[:2] - 8e-5 * t_right + 0.499 * n_right,  # at the end, then on it (below)
+        left[2:] + 0.3 * t_left - 0.3 * n_left,  # beyond the top end
+    ]
+    # the third sticks to its wall, moving along it and into it: after its first step it is on
+    # the straight part and its midpoint still past the end, where the midpoint's normal is
+    # turned by about 6e-5, which changes the shear's rate by the normal speed times that
+    vel = [-1.0 * t_left, np.array([0.5, 0.2]), 1.0 * t_right - 0.5 * n_right,
+           np.array([0.3, -0.2])]  # fmt: skip
+    x, y = np.array(centres).T
+    vx, vy = np.array(vel).T
+    w = np.array([2.0, -1.0, 0.5, 0.0])
+    rad, mass = np.full(4, 0.5), np.ones(4)
+    # the cases as stated: s along each wall from its first end, and the midpoint's s
+    along = [(np.array(c) - a) @ t for c, a, t in zip(
+        centres, [left[:2], left[:2], right[:2], left[:2]], [t_left, t_left, t_right, t_left],
+        strict=True)]  # fmt: skip
+    assert 0 < along[0] < length and along[1] < 0 and along[3] > length
+    assert 0 < along[2] + P.dt * (vel[2] @ t_right) < 0.5 * P.dt * (vel[2] @ t_right)
+    s = ig.make_system(x, y, vx, vy, rad, mass, walls, P, w=w)
+    ig.init(s)
+    nv = naive_dem.NaiveState(x.copy(), y.copy(), vx.copy(), vy.copy(), w.copy(), rad, mass, walls)
+    naive_dem.init(nv, P)
+    assert s.counts[ig.K_PAIRS] == 0 and s.counts[ig.K_WALL] == 4
+    assert np.all(np.hypot(nv.fx, nv.fy) > 10.0)  # every grain is in contact
+    compare(s, nv, 1e-12)
+    for _ in range(20):  # within the contacts (t_c = 50 steps): the shear histories
+        naive_dem.step(nv, P)
+    assert ig.step(s, 20) == 0
+    compare(s, nv, 1e-10)
+    hist = s.wall_history()
+    assert len(hist) == 4
+    assert set(hist) == {k for k, v in nv.wshear.items() if v != 0}
+    for key, sh in hist.items():
+        assert sh == pytest.approx(nv.wshear[key], rel=0, abs=1e-12)
+    for _ in range(80):  # the rebounds
+        naive_dem.step(nv, P)
+    assert ig.step(s, 80) == 0
+    compare(s, nv, 1e-9)
