@@ -49,14 +49,14 @@ def closest_point(px, py, ax, ay, bx, by):
 
 
 def wall_frames(walls: np.ndarray) -> np.ndarray:
-    """Each wall's frame, rows (t_x, t_y, L, 0) for the rows (ax, ay, bx, by) of ``walls``: the
+    """Each wall's frame, rows (t_x, t_y, L) for the rows (ax, ay, bx, by) of ``walls``: the
     unit tangent t = (b - a) / L and the length L = |b - a| (d). A row of zero length (a point,
     or an unused row) gets t = 0 and L = -1: no straight part, every centre is off it."""
     walls = np.asarray(walls, dtype=np.float64).reshape(-1, 4)
     ex = walls[:, 2] - walls[:, 0]
     ey = walls[:, 3] - walls[:, 1]
     length = np.hypot(ex, ey)
-    frames = np.zeros((walls.shape[0], 4))
+    frames = np.zeros((walls.shape[0], 3))
     line = length > 0.0
     frames[line, 0] = ex[line] / length[line]
     frames[line, 1] = ey[line] / length[line]

@@ -184,7 +184,7 @@ def test_wall_contacts_on_the_straight_part_and_at_the_ends_match_all_pairs():
     from clog.dem.walls import funnel_walls, wall_frames
 
     walls = funnel_walls(4.0, 60.0, 10.0, shutter=False)
-    (tx, ty, length, _), (ux, uy, _, _) = wall_frames(walls)
+    (tx, ty, length), (ux, uy, _) = wall_frames(walls)
     left, right = walls
     n_left, n_right = np.array([-ty, tx]), np.array([-uy, ux])
     t_left, t_right = np.array([tx, ty]), np.array([ux, uy])
