@@ -270,18 +270,17 @@ def rate_welch(a: dict, b: dict) -> tuple[float, float, float]:
     freedom, the two-sided p), from two :func:`point_summary` dicts (NaN where a side has fewer
     than two rates). With the few flowing runs of a point that mostly jams (3-5), a rate's
     standard error is itself uncertain, so t is read against Student's distribution, not the
-    normal one (Welch, Biometrika 34, 28, 1947; ``scipy.stats.ttest_ind_from_stats``)."""
+    normal one (Welch, Biometrika 34, 28, 1947): t = (r_a - r_b) / sqrt(se_a^2 + se_b^2) on
+    df = (se_a^2 + se_b^2)^2 / (se_a^4 / (n_a - 1) + se_b^4 / (n_b - 1)), as
+    ``scipy.stats.ttest_ind_from_stats(..., equal_var=False)``."""
     if a["rate_n"] < 2 or b["rate_n"] < 2:
         return math.nan, math.nan, math.nan
     va, vb = a["rate_se"] ** 2, b["rate_se"] ** 2
     if not va + vb > 0:
         return math.nan, math.nan, math.nan
-    res = stats.ttest_ind_from_stats(
-        a["rate"], a["rate_se"] * math.sqrt(a["rate_n"]), a["rate_n"],
-        b["rate"], b["rate_se"] * math.sqrt(b["rate_n"]), b["rate_n"], equal_var=False,
-    )  # fmt: skip
+    t = (a["rate"] - b["rate"]) / math.sqrt(va + vb)
     df = (va + vb) ** 2 / (va**2 / (a["rate_n"] - 1) + vb**2 / (b["rate_n"] - 1))
-    return float(res.statistic), float(df), float(res.pvalue)
+    return t, df, float(2.0 * stats.t.sf(abs(t), df))
 
 
 def rate_test(summaries, min_runs: int = 3) -> tuple[float, int, float, float, float]:

@@ -70,6 +70,9 @@ def test_rate_welch_reads_few_runs_against_student():
     assert t == pytest.approx(0.668 / math.hypot(0.093, 0.12))
     assert df == pytest.approx(5.953, abs=1e-3)
     assert p == pytest.approx(2 * stats.t.sf(t, df), rel=1e-9)  # Student's tail, not the normal's
+    sd = [(v["rate"], v["rate_se"] * math.sqrt(v["rate_n"]), v["rate_n"]) for v in (a, b)]
+    ref = stats.ttest_ind_from_stats(*sd[0], *sd[1], equal_var=False)  # scipy's Welch test
+    assert (t, p) == (pytest.approx(ref.statistic, rel=1e-12), pytest.approx(ref.pvalue, rel=1e-9))
     assert 0.004 < p < 0.006 and fd.THREE_SIGMA == pytest.approx(0.0026998, rel=1e-4)
     assert p > fd.THREE_SIGMA > 2 * stats.norm.sf(t)  # the normal tail would call it significant
     # many runs: Student's tail tends to the normal one
