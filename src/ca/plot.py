@@ -8,13 +8,22 @@ from clog.ca.arch import find_arch
 from clog.ca.lattice import GRAIN, WALL, Geometry
 
 
-def plot_state(result_or_lattice, ax=None, geometry: Geometry | None = None, arch=None):
+def plot_state(
+    result_or_lattice,
+    ax=None,
+    geometry: Geometry | None = None,
+    arch=None,
+    xlim=None,
+    ylim=None,
+):
     """Draw a lattice state: grains as discs of diameter 1 d, wall lines of the funnel, wall
     sites next to the funnel in grey, the arch's grains highlighted.
 
     ``result_or_lattice`` is a :class:`ca.run.CAResult` run with ``record=True`` (its final
     lattice, geometry and arch are used) or a (n_rows, n_cols) uint8 lattice with ``geometry``.
-    Returns the axes.
+    ``xlim``, ``ylim``: the view in d (default: the whole funnel, from y = -2 d to its top
+    row); give a DEM panel the same (``pipeline.figures.shared_limits``) to compare the two on
+    one scale. Returns the axes.
     """
     import matplotlib.pyplot as plt
     from matplotlib.collections import PatchCollection
@@ -51,13 +60,13 @@ def plot_state(result_or_lattice, ax=None, geometry: Geometry | None = None, arc
         ax.plot(wx_line, wy_line, color="k", lw=2)
     ymax = (geometry.n_rows - 1) * np.sqrt(3) / 2
     xmax = geometry.n0 / 2 + ymax / np.sqrt(3) + 1
-    ax.set_xlim(-xmax, xmax)
-    ax.set_ylim(-2, ymax)
+    ax.set_xlim(*((-xmax, xmax) if xlim is None else xlim))
+    ax.set_ylim(*((-2, ymax) if ylim is None else ylim))
     ax.set_aspect("equal")
     ax.set_xlabel("x [d]")
     ax.set_ylabel("y [d]")
     ax.set_title(
-        f"D = {geometry.D:g} d (orifice {geometry.n0} sites), arch: "
+        f"D = {geometry.D:.4g} d (orifice {geometry.n0} sites), arch: "
         f"{0 if arch is None else len(arch)} grains"
     )
     return ax

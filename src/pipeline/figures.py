@@ -5,21 +5,36 @@ Intervals are 95 %: Wilson score intervals for P_jam, mean +- 1.96 s.e.m. for me
 Fig. N" is figure N of the study this toolkit reproduces: Huisman and Mejía, "Clogging in Granular
 Flow through a Bottleneck" (2025). A figure draws no more than the data hold: a fitted curve only
 where the fit is usable (:func:`usable_logistic`), a line's parameter errors only where there are
-degrees of freedom left to estimate them.
+degrees of freedom left to estimate them; no interval of a grain count is drawn outside [0, N].
+
+This module holds the maps and the curves of point summaries, and re-exports the rest, so that
+every figure is importable from here: the comparisons of the two models
+(:mod:`pipeline.comparison_figures`), the pictures of a silo, its states and the workflow
+(:mod:`pipeline.scene_figures`), and the shared helpers (:mod:`pipeline.figure_style`: axes,
+saving, titles wrapped to their axes, legends whose swatches can be seen).
 """
 
 from __future__ import annotations
 
-import matplotlib
+from typing import TYPE_CHECKING
 
-matplotlib.use("Agg")
+import numpy as np
 
-from typing import TYPE_CHECKING  # noqa: E402
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from clog.pipeline.stats import Z95, logistic  # noqa: E402
+from clog.pipeline.figure_style import (
+    MARKERS,
+    fixed_axes,
+    legend,
+    new_axes,
+    nonneg,
+    plt,
+    round_floats,
+    save,
+    set_title,
+    set_xlabel,
+    set_ylabel,
+    short,
+)
+from clog.pipeline.stats import Z95, logistic
 
 if TYPE_CHECKING:  # the frames come from the callers (a screen's map needs no pandas)
     import pandas as pd
@@ -53,21 +68,6 @@ def usable_logistic(fit) -> bool:
         and np.isfinite(w_se)
         and w_se < w
     )
-
-
-def fixed_axes(figsize=(6.4, 4.8)):
-    """Axes of a new figure with fixed margins, room for a colour bar at the right: half the
-    drawing time of a constrained layout (0.1 s of a small screen's 5 s), for the one-map
-    figures of the screens."""
-    fig, ax = plt.subplots(figsize=figsize)
-    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.11, top=0.93)
-    return ax
-
-
-def _axes(ax, figsize=(6.4, 4.8)):
-    if ax is None:
-        _, ax = plt.subplots(figsize=figsize, constrained_layout=True)
-    return ax
 
 
 HALF_LINE_MIN_RUNS = 10
@@ -123,7 +123,7 @@ def pjam_heatmap(table, ax=None, title: str | None = None, d50=None):
     ``D50_low`` and ``D50_high`` instead of ``D50_se``: an interval (e.g. a posterior's 95 %
     quantiles), drawn as asymmetric error bars.
     """
-    ax = _axes(ax)
+    ax = new_axes(ax)
     Ds, mus, z = grid_of(table["D"], table["mu"], table["p_jam"])
     mesh = ax.pcolorfast(
         cell_edges(Ds, LONE_HALF_WIDTH["D"]),
@@ -145,7 +145,7 @@ def pjam_heatmap(table, ax=None, title: str | None = None, d50=None):
         ok = np.isfinite(x)
         if "D50_low" in line and "D50_high" in line:
             lo, hi = line["D50_low"].to_numpy(float), line["D50_high"].to_numpy(float)
-            xerr = _nonneg(np.vstack([x - lo, hi - x])[:, ok])
+            xerr = nonneg(np.vstack([x - lo, hi - x])[:, ok])
         else:
             xerr = line["D50_se"].to_numpy(float)[ok]
         ax.errorbar(
@@ -158,10 +158,10 @@ def pjam_heatmap(table, ax=None, title: str | None = None, d50=None):
             label=label,
         )
     if d50:
-        ax.legend(loc="upper right", fontsize=8)
-    ax.set_xlabel("orifice width D [grain diameters]")
-    ax.set_ylabel(r"friction coefficient $\mu$")
-    ax.set_title(title or r"$P_\mathrm{jam}(D, \mu)$")
+        legend(ax, loc="upper right", fontsize=8)
+    set_xlabel(ax, "orifice width D [grain diameters]")
+    set_ylabel(ax, r"friction coefficient $\mu$")
+    set_title(ax, title or r"$P_\mathrm{jam}(D, \mu)$")
     return ax
 
 
@@ -179,15 +179,6 @@ def _label_half_line(ax, cs) -> None:
     longest = sorted(pieces, key=len, reverse=True)[:MAX_HALF_LABELS]
     at = [tuple(seg[len(seg) // 2]) for seg in longest]
     ax.clabel(cs, fmt={0.5: "0.5"}, fontsize=8, manual=at)
-
-
-def save(ax, path) -> None:
-    """Save the figure of ``ax`` atomically and close it."""
-    from clog.pipeline.store import write_atomic
-
-    fig = ax.figure
-    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=130))
-    plt.close(fig)
 
 
 def transition_surface(lines: pd.DataFrame, D, mu) -> np.ndarray:
@@ -230,8 +221,10 @@ def dem_map(
     """
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
+    from matplotlib.patches import Patch
 
-    ax = _axes(ax)
+    ax = new_axes(ax)
+    handles = []  # legend proxies: the band's swatch gets a dark edge
     ln = lines.sort_values("mu")
     ln = ln[np.isfinite(ln["D50"].to_numpy(float))]
     xs = [ln["D50_low"].to_numpy(float), ln["D50_high"].to_numpy(float)]
@@ -254,14 +247,16 @@ def dem_map(
         ax.pcolormesh(D, mu, z, shading="nearest", cmap="viridis", norm=norm)
         lo = np.interp(mu, ln["mu"], ln["D50_low"])
         hi = np.interp(mu, ln["mu"], ln["D50_high"])
-        ax.fill_betweenx(mu, lo, hi, color="w", alpha=0.3, lw=0, label=r"$D_{50}$ 95 % interval")
+        ax.fill_betweenx(mu, lo, hi, color="w", alpha=BAND_ALPHA, lw=0)
+        band = Patch(facecolor=(1.0, 1.0, 1.0, BAND_ALPHA), edgecolor="0.15", lw=0.8)
+        handles.append((band, r"$D_{50}$ 95 % interval"))
         ax.plot(np.interp(mu, ln["mu"], ln["D50"]), mu, "w-", lw=1.5, label="P = 0.5")
     if len(ln):
         x = ln["D50"].to_numpy(float)
         ax.errorbar(
             x,
             ln["mu"].to_numpy(float),
-            xerr=_nonneg(np.vstack([x - xs[0], xs[1] - x])),
+            xerr=nonneg(np.vstack([x - xs[0], xs[1] - x])),
             fmt="o",
             ms=4 if len(ln) >= 2 else 7,
             capsize=3,
@@ -287,12 +282,18 @@ def dem_map(
     ax.figure.colorbar(ScalarMappable(norm=norm, cmap="viridis"), ax=ax, label=r"$P_\mathrm{jam}$")
     ax.set_xlim(*D_range)
     ax.set_ylim(*mu_range)
-    if ax.get_legend_handles_labels()[0]:  # below the axes: the map fills them
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, fontsize=7)
-    ax.set_xlabel("orifice width D [grain diameters]")
-    ax.set_ylabel(r"friction coefficient $\mu$")
-    ax.set_title(title or r"DEM: fitted $P_\mathrm{jam}(D, \mu)$")
+    drawn = list(zip(*ax.get_legend_handles_labels(), strict=True))
+    if handles or drawn:  # below the axes, on a grey face where a swatch is white
+        h, lab = zip(*(handles + drawn), strict=True)
+        legend(ax, h, lab, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, fontsize=8)
+    set_xlabel(ax, "orifice width D [grain diameters]")
+    set_ylabel(ax, r"friction coefficient $\mu$")
+    set_title(ax, title or r"DEM: fitted $P_\mathrm{jam}(D, \mu)$")
     return ax
+
+
+BAND_ALPHA = 0.3
+"""Opacity of the DEM map's white D50 band."""
 
 
 def posterior_curve(ax, row, D_range, color="C0", label=None):
@@ -305,16 +306,13 @@ def posterior_curve(ax, row, D_range, color="C0", label=None):
         ax.plot(grid, logistic(grid, d50, w), color=color, lw=1, label=label)
     if np.isfinite(d50):
         ax.errorbar(
-            [d50], [0.5], xerr=_nonneg(np.array([[d50 - lo], [hi - d50]])), fmt="|", ms=9,
+            [d50], [0.5], xerr=nonneg(np.array([[d50 - lo], [hi - d50]])), fmt="|", ms=9,
             capsize=3, color=color,
         )  # fmt: skip
     return ax
 
 
 # -- curves of point summaries ---------------------------------------------------------------
-MARKERS = "osD^v<>p*h"
-
-
 def pick(values, k: int = 4) -> list[float]:
     """Up to ``k`` values spread evenly over the sorted unique ``values`` (ends included)."""
     u = np.unique(np.asarray(values, dtype=float))
@@ -329,26 +327,53 @@ def _select(table: pd.DataFrame, col: str, value: float) -> pd.DataFrame:
     return table[np.isclose(table[col].to_numpy(float), value, rtol=0, atol=1e-9)]
 
 
-def _interval(sub: pd.DataFrame, y: str):
+COUNTS = ("n_out_mean", "remaining_mean")
+"""The grain-count means: between 0 and the silo's N grains, and so are their drawn intervals."""
+
+
+def _n_max(sub: pd.DataFrame, n_grains=None):
+    """The silo's grains per row of ``sub``: ``n_grains`` if given, else the table's
+    ``n_grains`` column if it has one, else None (no upper bound known)."""
+    if n_grains is not None:
+        n = np.broadcast_to(np.asarray(n_grains, float), (len(sub),))
+    elif "n_grains" in sub:
+        n = sub["n_grains"].to_numpy(float)
+    else:
+        return None
+    return np.where(np.isfinite(n), n, np.inf)  # a row without N: no upper bound
+
+
+def _interval(sub: pd.DataFrame, y: str, n_grains=None):
     """Lower and upper ends of the 95 % interval of column ``y`` of a point table.
 
     ``p_jam`` uses its Wilson interval (``p_jam_low``, ``p_jam_high``); a mean ``q_mean`` uses
-    ``q_mean +- 1.96 q_sem`` (normal approximation), its lower end cut at 0 for the grain counts
-    (``n_out``, ``remaining``), whose mean cannot be negative.
+    ``q_mean +- 1.96 q_sem`` (normal approximation). For the grain counts (:data:`COUNTS`:
+    ``n_out``, ``remaining``), whose mean lies in [0, N], the interval is cut to [0, N]: N is
+    ``n_grains`` (a number, or one per row) or the table's ``n_grains`` column; without either
+    only the lower end is cut, at 0.
     """
     v = sub[y].to_numpy(float)
     if y == "p_jam":
         return sub["p_jam_low"].to_numpy(float), sub["p_jam_high"].to_numpy(float)
     sem = sub[y.removesuffix("_mean") + "_sem"].to_numpy(float)
-    lo = v - Z95 * sem
-    if y in ("n_out_mean", "remaining_mean"):
+    lo, hi = v - Z95 * sem, v + Z95 * sem
+    if y in COUNTS:
         lo = np.maximum(lo, 0.0)
-    return lo, v + Z95 * sem
+        n = _n_max(sub, n_grains)
+        if n is not None:
+            lo, hi = np.minimum(lo, n), np.clip(hi, 0.0, n)
+    return lo, hi
 
 
-def _nonneg(err):
-    """Error-bar lengths with NaN as 0 and rounding below 0 (Wilson ends at 0 or 1) clipped."""
-    return np.clip(np.where(np.isfinite(err), err, 0.0), 0.0, None)
+def _count_limits(ax, table: pd.DataFrame, y: str, n_grains=None) -> None:
+    """The y axis of a grain-count curve over its physical range: [0, 1.02 N] for N_out,
+    [-0.02 N, 1.02 N] for the remaining grains (whose mean is 0 wherever every run emptied the
+    silo), N the largest of :func:`_n_max`. Nothing is changed when N is not known."""
+    n = _n_max(table, n_grains) if y in COUNTS else None
+    if n is None or not np.isfinite(n).any():
+        return
+    top = float(np.max(n[np.isfinite(n)]))
+    ax.set_ylim(0.0 if y == "n_out_mean" else -0.02 * top, 1.02 * top)
 
 
 def curves(
@@ -361,13 +386,18 @@ def curves(
     label_fmt: str = "{by} = {v:g}",
     linestyle: str = "-",
     color_offset: int = 0,
+    n_grains=None,
 ):
     """One error-bar curve of ``y`` against ``x`` per value of ``by`` (95 % intervals).
 
     ``table`` is a point table (:func:`pipeline.stats.point_table`); ``values`` selects the
-    values of ``by`` to draw (default: up to four spread over the range). Returns the axes.
+    values of ``by`` to draw (default: up to four spread over the range), each labelled with
+    ``label_fmt`` rounded to :data:`figure_style.SIGNIFICANT` significant digits. For a grain
+    count (N_out, the remaining grains) ``n_grains`` (or the table's ``n_grains`` column) is the
+    silo's N: the intervals are cut to [0, N] and the y axis spans it (:func:`_count_limits`).
+    Returns the axes.
     """
-    ax = _axes(ax)
+    ax = new_axes(ax)
     values = pick(table[by]) if values is None else [float(v) for v in values]
     for i, v in enumerate(values):
         sub = _select(table, by, v).sort_values(x)
@@ -375,23 +405,24 @@ def curves(
         if sub.empty:
             continue
         yv = sub[y].to_numpy(float)
-        lo, hi = _interval(sub, y)
+        lo, hi = _interval(sub, y, n_grains)
         err = np.vstack([yv - lo, hi - yv])
         ax.errorbar(
             sub[x].to_numpy(float),
             yv,
-            yerr=_nonneg(err),
+            yerr=nonneg(err),
             fmt=MARKERS[i % len(MARKERS)],
             linestyle=linestyle,
             ms=4,
             capsize=2,
             color=f"C{(i + color_offset) % 10}",
-            label=label_fmt.format(by=_SYMBOL.get(by, by), v=v),
+            label=label_fmt.format(by=_SYMBOL.get(by, by), v=float(short(v))),
         )
-    ax.set_xlabel(_LABEL[x])
-    ax.set_ylabel(_LABEL.get(y, y))
+    _count_limits(ax, table, y, n_grains)
+    set_xlabel(ax, _LABEL[x])
+    set_ylabel(ax, _LABEL.get(y, y))
     if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=8)
+        legend(ax, fontsize=8)
     return ax
 
 
@@ -417,7 +448,7 @@ def remaining_definition(model: str, t_remaining: float | None = None) -> str:
     if model == "dem":
         if t_remaining is None or not np.isfinite(float(t_remaining)):
             return "grains inside at the scene's t_remaining of discharge"
-        return REMAINING_DEFINITION["dem"].format(t=float(t_remaining))
+        return REMAINING_DEFINITION["dem"].format(t=float(short(t_remaining)))
     if model == "ca":
         return REMAINING_DEFINITION["ca"]
     raise ValueError(f"unknown model {model!r}")
@@ -449,14 +480,14 @@ def pjam_vs_D(table, mus=None, ax=None, fits=None, title=None):
                 ax.errorbar(
                     [d50],
                     [0.5],
-                    xerr=_nonneg(np.array([[d50 - lo], [hi - d50]])),
+                    xerr=nonneg(np.array([[d50 - lo], [hi - d50]])),
                     fmt="x",
                     ms=7,
                     capsize=3,
                     color=f"C{i % 10}",
                 )
     ax.set_ylim(-0.03, 1.03)
-    ax.set_title(title or r"$P_\mathrm{jam}$ against D")
+    set_title(ax, title or r"$P_\mathrm{jam}$ against D")
     return ax
 
 
@@ -471,361 +502,109 @@ def pjam_vs_mu(table, Ds=None, ax=None, title=None):
     """P_jam against mu for several D with Wilson intervals (seed study Fig. 6)."""
     ax = curves(table, "mu", "p_jam", "D", Ds, ax=ax)
     ax.set_ylim(-0.03, 1.03)
-    ax.set_title(title or r"$P_\mathrm{jam}$ against $\mu$")
+    set_title(ax, title or r"$P_\mathrm{jam}$ against $\mu$")
     return ax
 
 
-def nout_vs_D(table, mus=None, ax=None, title=None):
-    """Mean grains out against D at fixed mu, 95 % intervals (seed study Fig. 2)."""
-    ax = curves(table, "D", "n_out_mean", "mu", mus, ax=ax)
-    ax.set_title(title or r"$\langle N_\mathrm{out} \rangle$ against D")
+def nout_vs_D(table, mus=None, ax=None, title=None, n_grains=None):
+    """Mean grains out against D at fixed mu, 95 % intervals cut to [0, N] for a silo of
+    ``n_grains`` N (or the table's ``n_grains`` column), the y axis [0, 1.02 N] (seed study
+    Fig. 2)."""
+    ax = curves(table, "D", "n_out_mean", "mu", mus, ax=ax, n_grains=n_grains)
+    set_title(ax, title or r"$\langle N_\mathrm{out} \rangle$ against D")
     return ax
 
 
-def nout_vs_mu(table, Ds=None, ax=None, title=None):
-    """Mean grains out against mu for several D, 95 % intervals (seed study Fig. 5)."""
-    ax = curves(table, "mu", "n_out_mean", "D", Ds, ax=ax)
-    ax.set_title(title or r"$\langle N_\mathrm{out} \rangle$ against $\mu$")
+def nout_vs_mu(table, Ds=None, ax=None, title=None, n_grains=None):
+    """Mean grains out against mu for several D, 95 % intervals cut to [0, N] for a silo of
+    ``n_grains`` N (or the table's ``n_grains`` column), the y axis [0, 1.02 N] (seed study
+    Fig. 5)."""
+    ax = curves(table, "mu", "n_out_mean", "D", Ds, ax=ax, n_grains=n_grains)
+    set_title(ax, title or r"$\langle N_\mathrm{out} \rangle$ against $\mu$")
     return ax
 
 
-def remaining_vs_mu(table, Ds=None, ax=None, title=None, *, model: str, t_remaining=None):
-    """Mean remaining grains against mu for several D (seed study Fig. 7), 95 % intervals.
+def remaining_vs_mu(
+    table, Ds=None, ax=None, title=None, *, model: str, t_remaining=None, n_grains=None
+):
+    """Mean remaining grains against mu for several D (seed study Fig. 7), 95 % intervals cut
+    to [0, N] for a silo of ``n_grains`` N (or the table's ``n_grains`` column).
 
     The y label is the model's own observable (:func:`remaining_definition`): for the CA the
     grains left when its run ends, for the DEM the grains inside at ``t_remaining`` tau of
     discharge. The two are different quantities: draw them on separate axes.
     """
-    ax = curves(table, "mu", "remaining_mean", "D", Ds, ax=ax)
+    ax = curves(table, "mu", "remaining_mean", "D", Ds, ax=ax, n_grains=n_grains)
     name = {"ca": "CA", "dem": "DEM"}[model]
-    ax.set_ylabel(f"{name}: mean {remaining_definition(model, t_remaining)} (95 % CI)")
-    ax.set_title(title or rf"{name}: remaining grains against $\mu$")
+    set_ylabel(ax, f"{name}: mean {remaining_definition(model, t_remaining)} (95 % CI)")
+    set_title(ax, title or rf"{name}: remaining grains against $\mu$")
     return ax
 
 
-def variants_vs_D(table, mu: float, y: str = "n_out_mean", ax=None, title=None):
+def variants_vs_D(table, mu: float, y: str = "n_out_mean", ax=None, title=None, n_grains=None):
     """``y`` against D at friction ``mu``, one curve per scene variant (seed study Fig. 4).
 
     ``table`` is a point table with a ``variant`` column; the base scene ('') is labelled "base".
+    A grain count's intervals are cut to [0, N] as in :func:`curves` (``n_grains``, or the
+    table's ``n_grains`` column, which may differ between variants).
     """
-    ax = _axes(ax)
+    ax = new_axes(ax)
     sub = _select(table, "mu", mu)
     for i, (name, g) in enumerate(sorted(sub.groupby("variant"), key=lambda t: t[0])):
         g = g.sort_values("D")
         yv = g[y].to_numpy(float)
-        lo, hi = _interval(g, y)
+        lo, hi = _interval(g, y, n_grains)
         err = np.vstack([yv - lo, hi - yv])
         ax.errorbar(
             g["D"].to_numpy(float),
             yv,
-            yerr=_nonneg(err),
+            yerr=nonneg(err),
             fmt=MARKERS[i % len(MARKERS)] + "-",
             ms=4,
             capsize=2,
             color=f"C{i % 10}",
             label=(name or "base").replace("$", r"\$"),
         )
-    ax.set_xlabel(_LABEL["D"])
-    ax.set_ylabel(_LABEL.get(y, y))
+    _count_limits(ax, sub, y, n_grains)
+    set_xlabel(ax, _LABEL["D"])
+    set_ylabel(ax, _LABEL.get(y, y))
     if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=8)
-    ax.set_title(title or rf"scene variants at $\mu$ = {mu:g}")
+        legend(ax, fontsize=8)
+    set_title(ax, title or rf"scene variants at $\mu$ = {short(mu)}")
     return ax
 
 
-# -- how well the CA predicts the DEM ------------------------------------------------------------
-def pjam_difference(diff: pd.DataFrame, ax=None, title=None):
-    """P_jam(DEM) - P_jam(CA at the mapped point) per DEM point, with its 95 % interval.
+# -- re-exported: every figure is importable from clog.pipeline.figures -------------------------
+from clog.pipeline.comparison_figures import (  # noqa: E402
+    CAL_TWO_POINTS,
+    d50_calibration,
+    d50_difference,
+    error_vs_cpu,
+    pjam_difference,
+    pjam_models_vs_D,
+    pjam_residuals,
+)
+from clog.pipeline.scene_figures import (  # noqa: E402
+    FORCE_LW_MAX,
+    WORKFLOW,
+    force_key,
+    force_key_values,
+    force_segments,
+    force_width,
+    grains,
+    shared_limits,
+    silo_scene,
+    workflow,
+)
 
-    ``diff`` has columns D, mu, dp, dp_low, dp_high (see ``pipeline.report.pjam_comparison``);
-    one curve per DEM mu against the DEM's D.
-    """
-    ax = _axes(ax)
-    ax.axhline(0.0, color="0.5", lw=0.8)
-    ok = diff[np.isfinite(diff["dp"].to_numpy(float))]
-    for i, (m, g) in enumerate(ok.groupby("mu", sort=True)):
-        g = g.sort_values("D")
-        dp = g["dp"].to_numpy(float)
-        err = np.vstack([dp - g["dp_low"].to_numpy(float), g["dp_high"].to_numpy(float) - dp])
-        ax.errorbar(
-            g["D"].to_numpy(float),
-            dp,
-            yerr=_nonneg(err),
-            fmt=MARKERS[i % len(MARKERS)],
-            ms=4,
-            capsize=2,
-            color=f"C{i % 10}",
-            label=rf"$\mu$ = {m:g}",
-        )
-    ax.set_ylim(-1.05, 1.05)
-    ax.set_xlabel("DEM orifice width D [grain diameters]")
-    ax.set_ylabel(r"$P_\mathrm{jam}^\mathrm{DEM} - P_\mathrm{jam}^\mathrm{CA}$ (95 % interval)")
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=8)
-    ax.set_title(title or r"DEM minus CA: $P_\mathrm{jam}$ per point")
-    return ax
-
-
-def d50_difference(d50: pd.DataFrame, ax=None, title=None):
-    """D50(DEM) - D50(CA mapped to DEM units) against the DEM's friction, +- 1 s.e.
-
-    ``d50`` has columns mu, dD50, dD50_se (see ``pipeline.report.d50_comparison``).
-    """
-    ax = _axes(ax)
-    ax.axhline(0.0, color="0.5", lw=0.8)
-    ok = d50[np.isfinite(d50["dD50"].to_numpy(float))].sort_values("mu")
-    ax.errorbar(
-        ok["mu"].to_numpy(float),
-        ok["dD50"].to_numpy(float),
-        yerr=_nonneg(ok["dD50_se"].to_numpy(float)),
-        fmt="o",
-        ms=5,
-        capsize=2,
-        color="C2",
-    )
-    ax.set_xlabel(r"DEM friction $\mu$")
-    ax.set_ylabel(r"$D_{50}^\mathrm{DEM} - (a D_{50}^\mathrm{CA} + b)$ [d] ($\pm$ 1 s.e.)")
-    ax.set_title(title or r"DEM minus mapped CA: $D_{50}$ per friction")
-    return ax
-
-
-CAL_TWO_POINTS = "2 points: no error estimate, nothing to validate the line"
-
-
-def d50_calibration(cal: pd.DataFrame, fit: dict | None = None, ax=None, title=None):
-    """D50 of the DEM against D50 of the CA at matching friction, with the fitted line.
-
-    ``cal`` has columns D50_ca, D50_ca_se, D50_dem, D50_dem_se (one row per DEM mu); ``fit`` the
-    slope/intercept of ``pipeline.report.fit_calibration``. The line and its parameter errors
-    claim only what the points allow: with three or more points (one degree of freedom or more)
-    the line is labelled with slope and intercept +- 1 s.e.; with exactly two it is drawn through
-    them, labelled without errors (:data:`CAL_TWO_POINTS`); with fewer, no line is drawn.
-    """
-    ax = _axes(ax)
-    ax.errorbar(
-        cal["D50_ca"].to_numpy(float),
-        cal["D50_dem"].to_numpy(float),
-        xerr=cal["D50_ca_se"].to_numpy(float),
-        yerr=cal["D50_dem_se"].to_numpy(float),
-        fmt="o",
-        ms=5,
-        capsize=2,
-        color="C0",
-        label=r"$D_{50}$ per $\mu$ ($\pm$ 1 s.e.)",
-    )
-    x = cal["D50_ca"].to_numpy(float)
-    y = cal["D50_dem"].to_numpy(float)
-    fin = np.isfinite(x) & np.isfinite(y)
-    n = int(fit.get("n", fin.sum())) if fit else 0
-    n = min(n, int(fin.sum()))
-    if fit is not None and n >= 2 and np.isfinite(fit.get("slope", np.nan)):
-        span = np.array([x[fin].min(), x[fin].max()])
-        pad = max(0.25, 0.1 * np.ptp(span))
-        g = np.linspace(span[0] - pad, span[1] + pad, 50)
-        ses = (fit.get("slope_se", np.nan), fit.get("intercept_se", np.nan))
-        if n >= 3 and all(np.isfinite(ses)):
-            label = (
-                rf"fit: {fit['slope']:.3g}$\pm${ses[0]:.2g} $D_{{50}}^\mathrm{{CA}}$"
-                rf" + {fit['intercept']:.3g}$\pm${ses[1]:.2g}"
-            )
-        else:
-            label = (
-                rf"line: {fit['slope']:.3g} $D_{{50}}^\mathrm{{CA}}$ + {fit['intercept']:.3g}"
-                f"\n({CAL_TWO_POINTS})"
-            )
-        ax.plot(g, fit["slope"] * g + fit["intercept"], "C1-", label=label)
-    ax.set_xlabel(r"CA $D_{50}$ at the matching $\mu$ [CA grain diameters]")
-    ax.set_ylabel(r"DEM $D_{50}$ [grain diameters]")
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=8)
-    ax.set_title(title or r"$D_{50}$ line: DEM against CA (a check of the mapping)")
-    return ax
-
-
-def error_vs_cpu(convergence: dict, ax=None, title=None):
-    """Error of P_jam against the CPU seconds spent, per model (log-log).
-
-    ``convergence`` maps a label to a DataFrame with columns cpu_s (cumulative) and halfwidth
-    (the 95 % Wilson half-width, the statistical error); a dotted line of slope -1/2 through each
-    curve's last point (from its tenth realization on) shows the 1/sqrt(n) fall. A frame with a
-    ``total`` column (the total error, e.g. the half-width combined with the model's bias against
-    a reference) also draws it, dashed in the curve's colour, with ``bias`` (if given) as a thin
-    horizontal line: the floor the total error cannot go below however long the model runs. A
-    frame whose bias is 0 (the reference) draws no total: it is the half-width itself.
-    """
-    ax = _axes(ax)
-    for i, (label, c) in enumerate(convergence.items()):
-        cpu = c["cpu_s"].to_numpy(float)
-        hw = c["halfwidth"].to_numpy(float)
-        ok = (cpu > 0) & np.isfinite(hw) & (hw > 0)
-        if not ok.any():
-            continue
-        color = f"C{i % 10}"
-        ax.loglog(cpu[ok], hw[ok], "-", color=color, lw=1.2, label=label)
-        x1, y1 = cpu[ok][-1], hw[ok][-1]
-        n = c["n"].to_numpy(float)[ok] if "n" in c else np.arange(1, ok.sum() + 1)
-        first = int(np.argmax(n >= min(10, n[-1])))  # below ~10 runs Wilson is not 1/sqrt(n)
-        g = np.geomspace(cpu[ok][first], x1, 20)
-        ax.loglog(g, y1 * np.sqrt(x1 / g), ":", color=color, lw=1)
-        bias = c["bias"].to_numpy(float) if "bias" in c else np.array([np.nan])
-        if "total" in c and not (bias.size and bias[0] == 0):  # bias 0: total = half-width
-            tot = c["total"].to_numpy(float)
-            t_ok = ok & np.isfinite(tot)
-            if t_ok.any():
-                ax.loglog(cpu[t_ok], tot[t_ok], "--", color=color, lw=1.6,
-                          label=f"{label}: total")  # fmt: skip
-            if bias.size and np.isfinite(bias[0]) and bias[0] > 0:
-                ax.hlines(bias[0], cpu[ok][0], cpu[ok][-1], colors=color, lw=0.6)
-    ax.set_xlabel("CPU seconds spent at the point (cumulative over realizations)")
-    ax.set_ylabel(r"error of $P_\mathrm{jam}$ (solid: 95 % Wilson half-width)")
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7)
-    ax.set_title(title or r"error against run time (dotted: $\propto 1/\sqrt{n}$; dashed: total)")
-    return ax
-
-
-def pjam_models_vs_D(dem: pd.DataFrame, curves: dict | None = None, ax=None, title=None):
-    """P_jam against D at one friction: the DEM's points and the CA's curves.
-
-    ``dem`` has columns D, p_jam, p_jam_low, p_jam_high (95 % Wilson): markers with error bars.
-    ``curves`` maps a label to a DataFrame with columns D, p_jam and optionally p_jam_low,
-    p_jam_high (a CA's measured P_jam at its grid widths, e.g. a screen's rows at this friction):
-    a line through its points (a dot at each) and its interval as a band. Returns the axes.
-    """
-    ax = _axes(ax)
-    for i, (label, c) in enumerate((curves or {}).items()):
-        if c is None or c.empty:
-            continue
-        c = c.sort_values("D")
-        x, y = c["D"].to_numpy(float), c["p_jam"].to_numpy(float)
-        color = f"C{(i + 1) % 10}"
-        ax.plot(x, y, "-", marker=".", ms=4, color=color, lw=1.2, label=label)
-        if {"p_jam_low", "p_jam_high"} <= set(c.columns):
-            ax.fill_between(x, c["p_jam_low"].to_numpy(float), c["p_jam_high"].to_numpy(float),
-                            color=color, alpha=0.2, lw=0)  # fmt: skip
-    if dem is not None and len(dem):
-        d = dem.sort_values("D")
-        p = d["p_jam"].to_numpy(float)
-        err = np.vstack([p - d["p_jam_low"].to_numpy(float), d["p_jam_high"].to_numpy(float) - p])
-        ax.errorbar(d["D"].to_numpy(float), p, yerr=_nonneg(err), fmt="s", ms=5, capsize=2,
-                    color="k", label="DEM (95 % Wilson)", zorder=3)  # fmt: skip
-    ax.set_ylim(-0.03, 1.03)
-    ax.set_xlabel("orifice width D [grain diameters]")
-    ax.set_ylabel(r"$P_\mathrm{jam}$")
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7)
-    ax.set_title(title or r"$P_\mathrm{jam}$ against D")
-    return ax
-
-
-def pjam_residuals(residuals: dict, ax=None, title=None, band=None):
-    """P_DEM - P_CA at the DEM points, one marker set per CA (e.g. raw and calibrated).
-
-    ``residuals`` maps a label to a DataFrame with columns D, dp and optionally dp_low, dp_high
-    (its 95 % interval, e.g. Newcombe's; ``pipeline.report.pjam_comparison``). Points of the
-    different labels are offset slightly in D so that their bars do not overlap. ``band``
-    (optional) is drawn as a grey band +- band about 0. Returns the axes.
-    """
-    ax = _axes(ax)
-    ax.axhline(0.0, color="0.5", lw=0.8)
-    if band is not None and np.isfinite(band) and band > 0:
-        ax.axhspan(-band, band, color="0.85", lw=0, zorder=0)
-    items = [(k, v) for k, v in residuals.items() if v is not None and len(v)]
-    Ds = np.concatenate([v["D"].to_numpy(float) for _, v in items]) if items else np.array([])
-    step = float(np.median(np.diff(np.unique(Ds)))) if np.unique(Ds).size > 1 else 0.25
-    for i, (label, r) in enumerate(items):
-        r = r[np.isfinite(r["dp"].to_numpy(float))].sort_values("D")
-        dp = r["dp"].to_numpy(float)
-        x = r["D"].to_numpy(float) + (i - (len(items) - 1) / 2) * 0.12 * step
-        yerr = None
-        if {"dp_low", "dp_high"} <= set(r.columns):
-            yerr = _nonneg(np.vstack([dp - r["dp_low"].to_numpy(float),
-                                      r["dp_high"].to_numpy(float) - dp]))  # fmt: skip
-        ax.errorbar(x, dp, yerr=yerr, fmt=MARKERS[i % len(MARKERS)], ms=4, capsize=2,
-                    color=f"C{(i + 1) % 10}", label=label)  # fmt: skip
-    ax.set_ylim(-1.05, 1.05)
-    ax.set_xlabel("DEM orifice width D [grain diameters]")
-    ax.set_ylabel(r"$P_\mathrm{jam}^\mathrm{DEM} - P_\mathrm{jam}^\mathrm{CA}$")
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7)
-    ax.set_title(title or r"residuals at the DEM points")
-    return ax
-
-
-# -- pictures of a state -------------------------------------------------------------------------
-def grains(snapshot: dict, arch=None, ax=None, forces: bool = True, title=None):
-    """Discs, walls, the arch (red) and the normal contact forces of a DEM state (Fig. 8).
-
-    ``snapshot`` holds ``pos`` (N, 2) and ``radius`` (N,) in grain diameters, optionally
-    ``alive`` (N,) bool, ``walls`` (K, 4) segments x0, y0, x1, y1, and the contacts as
-    ``pairs`` (M, 2) grain indices (``j = -1 - w`` for wall ``w``) with ``fn`` (M,) normal force
-    magnitudes [m g]. Forces are drawn as segments between the centres (to the touching point for
-    a wall) with width proportional to ``fn``; ``arch`` holds the indices of the arch grains.
-    Returns the axes.
-    """
-    from matplotlib.collections import EllipseCollection, LineCollection
-
-    ax = _axes(ax, figsize=(5.5, 6.4))
-    pos = np.asarray(snapshot["pos"], float).reshape(-1, 2)
-    rad = np.asarray(snapshot["radius"], float).reshape(-1)
-    alive = np.asarray(snapshot.get("alive", np.ones(len(pos), bool)), bool).reshape(-1)
-    in_arch = np.zeros(len(pos), bool)
-    if arch is not None and len(arch):
-        in_arch[np.asarray(arch, int)] = True
-    colors = np.where(in_arch[alive][:, None], [[0.85, 0.1, 0.1, 1.0]], [[0.7, 0.75, 0.85, 1.0]])
-    d = 2 * rad[alive]
-    ax.add_collection(
-        EllipseCollection(
-            d,
-            d,
-            np.zeros_like(d),
-            units="xy",
-            offsets=pos[alive],
-            offset_transform=ax.transData,
-            facecolors=colors,
-            edgecolors="0.3",
-            linewidths=0.3,
-        )
-    )
-    walls = np.asarray(snapshot.get("walls", np.zeros((0, 4))), float).reshape(-1, 4)
-    if len(walls):
-        ax.add_collection(LineCollection(walls.reshape(-1, 2, 2), colors="k", linewidths=2))
-    pairs = np.asarray(snapshot.get("pairs", np.zeros((0, 2))), int).reshape(-1, 2)
-    fn = np.asarray(snapshot.get("fn", np.zeros(len(pairs))), float).reshape(-1)
-    if forces and len(pairs):
-        seg, f = force_segments(pos, pairs, fn, walls)
-        if len(seg) and np.nanmax(f) > 0:
-            lw = 0.3 + 3.5 * np.clip(f, 0, None) / np.nanmax(f)
-            ax.add_collection(LineCollection(seg, colors="k", linewidths=lw, alpha=0.8))
-    if alive.any():
-        lo = pos[alive].min(axis=0) - 1.5
-        hi = pos[alive].max(axis=0) + 1.5
-        ax.set_xlim(lo[0], hi[0])
-        ax.set_ylim(min(lo[1], -2.5), hi[1])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [d]")
-    ax.set_ylabel("y [d]")
-    ax.set_title(title or "grains, arch (red) and normal contact forces")
-    return ax
-
-
-def force_segments(pos, pairs, fn, walls):
-    """Segments of the contact force network: centre to centre for two grains, centre to the
-    nearest point of the wall for ``j = -1 - w``. Returns (segments (M, 2, 2), fn (M,))."""
-    pos = np.asarray(pos, float)
-    pairs = np.asarray(pairs, int).reshape(-1, 2)
-    fn = np.asarray(fn, float).reshape(-1)
-    walls = np.asarray(walls, float).reshape(-1, 4)
-    i, j = pairs[:, 0], pairs[:, 1]
-    grain = j >= 0
-    w = -1 - j
-    wall = (~grain) & (w < len(walls))
-    a = pos[i[grain]]
-    b = pos[j[grain]]
-    segs = [np.stack([a, b], axis=1)]
-    if wall.any():
-        p = pos[i[wall]]
-        wa, wb = walls[w[wall], :2], walls[w[wall], 2:]
-        t = np.clip(np.sum((p - wa) * (wb - wa), axis=1) / np.sum((wb - wa) ** 2, axis=1), 0, 1)
-        segs.append(np.stack([p, wa + t[:, None] * (wb - wa)], axis=1))
-    return np.concatenate(segs), np.concatenate([fn[grain], fn[wall]])
+__all__ = [
+    "CAL_TWO_POINTS", "FORCE_LW_MAX", "HALF_LINE_MIN_RUNS", "LONE_HALF_WIDTH", "MARKERS",
+    "MAX_HALF_LABELS", "REMAINING_DEFINITION", "WORKFLOW", "cell_edges", "curves",
+    "d50_calibration", "d50_difference", "dem_map", "error_vs_cpu", "fixed_axes", "force_key",
+    "force_key_values", "force_segments", "force_width", "grains", "grid_of", "legend", "new_axes",
+    "nonneg", "nout_vs_D", "nout_vs_mu", "pick", "pjam_difference", "pjam_heatmap",
+    "pjam_models_vs_D", "pjam_residuals", "pjam_vs_D", "pjam_vs_mu", "plt", "posterior_curve",
+    "remaining_definition", "remaining_vs_mu", "round_floats", "save", "set_title", "set_xlabel",
+    "set_ylabel", "shared_limits", "short", "silo_scene", "transition_surface", "usable_logistic",
+    "variants_vs_D", "workflow",
+]  # fmt: skip

@@ -241,10 +241,11 @@ def test_d50_calibration_claims_no_error_from_two_points_and_no_line_from_one():
 def test_remaining_panels_name_their_own_observable(table):
     ca = figures.remaining_vs_mu(table, model="ca")
     dem = figures.remaining_vs_mu(table, model="dem", t_remaining=20.0)
-    assert ca.get_ylabel() != dem.get_ylabel()
-    assert ca.get_ylabel().startswith("CA: ") and "grains left when the run ends" in ca.get_ylabel()
-    assert dem.get_ylabel().startswith("DEM: ")
-    assert "grains inside at t = 20 tau of discharge" in dem.get_ylabel()
+    ca_label, dem_label = (" ".join(a.get_ylabel().split()) for a in (ca, dem))  # wrapped
+    assert ca_label != dem_label
+    assert ca_label.startswith("CA: ") and "grains left when the run ends" in ca_label
+    assert dem_label.startswith("DEM: ")
+    assert "grains inside at t = 20 tau of discharge" in dem_label
     assert "CA" in ca.get_title() and "DEM" in dem.get_title()
 
 
@@ -345,8 +346,8 @@ def test_grains_draws_discs_arch_and_forces():
     foot = segs[2][1]
     assert abs(np.cross(b - a, foot - a)) < 1e-9
     assert np.dot(segs[2][0] - foot, b - a) == pytest.approx(0.0, abs=1e-9)
-    lw = force_lc.get_linewidths()
-    np.testing.assert_allclose(lw, 0.3 + 3.5 * np.array([4.0, 1.0, 2.0, 2.0]) / 4.0)
+    lw = force_lc.get_linewidths()  # proportional to the force, the widest at the largest
+    np.testing.assert_allclose(lw, figures.FORCE_LW_MAX * np.array([4.0, 1.0, 2.0, 2.0]) / 4.0)
 
 
 def test_pjam_heatmap_keeps_its_signature_and_overlays_lines(table, tmp_path):
@@ -548,3 +549,149 @@ def test_a_noisy_half_line_gets_a_few_labels_on_its_longest_pieces():
         else:  # one run per point: each estimate is 0 or 1, and no line traces their noise
             assert half == []
         plt.close(ax.figure)
+
+
+# -- legends, titles, grain counts ---------------------------------------------------------------
+def _swatch_colours(handle):
+    """RGBA colours a legend swatch draws (line, marker face and edge, patch or collection face
+    and edge), composited later over the legend's face."""
+    from matplotlib.colors import to_rgba
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    out = []
+    if isinstance(handle, Line2D):
+        if handle.get_linestyle() not in ("None", "none", "") and handle.get_linewidth() > 0:
+            out.append(handle.get_color())
+        if handle.get_marker() not in (None, "None", "none", ""):
+            out += [handle.get_markerfacecolor(), handle.get_markeredgecolor()]
+    elif isinstance(handle, Patch):
+        out.append(handle.get_facecolor())
+        if handle.get_linewidth():
+            out.append(handle.get_edgecolor())
+    else:
+        out += list(np.asarray(handle.get_facecolor()).reshape(-1, 4)[:1])
+        if np.asarray(handle.get_linewidths()).reshape(-1)[:1].sum() > 0:
+            out += list(np.asarray(handle.get_edgecolor()).reshape(-1, 4)[:1])
+    return [to_rgba(c) for c in out if not (isinstance(c, str) and c == "none")]
+
+
+def _assert_swatches_visible(leg):
+    from matplotlib.colors import to_rgba
+
+    face = np.asarray(to_rgba(leg.get_frame().get_facecolor()))[:3]
+    assert leg.legend_handles
+    for h, text in zip(leg.legend_handles, leg.get_texts(), strict=True):
+        seen = []
+        for c in map(np.asarray, _swatch_colours(h)):
+            over = c[3] * c[:3] + (1 - c[3]) * face  # the swatch as drawn on the face
+            seen.append(np.abs(over - face).max())
+        assert seen and max(seen) > 0.15, f"{text.get_text()!r} is invisible on its legend"
+
+
+def test_every_legend_swatch_can_be_seen_on_its_legend(table):
+    """The DEM map's white band, white P = 0.5 line and white D50 markers are on a grey legend
+    (on the default white face they were invisible); coloured curves keep the white face."""
+    pts = pd.DataFrame({"D": [1.5, 2.5, 3.5], "mu": [0.2, 0.4, 0.6], "p_jam": [1.0, 0.5, 0.0]})
+    ax = figures.dem_map(LINES, pts, D_range=(1.0, 4.0), mu_range=(0.0, 0.8))
+    leg = ax.get_legend()
+    labels = [t.get_text() for t in leg.get_texts()]
+    assert r"$D_{50}$ 95 % interval" in labels and "P = 0.5" in labels
+    assert np.mean(leg.get_frame().get_facecolor()[:3]) < 0.9  # not white
+    _assert_swatches_visible(leg)
+    line = pd.DataFrame({"mu": [0.2, 0.5], "D50": [1.9, 2.5], "D50_se": [0.1, 0.2]})
+    for ax in (figures.pjam_heatmap(table, d50={"CA": line}), figures.nout_vs_D(table)):
+        _assert_swatches_visible(ax.get_legend())
+        assert ax.get_legend().get_frame().get_facecolor()[:3] == (1.0, 1.0, 1.0)
+    ax.figure.canvas.draw()
+
+
+def test_a_white_swatch_moves_its_legend_onto_grey():
+    _, ax = plt.subplots()
+    ax.plot([0, 1], [0, 1], color="w", label="white line")
+    ax.fill_between([0, 1], [0, 1], color="w", alpha=0.3, label="white band")
+    leg = figures.legend(ax)
+    assert leg.get_frame().get_facecolor()[:3] != (1.0, 1.0, 1.0)
+    _assert_swatches_visible(leg)
+
+
+LONG = (
+    "CA P_jam: mu_shape=1, p_geo=0.061885, p_rough=0.443746, span_gain=2.34834, "
+    "span_max0=2.59753, span_width=0.908657, mu_c=0.53, $D_{50}(\\mu)$ of the DEM mapped to CA "
+    "units, calibrated on 6 frictions, 88200 realizations"
+)
+
+
+def test_long_titles_wrap_to_their_panels_and_stay_in_the_figure(table):
+    assert len(LONG) >= 200
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.3), constrained_layout=True)
+    for ax in axes:
+        figures.pjam_heatmap(table, ax=ax, title=LONG)
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    boxes = [ax.title.get_window_extent(r) for ax in axes]
+    page = fig.bbox
+    for ax, b in zip(axes, boxes, strict=True):
+        assert ax.title.get_text().count("\n") >= 2  # wrapped, the words kept
+        assert " ".join(ax.title.get_text().split()) == LONG
+        assert "$D_{50}(\\mu)$" in ax.title.get_text()  # a math span is never broken
+        assert page.x0 <= b.x0 and b.x1 <= page.x1 and page.y0 <= b.y0 and b.y1 <= page.y1
+        assert b.width <= ax.get_window_extent(r).width * 1.001  # no wider than its axes
+    assert boxes[0].x1 < boxes[1].x0  # side by side, no overlap
+
+
+def test_a_short_title_is_left_whole_and_labels_round_long_floats(table):
+    ax = figures.nout_vs_D(table, title="short")
+    assert ax.get_title() == "short"
+    t = table.assign(mu=table["mu"] + 0.0061885)
+    ax = figures.nout_vs_D(t, mus=[0.2061885])
+    assert [x.get_text() for x in ax.get_legend().get_texts()] == [r"$\mu$ = 0.2062"]
+    assert figures.remaining_definition("dem", 20.123456) == (
+        "grains inside at t = 20.12 tau of discharge"
+    )
+    assert figures.round_floats("p_geo=0.061885, n=200, D=10.25") == "p_geo=0.06189, n=200, D=10.25"
+
+
+def _wide(table, n=200):
+    """The table with intervals that cross 0 and N: the means near the ends, the errors large."""
+    t = table.copy()
+    t["n_out_mean"] = np.where(t["D"] >= 3, n - 2.0, 3.0)
+    t["n_out_sem"] = 30.0
+    t["remaining_mean"] = n - t["n_out_mean"]
+    t["remaining_sem"] = 30.0
+    return t
+
+
+@pytest.mark.parametrize("where", ["keyword", "column"])
+def test_grain_count_intervals_stay_inside_zero_to_n(table, where):
+    t = _wide(table)
+    kw = {"n_grains": 200} if where == "keyword" else {}
+    if where == "column":
+        t["n_grains"] = 200
+    draws = [
+        ("n_out_mean", figures.nout_vs_D(t, **kw)),
+        ("n_out_mean", figures.nout_vs_mu(t, **kw)),
+        ("remaining_mean", figures.remaining_vs_mu(t, model="ca", **kw)),
+        ("n_out_mean", figures.variants_vs_D(t.assign(variant=""), 0.5, **kw)),
+    ]
+    for y, ax in draws:
+        bars = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+        assert bars
+        for c in bars:
+            _, yv, lo, hi = _bars(c)
+            assert lo.min() >= 0.0 and hi.max() <= 200.0
+            assert (hi == 200.0).any() or (lo == 0.0).any()  # cut, not merely inside
+        bottom = 0.0 if y == "n_out_mean" else -4.0
+        assert ax.get_ylim() == pytest.approx((bottom, 204.0))
+    lo, hi = figures._interval(t, "n_out_mean", 200)
+    assert (hi <= 200).all() and (lo >= 0).all()
+    assert np.isclose(hi, np.minimum(t["n_out_mean"] + Z95 * 30.0, 200)).all()
+
+
+def test_grain_counts_without_n_keep_their_normal_upper_end(table):
+    t = _wide(table)
+    ax = figures.nout_vs_D(t, mus=[0.5])
+    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    _, yv, lo, hi = _bars(c)
+    np.testing.assert_allclose(hi, yv + Z95 * 30.0)
+    assert ax.get_ylim()[1] > 200  # no N given: the axis is matplotlib's
