@@ -7,17 +7,22 @@ Measures, each with its 95 % interval and the CPU seconds it cost:
   2. the mean avalanche size <s>(D) at mu = 0.5 for four D or more (taps break the clogs), and
      the slope c of ln <s> = a + c D^2 (Thomas & Durian, PRL 114, 178001, 2015); for the CA
      also with the calibrated rules of docs/calibration.md (the span limit of arches);
-  3. the arrest-time tail exponent alpha at two agitation strengths (no taps).
+  3. the arrest-time tail exponent alpha at two agitation strengths (no taps), where the
+     goodness-of-fit test does not rule the power law out (else why not).
 
 The DEM runs the reference contact law (docs/reference-scene.md) with recirculation
 (clog.dem.flow.FlowScene); the CA its raw rules (clog.ca.flow.CAFlowParams). Each runs in a
 throw-away study through clog.pipeline.avalanche, the code of ``clog avalanche``. The last line
 is the CA's CPU per avalanche against the DEM's, both measured in this invocation.
 
-    python bench/bench_avalanche.py [--model ca|dem|both] [--quick] [--workers N]
+    python bench/bench_avalanche.py [--model ca|dem|both] [--quick] [--workers N] [--keep DIR]
 
 ``--quick`` cuts the DEM to a few minutes (fewer D, avalanches and grains); docs/avalanches.md
-records the figures of a full run and the settings that gave them.
+records the figures of a full run and the settings that gave them. ``--keep DIR`` keeps each
+measurement's study in DIR (one folder per model and measurement) instead of a throw-away one:
+a second invocation with the same DIR and seed resumes them, so it simulates nothing already
+stored and recomputes every statistic from the stored exits (the CPU seconds printed are those
+the stored runs cost).
 """
 
 from __future__ import annotations
@@ -31,8 +36,9 @@ import numpy as np
 import pandas as pd
 
 from clog.pipeline import flowstats as fs
-from clog.pipeline.avalanche import AvalancheSpec, run_avalanche
+from clog.pipeline.avalanche import AvalancheSpec, beverloo_of, run_avalanche
 from clog.pipeline.executors import LocalExecutor
+from clog.pipeline.store import Study
 
 SETTINGS = {
     "ca": {
@@ -79,13 +85,17 @@ def _spec(model: str, what: dict, seed: int) -> AvalancheSpec:
     return AvalancheSpec(model=model, seed=seed, **kw)
 
 
-def _run(model: str, what: dict, workers: int | None, seed: int) -> tuple[pd.DataFrame, float]:
-    spec = _spec(model, what, seed)
+def _run(
+    model: str, settings: dict, name: str, workers: int | None, seed: int, keep: Path | None
+) -> tuple[pd.DataFrame, float]:
+    """The summary of the measurement ``settings[name]`` and the CPU seconds of its runs; its
+    study is ``keep/<model>_<name>`` when ``keep`` is given (resumed if there), else a
+    throw-away one."""
+    spec = _spec(model, settings[name], seed)
     with tempfile.TemporaryDirectory() as tmp, LocalExecutor(workers) as ex:
-        _, summary = run_avalanche(Path(tmp) / "s", spec, ex)
-        from clog.pipeline.store import Study
-
-        with Study.open(Path(tmp) / "s") as st:
+        out = Path(tmp) / "s" if keep is None else Path(keep) / f"{model}_{name}"
+        _, summary = run_avalanche(out, spec, ex)
+        with Study.open(out) as st:
             cpu = float(st.realizations(spec.flow_model)["cpu_s"].sum())
     return summary, cpu
 
@@ -94,13 +104,12 @@ def _iv(v, lo, hi, f="{:.3g}") -> str:
     return f"{f.format(v)} [{f.format(lo)}, {f.format(hi)}]"
 
 
-def bench_model(model: str, settings: dict, workers, seed: int) -> float:
+def bench_model(model: str, settings: dict, workers, seed: int, keep: Path | None = None) -> float:
     """Print one model's three measurements; return its CPU seconds per avalanche."""
     unit = "CA step" if model == "ca" else "tau"
     print(f"== {model.upper()} ==")
-    sm, cpu_b = _run(model, settings["beverloo"], workers, seed)
-    fit = fs.beverloo_fit(sm["D"], sm["flow_rate"],
-                          0.5 * (sm["flow_rate_high"] - sm["flow_rate_low"]))  # fmt: skip
+    sm, cpu_b = _run(model, settings, "beverloo", workers, seed, keep)
+    fit = beverloo_of(sm)  # weighted by W's one-sigma (batch-means) errors
     for r in sm.itertuples():
         print(f"  W(D={r.D:g}) = {_iv(r.flow_rate, r.flow_rate_low, r.flow_rate_high)}"
               f" grains/{unit}")  # fmt: skip
@@ -110,7 +119,7 @@ def bench_model(model: str, settings: dict, workers, seed: int) -> float:
           f" {f.chi2_red:.3g}  ({cpu_b:.1f} CPU s)")  # fmt: skip
     print(f"  Beverloo, b = 3/2: k = {_iv(g.k.value, g.k.low, g.k.high)} d, C ="
           f" {_iv(g.C.value, g.C.low, g.C.high)}; chi2/dof = {g.chi2_red:.3g}")  # fmt: skip
-    sm, cpu_s = _run(model, settings["sizes"], workers, seed)
+    sm, cpu_s = _run(model, settings, "sizes", workers, seed, keep)
     n_av = int(sm["n_avalanches"].sum() + sm["n_first_discarded"].sum())
     for r in sm.itertuples():
         print(f"  <s>(D={r.D:g}) = {_iv(r.mean_size, r.mean_size_low, r.mean_size_high)} grains"
@@ -124,20 +133,24 @@ def bench_model(model: str, settings: dict, workers, seed: int) -> float:
               f" chi2/dof = {gr.chi2_red:.3g}; against D: slope {lin[0]:.3g} per d"
               f"  ({cpu_s:.1f} CPU s)")  # fmt: skip
     if "sizes_calibrated" in settings:
-        sm, cpu_c = _run(model, settings["sizes_calibrated"], workers, seed)
+        sm, cpu_c = _run(model, settings, "sizes_calibrated", workers, seed, keep)
         for r in sm.itertuples():
             print(f"  calibrated CA (docs/calibration.md's fit): <s>(D={r.D:g}) ="
                   f" {_iv(r.mean_size, r.mean_size_low, r.mean_size_high)} grains")  # fmt: skip
         lg = np.log(sm["mean_size"].to_numpy())
         print(f"  calibrated CA: ln <s> steps per d: {np.round(np.diff(lg), 2).tolist()}"
               f"  ({cpu_c:.1f} CPU s)")  # fmt: skip
-    sm, cpu_a = _run(model, settings["alpha"], workers, seed)
+    sm, cpu_a = _run(model, settings, "alpha", workers, seed, keep)
     n_av += int(sm["n_avalanches"].sum() + sm["n_first_discarded"].sum())
     for r in sm.itertuples():
-        verdict = {True: "clogged", False: "intermittent"}.get(r.clogged, "undecided")
-        print(f"  alpha(D={r.D:g}, sigma={r.sigma:g}) = {_iv(r.alpha, r.alpha_low, r.alpha_high)}"
-              f" (t_min {r.t_min:.3g} {unit}, {r.n_tail} in the tail): {verdict}"
-              f"  <s> = {r.mean_size:.3g}")  # fmt: skip
+        head = f"  alpha(D={r.D:g}, sigma={r.sigma:g})"
+        if np.isfinite(r.alpha):
+            verdict = {True: "clogged", False: "intermittent"}.get(r.clogged, "undecided")
+            print(f"{head} = {_iv(r.alpha, r.alpha_low, r.alpha_high)} (t_min {r.t_min:.3g}"
+                  f" {unit}, {r.n_tail} in the tail, goodness-of-fit p = {r.alpha_gof_p:.2f}):"
+                  f" {verdict}  <s> = {r.mean_size:.3g}")  # fmt: skip
+        else:
+            print(f"{head}: none ({r.alpha_note})  <s> = {r.mean_size:.3g}")
     print(f"  ({cpu_a:.1f} CPU s)")
     per = (cpu_s + cpu_a) / max(n_av, 1)
     print(f"  CPU per avalanche (sizes and alpha runs): {per:.3g} s")
@@ -150,12 +163,13 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="a few-minute DEM run")
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--keep", type=Path, default=None, help="keep (and resume) the studies here")
     a = ap.parse_args()
     t0 = time.perf_counter()
     per = {}
     for model in ["ca", "dem"] if a.model == "both" else [a.model]:
         st = SETTINGS[model] if not (model == "dem" and a.quick) else QUICK_DEM
-        per[model] = bench_model(model, st, a.workers, a.seed)
+        per[model] = bench_model(model, st, a.workers, a.seed, a.keep)
     if len(per) == 2:
         print(f"CPU per avalanche: DEM {per['dem']:.3g} s, CA {per['ca']:.3g} s:"
               f" the CA is {per['dem'] / per['ca']:.3g}x cheaper")  # fmt: skip

@@ -14,7 +14,9 @@ stored exits. Tables (written into the study folder):
   pile, and for a last one cut by the end of the run; the statistics use the kept rows only).
 - ``avalanche_summary.csv``: one row per point: the mean size <s> with its 95 % interval, the
   exponential tail's scale, the arrest-time tail exponent alpha with its interval (censored
-  maximum likelihood) and the flow rate W from the steady window, with their units.
+  maximum likelihood), its goodness-of-fit p-value alpha_gof_p and alpha_note (why alpha is
+  empty where it is: :func:`alpha_stats`), and the flow rate W from the steady window with its
+  interval and standard error, with their units.
 """
 
 from __future__ import annotations
@@ -204,13 +206,12 @@ def summary_table(av: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.Data
     """One row per point of an :func:`avalanche_table` (and its :func:`runs_of`, for the flow
     rate): n_avalanches (kept), n_first_discarded, mean_size with its 95 % interval
     (:func:`flowstats.mean_size`), the exponential tail's scale size_scale
-    (:func:`flowstats.exponential_tail`), the arrest times' tail exponent alpha with its
-    interval, t_min, n_tail and the clogged verdict (alpha <= 2;
-    :func:`flowstats.power_law_tail`, censored maximum likelihood; t_min as
-    :data:`SCAN_ARRESTS` says), and the flow rate W with
-    its interval (:func:`flowstats.flow_rate` of each run's steady window, pooled), in grains
-    per ``time_unit``. A statistic without enough data (2 kept avalanches,
-    :data:`MIN_ARRESTS` arrest times, 5 exits per batch-means block) is NaN."""
+    (:func:`flowstats.exponential_tail`), the arrest times' power-law tail (:func:`alpha_stats`:
+    alpha with its interval, t_min, n_tail, alpha_gof_p, the clogged verdict and alpha_note,
+    which says why alpha is empty where it is), and the flow rate W with its interval and its
+    standard error flow_rate_se (:func:`flowstats.flow_rate` of each run's steady window,
+    pooled), in grains per ``time_unit``. A statistic without enough data (2 kept avalanches,
+    5 exits per batch-means block) is NaN."""
     from clog.pipeline import flowstats as fs
 
     rows = []
@@ -229,55 +230,152 @@ def summary_table(av: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.Data
             tail = fs.exponential_tail(sizes, n_boot=0)
             row.update(size_scale=tail.value, size_scale_low=tail.low, size_scale_high=tail.high)
         t = g[g["index"] > 0].dropna(subset=["arrest_time"])
-        if len(t) >= MIN_ARRESTS:
-            times, cens = t["arrest_time"].to_numpy(), t["censored"].to_numpy(bool)
-            # t_min by the Clauset scan with enough arrests for it, else the clog threshold
-            # itself (every arrest is longer than the gap)
-            t_min = None if len(t) >= SCAN_ARRESTS else float(g["gap"].iloc[0]) * (1 - 1e-12)
-            try:
-                pl = fs.power_law_tail(times, cens, t_min=t_min)
-            except ValueError:  # too few distinct times for a tail
-                pl = None
-            if pl is not None:
-                row.update(alpha=pl.value, alpha_low=pl.low, alpha_high=pl.high, t_min=pl.t_min,
-                           n_tail=pl.n_tail, clogged=pl.clogged)  # fmt: skip
+        row.update(
+            alpha_stats(
+                t["arrest_time"].to_numpy(float),
+                t["censored"].to_numpy(bool),
+                TIME_STEP.get(row["model"]),
+            )
+        )
         if runs is not None and not runs.empty:
             row.update(_flow_rate(runs[runs["point_id"] == row["point_id"]]))
         rows.append(row)
     return pd.DataFrame(rows)
 
 
-MIN_ARRESTS = 10
-"""Arrest times a point needs for its tail exponent alpha."""
 SCAN_ARRESTS = 40
-"""From this many arrests on, alpha's t_min comes from the Clauset-Shalizi-Newman scan (at
-least 20 in the tail); below it t_min is the gap, the clog threshold, and every arrest is in
-the tail (the interval then has its nominal coverage: docs/avalanches.md)."""
+"""Arrests a point needs for its tail exponent alpha (those after the first avalanche of each
+run): t_min comes from the Clauset-Shalizi-Newman scan, with at least :data:`MIN_TAIL`
+uncensored arrests in the tail, and the power law must pass its goodness-of-fit test. Below it
+alpha is left empty: with t_min fixed in advance (at the gap, say) the fit would assume that
+every arrest is in a power-law tail, and too few are left to test it."""
+MIN_TAIL = 20
+"""Uncensored arrests the scanned tail holds at least (:func:`flowstats.power_law_tail`)."""
+MAX_AT_T_MIN = 0.5
+"""The largest share of the tail's arrests at t_min itself with which alpha is reported."""
+MIN_SPAN = 2.0
+"""The factor over which the tail's arrests must spread above t_min for alpha to be reported:
+n_tail arrests of a power law span about n_tail^(1/(alpha - 1)) (20 of alpha = 3: a factor
+4.5); over less than a doubling no decay law can be told from another, and alpha measures the
+width of a cluster of arrests."""
+GOF_P = 0.1
+"""The goodness-of-fit p-value below which the power law is ruled out (Clauset, Shalizi &
+Newman, SIAM Rev. 51, 661, 2009, sec. 4.1) and alpha left empty."""
+TIME_STEP = {"ca_flow": 1.0}
+"""The lattice of a model's arrest times (:func:`flowstats.power_law_tail`'s resolution): the
+CA's are whole steps; the DEM's step (about 1e-4 tau) is far below its gap, and its times are
+taken as continuous."""
 
 
-def _flow_rate(runs: pd.DataFrame) -> dict:
-    """W pooled over a point's runs: each run's :func:`flowstats.flow_rate` (the first 10 % of
-    the run skipped, arrests left out), weighted by its flowing time; the interval combines the
-    runs' as independent normal errors."""
+def alpha_stats(times, censored, resolution=None, *, n_boot: int | None = None) -> dict:
+    """The arrest-time tail of one point, as :func:`summary_table` reports it: alpha,
+    alpha_low, alpha_high, clogged (:func:`flowstats.power_law_tail`, censored maximum
+    likelihood, t_min by the Kolmogorov-Smirnov scan), t_min, n_tail, alpha_gof_p (the
+    goodness-of-fit p-value, from ``n_boot`` synthetic sets, default
+    :data:`flowstats.GOF_BOOT`) and alpha_note.
+
+    alpha, its interval and the verdict are given only where all of these hold, and else are
+    NaN / None with alpha_note saying, in words, the first that fails (t_min, n_tail and the
+    p-value stay where computed, to show what was rejected):
+
+    1. :data:`SCAN_ARRESTS` arrests or more, and a tail the scan can fit;
+    2. the tail spreads: at most :data:`MAX_AT_T_MIN` of it at t_min itself, and its longest
+       arrest at least :data:`MIN_SPAN` t_min. Arrests set by a schedule (taps every gap
+       steps) all last nearly the same, or a whole number of tap periods; a power law fitted
+       to one such cluster has an alpha set by the cluster's width or by the time step (the
+       CA's whole steps), not by a tail, and the goodness-of-fit test cannot rule it out
+       (on the lattice it cannot tell a delta from a steep power law, and off it the scan
+       can always find some 20 arrests in a narrow cluster that a steep power law fits);
+    3. goodness-of-fit p >= :data:`GOF_P`.
+
+    Times and resolution (the lattice of the times, :data:`TIME_STEP`) in model time;
+    censored: the clog was unbroken at the end of its run."""
+    from clog.pipeline import flowstats as fs
+
+    out = {k: v for k, v in _nan_stats().items() if k in _ALPHA_KEYS}
+    t = np.asarray(times, dtype=float)
+    n = t.size
+    if n < SCAN_ARRESTS:
+        out["alpha_note"] = (
+            f"{n} arrests: alpha needs {SCAN_ARRESTS} to choose t_min and test the power law"
+        )
+        return out
+    kw = {} if n_boot is None else {"n_boot": n_boot}
+    try:
+        pl = fs.power_law_tail(t, censored, min_tail=MIN_TAIL, resolution=resolution, **kw)
+    except ValueError as exc:  # no tail the scan can fit
+        out["alpha_note"] = f"no power-law tail to fit: {exc}"
+        return out
+    out.update(t_min=pl.t_min, n_tail=pl.n_tail, alpha_gof_p=pl.p_value)
+    tail = t[t >= pl.t_min]
+    at_t_min, span = float(np.mean(tail == pl.t_min)), float(tail.max() / pl.t_min)
+    if at_t_min > MAX_AT_T_MIN:
+        out["alpha_note"] = (
+            f"the arrests do not spread: {at_t_min:.0%} of the {pl.n_tail} in the tail last"
+            f" exactly t_min = {pl.t_min:g}, so there is no tail to fit"
+        )
+    elif span < MIN_SPAN:
+        out["alpha_note"] = (
+            f"the arrests do not spread: the {pl.n_tail} in the tail lie within a factor"
+            f" {span:.3g} of t_min = {pl.t_min:g}, and a tail exponent needs {MIN_SPAN:g}"
+        )
+    elif not pl.p_value >= GOF_P:
+        out["alpha_note"] = (
+            f"not a power law: goodness-of-fit p = {pl.p_value:.3g} < {GOF_P:g} (KS distance"
+            f" {pl.ks:.3g} above t_min = {pl.t_min:g}, {pl.n_tail} arrests in the tail)"
+        )
+    else:
+        out.update(alpha=pl.value, alpha_low=pl.low, alpha_high=pl.high, clogged=pl.clogged)
+    return out
+
+
+def _flow_rate(runs: pd.DataFrame, level: float = 0.95) -> dict:
+    """W pooled over a point's runs: each run's :func:`flowstats.flow_rate` W_i (the first 10 %
+    of the run skipped, arrests left out) weighted by its flowing time T_i, W = sum w_i W_i with
+    w_i = T_i / sum T; its standard error se = sqrt(sum (w_i se_i)^2) (the runs independent)
+    and its interval W +- t_nu se, nu the Welch-Satterthwaite degrees of freedom (sum
+    (w_i se_i)^2)^2 / sum (w_i se_i)^4 / (blocks_i - 1) (Satterthwaite, Biometrics Bull. 2,
+    110, 1946; one run: its own batch-means interval), the lower end cut at 0."""
+    from scipy import stats
+
     from clog.pipeline import flowstats as fs
 
     parts = []
     for run in runs.itertuples(index=False):
         try:
             t = run.exits * run.dt  # model time (the gap's unit too: CA steps, DEM tau)
-            w = fs.flow_rate(t, run.end_step * run.dt, float(run.params["gap"]))
+            w = fs.flow_rate(t, run.end_step * run.dt, float(run.params["gap"]), level=level)
         except ValueError:  # too few exits for its blocks
             continue
         parts.append(w)
     if not parts:
-        return {"flow_rate": math.nan, "flow_rate_low": math.nan, "flow_rate_high": math.nan}
+        nan = math.nan
+        return {"flow_rate": nan, "flow_rate_low": nan, "flow_rate_high": nan, "flow_rate_se": nan}
     T = np.array([w.flowing_time for w in parts])
     v = np.array([w.value for w in parts])
-    half = np.array([0.5 * (w.high - w.low) for w in parts])
-    wt = T / T.sum()
-    value = float(np.sum(wt * v))
-    err = float(np.sqrt(np.sum((wt * half) ** 2)))
-    return {"flow_rate": value, "flow_rate_low": value - err, "flow_rate_high": value + err}
+    var = (T / T.sum() * np.array([w.se for w in parts])) ** 2
+    value, se = float(np.sum(T / T.sum() * v)), float(np.sqrt(var.sum()))
+    dof = np.array([w.blocks - 1 for w in parts], float)
+    nu = var.sum() ** 2 / np.sum(var**2 / dof) if var.sum() > 0 else float(dof.min())
+    half = float(stats.t.ppf((1.0 + level) / 2.0, nu)) * se
+    return {"flow_rate": value, "flow_rate_low": max(value - half, 0.0),
+            "flow_rate_high": value + half, "flow_rate_se": se}  # fmt: skip
+
+
+def beverloo_of(summary: pd.DataFrame):
+    """The Beverloo fit W = C (D - k)^b (:func:`flowstats.beverloo_fit`, b free and b = 3/2)
+    of a summary's rows with a flow rate, weighted by their one-sigma errors flow_rate_se (the
+    batch-means standard errors, not the half-widths of the 95 % intervals); unweighted, the
+    scale from the residuals, when a row lacks a positive error. Expected chi2_red for a right
+    law: about (blocks - 1)/(blocks - 3) = 1.29, the errors being estimated from 10 blocks a
+    run (the residuals in units of se are Student t with 9 degrees of freedom)."""
+    from clog.pipeline import flowstats as fs
+
+    s = summary.dropna(subset=["flow_rate"])
+    se = s["flow_rate_se"].to_numpy(float)
+    ok = np.all(np.isfinite(se) & (se > 0))
+    return fs.beverloo_fit(s["D"].to_numpy(float), s["flow_rate"].to_numpy(float),
+                           se if ok else None)  # fmt: skip
 
 
 def _nan_stats() -> dict:
@@ -285,5 +383,10 @@ def _nan_stats() -> dict:
     return dict(
         mean_size=nan, mean_size_low=nan, mean_size_high=nan, size_scale=nan,
         size_scale_low=nan, size_scale_high=nan, alpha=nan, alpha_low=nan, alpha_high=nan,
-        t_min=nan, n_tail=0, clogged=None, flow_rate=nan, flow_rate_low=nan, flow_rate_high=nan,
+        t_min=nan, n_tail=0, alpha_gof_p=nan, clogged=None, alpha_note="", flow_rate=nan,
+        flow_rate_low=nan, flow_rate_high=nan, flow_rate_se=nan,
     )  # fmt: skip
+
+
+_ALPHA_KEYS = ("alpha", "alpha_low", "alpha_high", "t_min", "n_tail", "alpha_gof_p", "clogged",
+               "alpha_note")  # fmt: skip

@@ -11,6 +11,7 @@ import pandas as pd
 
 from clog.pipeline import figures
 from clog.pipeline import flowstats as fs
+from clog.pipeline.avalanche import beverloo_of
 
 
 def _ax(ax):
@@ -136,18 +137,16 @@ def alpha_vs(summary: pd.DataFrame, x: str = "sigma", ax=None, title: str = ""):
 
 
 def flow_rate_vs_D(summary: pd.DataFrame, unit: str, ax=None, title: str = ""):
-    """W(D) at constant head with its interval and the Beverloo fit W = C (D - k)^b (b free),
-    per (mu, sigma, tap) with three D or more."""
+    """W(D) at constant head with its interval and the Beverloo fit W = C (D - k)^b (b free;
+    :func:`clog.pipeline.avalanche.beverloo_of`), per (mu, sigma, tap) with four D or more."""
     ax = _ax(ax)
     s = summary.dropna(subset=["flow_rate"])
     if s.empty:
         return _empty(ax, "no flow rates")
     for _, g, line in _series(ax, s, "flow_rate", ["mu", "sigma", "tap"], "D"):
-        D, W = g["D"].to_numpy(), g["flow_rate"].to_numpy()
-        err = 0.5 * (g["flow_rate_high"].to_numpy() - g["flow_rate_low"].to_numpy())
+        D = g["D"].to_numpy()
         if len(g) >= 4:
-            fit = fs.beverloo_fit(D, W, err if np.all(err > 0) else None)
-            f = fit.free
+            f = beverloo_of(g).free  # weighted by the one-sigma errors, not the 95 % half-widths
             xx = np.linspace(D.min(), D.max(), 50)
             lab = f"Beverloo b = {f.b.value:.2f} [{f.b.low:.2f}, {f.b.high:.2f}]"
             W_fit = f.C.value * np.clip(xx - f.k.value, 0, None) ** f.b.value

@@ -726,10 +726,16 @@ def avalanche(
         )  # fmt: skip
     cols = [
         "D", "mu", "sigma", "tap", "n_avalanches", "mean_size", "mean_size_low",
-        "mean_size_high", "alpha", "alpha_low", "alpha_high", "flow_rate", "time_unit",
+        "mean_size_high", "alpha", "alpha_low", "alpha_high", "alpha_gof_p", "flow_rate",
+        "time_unit",
     ]  # fmt: skip
     show = summary[[c for c in cols if c in summary]]
     click.echo(show.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    for r in summary.itertuples(index=False):  # why a point has no tail exponent
+        note = getattr(r, "alpha_note", "")
+        if isinstance(note, str) and note:
+            where = f"D={r.D:g}, mu={r.mu:g}, sigma={r.sigma:g}, tap={r.tap:g}"
+            click.echo(f"no alpha at {where}: {note}")
     click.echo(f"avalanche: wrote {out}/avalanches.csv and {out}/avalanche_summary.csv")
 
 

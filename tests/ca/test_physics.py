@@ -95,7 +95,11 @@ def test_arches_come_from_the_holding_rule_alone():
 def test_span_limit_makes_the_transition_sharp_and_not_linear_between_integers():
     """The raw CA's P_jam(D) is linear between integers (registry mixing) and its transition
     wide; with the span limit on, frictionless grains jam below span_max0 and flow above it,
-    within a tenth of a grain diameter, as in the DEM (P_jam = 1 at D = 1.875, 0 at D = 2)."""
+    within a tenth of a grain diameter. At mu = 0 the limit is a hard step by construction
+    (g = 1 for spans below span_max0, 0 above: clog.ca.params), so this checks that the rule
+    is applied where it is set, not that the CA finds the transition itself: span_max0 =
+    1.94 is placed between the DEM's P_jam = 1 at D = 1.875 and 0 at D = 2, so the agreement
+    with the DEM is put in, not predicted."""
     kw = {"span_width": 0.2, "span_max0": 1.94, "span_gain": 2.0, "p_geo": 0.5, "p_rough": 0.65}
 
     def pj(D, mu, **k):

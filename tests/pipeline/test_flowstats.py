@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from scipy import optimize, stats
+from scipy import optimize, signal, stats
 
 from clog.pipeline.flowstats import (
     beverloo_fit,
@@ -180,7 +180,7 @@ def censored_power_loglik(beta, t, c, t_min):
 def test_censored_power_law_mle_maximises_the_log_likelihood():
     rng = np.random.default_rng(8)
     t, c = censor(rng, pareto(rng, 400, 2.2, 0.5), 5.0)
-    r = power_law_tail(t, c, t_min=0.7)
+    r = power_law_tail(t, c, t_min=0.7, n_boot=0)
     best = optimize.minimize_scalar(
         lambda b: -censored_power_loglik(b, t, c, 0.7),
         bounds=(1e-3, 20),
@@ -202,7 +202,7 @@ def test_power_law_interval_covers_alpha_at_a_given_t_min(alpha, cens_mean):
     for rng in streams(int(alpha * 10) + int(cens_mean or 0)):
         t = pareto(rng, 100, alpha)
         t, c = (t, None) if cens_mean is None else censor(rng, t, cens_mean)
-        res.append(power_law_tail(t, c, t_min=1.0))
+        res.append(power_law_tail(t, c, t_min=1.0, n_boot=0))
     cov = coverage(alpha, res)
     print(f"power_law_tail alpha={alpha} censor={cens_mean} t_min=1: coverage {cov:.3f}")
     assert 0.90 <= cov <= 0.99
@@ -215,7 +215,7 @@ def test_power_law_interval_with_the_ks_chosen_t_min():
     res = []
     for rng in streams(31):
         t, c = censor(rng, pareto(rng, 200, 2.0), 20.0)
-        res.append(power_law_tail(t, c))
+        res.append(power_law_tail(t, c, n_boot=0))
     cov = coverage(2.0, res)
     print(f"power_law_tail alpha=2 censor=20 t_min by KS: coverage {cov:.3f}")
     assert 0.85 <= cov <= 0.99
@@ -225,23 +225,128 @@ def test_power_law_ks_scan_finds_where_the_power_law_starts():
     rng = np.random.default_rng(9)
     t = np.concatenate([rng.uniform(1, 10, 300), pareto(rng, 700, 2.3, 10.0)])
     t, c = censor(rng, t, 400.0)
-    r = power_law_tail(t, c)
+    r = power_law_tail(t, c, n_boot=0)
     assert 9 <= r.t_min <= 40
     assert r.low <= 2.3 <= r.high
-    whole = power_law_tail(t, c, t_min=1.0)
+    whole = power_law_tail(t, c, t_min=1.0, n_boot=0)
     assert whole.ks > 2 * r.ks
 
 
 def test_power_law_interval_shrinks_and_decides_the_clogged_regime():
     rng = np.random.default_rng(10)
-    heavy = power_law_tail(pareto(rng, 2000, 1.5), t_min=1.0)
-    light = power_law_tail(pareto(rng, 2000, 3.0), t_min=1.0)
-    small = power_law_tail(pareto(rng, 40, 3.0), t_min=1.0)
+    heavy = power_law_tail(pareto(rng, 2000, 1.5), t_min=1.0, n_boot=0)
+    light = power_law_tail(pareto(rng, 2000, 3.0), t_min=1.0, n_boot=0)
+    small = power_law_tail(pareto(rng, 40, 3.0), t_min=1.0, n_boot=0)
     assert (heavy.clogged, light.clogged) == (True, False)
     assert (light.high - light.low) < 0.25 * (small.high - small.low)
     for r in (heavy, light, small):
         expect = True if r.high <= 2 else False if r.low > 2 else None
         assert r.clogged is expect
+
+
+# power-law goodness of fit -----------------------------------------------------------------
+
+
+def binomial_band(trials: int, p: float, level: float = 0.999):
+    """The central ``level`` range of the share of ``trials`` Bernoulli(p) successes."""
+    lo, hi = stats.binom.interval(level, trials, p)
+    return lo / trials, hi / trials
+
+
+def test_power_law_p_value_is_uniform_for_power_laws_at_a_given_t_min():
+    p = []
+    for i, rng in enumerate(streams(70, 400)):
+        t = pareto(rng, 100, 2.5)
+        t, c = censor(rng, t, 10.0) if i % 2 else (t, None)
+        r = power_law_tail(t, c, t_min=1.0, n_boot=100)
+        assert r.n_boot == 100 and not r.t_min_scanned
+        p.append(r.p_value)
+    p = np.array(p)
+    low, high = binomial_band(p.size, 0.1)
+    print(f"power_law_tail p-value, t_min given: P(p < 0.1) = {np.mean(p < 0.1):.3f}")
+    assert low <= np.mean(p < 0.1) <= high
+    assert stats.kstest(p, "uniform").pvalue > 1e-3
+
+
+def test_power_law_p_value_is_roughly_uniform_with_the_scan():
+    # a body that is no power law below t = 3, a censored power-law tail above it; the
+    # semi-parametric bootstrap is known to be a little conservative (p skewed high)
+    p = []
+    for rng in streams(71, 100):
+        t = np.concatenate([rng.uniform(1, 3, 40), pareto(rng, 80, 2.5, 3.0)])
+        r = power_law_tail(*censor(rng, t, 30.0), n_boot=50)
+        assert r.t_min_scanned and r.n_boot == 50
+        p.append(r.p_value)
+    p = np.array(p)
+    print(f"power_law_tail p-value, t_min scanned: P(p < 0.1) = {np.mean(p < 0.1):.3f}")
+    assert np.mean(p < 0.1) <= binomial_band(p.size, 0.1)[1]
+    assert 0.3 <= np.median(p) <= 0.7
+
+
+@pytest.mark.parametrize(
+    "draw",
+    [lambda rng: 1.0 + rng.exponential(1.0, 300), lambda rng: rng.lognormal(0.5, 0.8, 300)],
+    ids=["exponential", "lognormal"],
+)
+def test_power_law_p_value_is_small_for_tails_that_are_not_power_laws(draw):
+    p = [power_law_tail(draw(rng), t_min=1.0, n_boot=100).p_value for rng in streams(72, 20)]
+    assert max(p) < 0.1
+
+
+def test_power_law_p_value_rules_out_arrests_of_one_duration():
+    # arrests set by a tap schedule: nearly all 22 or 23 steps (clog avalanche --D 4 --tap 1)
+    for rng in streams(73, 5):
+        t = rng.choice([22.0, 23.0, 24.0, 42.0], 200, p=[0.875, 0.105, 0.005, 0.015])
+        r = power_law_tail(t)
+        assert r.p_value < 0.01, r
+
+
+def test_power_law_p_value_scans_t_min_again_only_when_t_min_was_scanned():
+    # a uniform body below t = 3 and a censored power law above it: scanned, or given at the
+    # start of the tail, the power law passes (p >= 0.1 in about 90 % of the sets); given at
+    # the start of the body it fails
+    res = []
+    for rng in streams(74, 10):
+        t = np.concatenate([rng.uniform(1, 3, 150), pareto(rng, 300, 2.5, 3.0)])
+        t, c = censor(rng, t, 100.0)
+        scanned = power_law_tail(t, c, n_boot=50)
+        at_start = power_law_tail(t, c, t_min=3.0, n_boot=100, seed=5)
+        whole = power_law_tail(t, c, t_min=1.0, n_boot=100)
+        assert scanned.t_min_scanned and not at_start.t_min_scanned
+        assert 2.5 <= scanned.t_min <= 8
+        assert whole.p_value < 0.05
+        # with t_min given the synthetic sets are the tail alone, refitted at that t_min:
+        # the times below it do not enter
+        tail = t >= 3.0
+        alone = power_law_tail(t[tail], c[tail], t_min=3.0, n_boot=100, seed=5)
+        assert (alone.value, alone.p_value) == (at_start.value, at_start.p_value)
+        res.append((scanned.p_value, at_start.p_value))
+    passed = np.mean(np.array(res) >= 0.1, axis=0)
+    assert np.all(passed >= 0.7), passed
+
+
+def test_power_law_p_value_on_a_lattice_needs_the_resolution():
+    # a true power law observed in whole steps: against a continuous law the rounding alone
+    # is a KS distance of about (alpha - 1)/t_min, which the synthetic sets must carry too
+    plain, lattice = [], []
+    for rng in streams(75, 20):
+        t = np.floor(pareto(rng, 600, 3.0, 21.0))
+        plain.append(power_law_tail(t, t_min=21.0, n_boot=100).p_value)
+        lattice.append(power_law_tail(t, t_min=21.0, n_boot=100, resolution=1.0).p_value)
+    assert max(plain) < 0.05
+    assert np.mean(np.array(lattice) < 0.1) <= binomial_band(20, 0.1)[1]
+
+
+def test_power_law_p_value_is_reproducible_and_its_error_is_as_stated():
+    rng = np.random.default_rng(76)
+    t, c = censor(rng, pareto(rng, 150, 2.2), 30.0)
+    a, b = power_law_tail(t, c), power_law_tail(t[::-1], c[::-1])
+    assert a == b and a.n_boot == 300  # the seed comes from the (sorted) data
+    other = [power_law_tail(t, c, seed=s).p_value for s in range(6)]
+    se = math.sqrt(a.p_value * (1 - a.p_value) / 300)
+    assert 0 < np.std(other) < 3 * se
+    assert abs(np.mean(other) - a.p_value) < 4 * se
+    assert math.isnan(power_law_tail(t, c, n_boot=0).p_value)
 
 
 # flow rate ---------------------------------------------------------------------------------
@@ -296,6 +401,44 @@ def test_flow_rate_of_regular_exits_ignores_skip_and_arrests():
     assert r.n_arrests == 1
     assert r.value == pytest.approx((t.size - 2) / (steps.sum() - steps.max()))
     assert flow_rate(t, 260.0, gap=10.0).skip == pytest.approx(26.0)
+
+
+def ar1_modulated_exits(rng, n, rate0, phi, sigma):
+    """n exit times whose intervals are exponential of mean exp(-x_i)/rate0, x an AR(1) of
+    stationary sd ``sigma`` and lag-one correlation ``phi`` (exit index): runs of fast and
+    slow flow lasting about 1/(1 - phi) exits. Long-run rate rate0 exp(-sigma^2/2)."""
+    e = rng.standard_normal(n) * sigma * math.sqrt(1 - phi**2)
+    e[0] = rng.standard_normal() * sigma
+    x = signal.lfilter([1.0], [1.0, -phi], e)
+    return np.cumsum(rng.exponential(1.0, n) * np.exp(-x) / rate0)
+
+
+def test_flow_rate_covers_the_rate_of_correlated_exits_where_iid_errors_do_not():
+    rate0, phi, sigma = 2.0, 0.99, 0.5
+    rate = rate0 * math.exp(-(sigma**2) / 2)
+    batch, naive = [], []
+    for rng in streams(41):
+        t = ar1_modulated_exits(rng, 20_000, rate0, phi, sigma)
+        end = t[-1] + 0.1
+        r = flow_rate(t, end, gap=1e9)
+        batch.append(r.low <= rate <= r.high)
+        steps = np.diff(t[t >= r.skip])  # the same window, errors as if the exits were i.i.d.
+        se = r.value * steps.std(ddof=1) / steps.mean() / math.sqrt(steps.size)
+        naive.append(abs(r.value - rate) <= stats.norm.ppf(0.975) * se)
+    cov = stats.binomtest(int(np.sum(batch)), len(batch)).proportion_ci(0.99)
+    print(f"flow_rate AR(1) exits: batch means {np.mean(batch):.3f}, i.i.d. {np.mean(naive):.3f}")
+    assert cov.low <= 0.95 <= cov.high
+    assert np.mean(naive) < 0.6
+
+
+def test_flow_rate_interval_stays_at_or_above_zero():
+    # exits bunched into one block of the flowing time: W - t sd/sqrt(blocks) < 0
+    steps = np.concatenate([np.full(90, 0.01), np.full(10, 9.0)])
+    t = np.cumsum(steps)
+    r = flow_rate(t, t[-1] + 0.5, gap=10.0, skip=0.0)
+    half = stats.t.ppf(0.975, r.blocks - 1) * r.se
+    assert r.value - half < 0  # the symmetric interval would leave the physical range
+    assert r.low == 0.0 and r.high == pytest.approx(r.value + half)
 
 
 # Beverloo ----------------------------------------------------------------------------------
