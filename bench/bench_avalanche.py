@@ -123,15 +123,17 @@ def bench_model(model: str, settings: dict, workers, seed: int, keep: Path | Non
     n_av = int(sm["n_avalanches"].sum() + sm["n_first_discarded"].sum())
     for r in sm.itertuples():
         print(f"  <s>(D={r.D:g}) = {_iv(r.mean_size, r.mean_size_low, r.mean_size_high)} grains"
-              f" ({r.n_avalanches} avalanches)")  # fmt: skip
+              f" ({r.n_avalanches} avalanches); exponential tail scale s_c ="
+              f" {_iv(r.size_scale, r.size_scale_low, r.size_scale_high)}")  # fmt: skip
     ok = sm.dropna(subset=["mean_size"])
     if len(ok) >= 3:
         gr = fs.mean_size_vs_D2(ok["D"], ok["mean_size"], ok["mean_size_low"],
                                 ok["mean_size_high"])  # fmt: skip
         lin = np.polyfit(ok["D"], np.log(ok["mean_size"]), 1)
+        steps = np.round(np.diff(np.log(ok["mean_size"].to_numpy())), 2).tolist()
         print(f"  ln <s> = a + c D^2: c = {_iv(gr.c.value, gr.c.low, gr.c.high)} per d^2,"
-              f" chi2/dof = {gr.chi2_red:.3g}; against D: slope {lin[0]:.3g} per d"
-              f"  ({cpu_s:.1f} CPU s)")  # fmt: skip
+              f" chi2/dof = {gr.chi2_red:.3g}; against D: slope {lin[0]:.3g} per d;"
+              f" ln <s> steps from one D to the next: {steps}  ({cpu_s:.1f} CPU s)")  # fmt: skip
     if "sizes_calibrated" in settings:
         sm, cpu_c = _run(model, settings, "sizes_calibrated", workers, seed, keep)
         for r in sm.itertuples():
@@ -150,7 +152,8 @@ def bench_model(model: str, settings: dict, workers, seed: int, keep: Path | Non
                   f" {unit}, {r.n_tail} in the tail, goodness-of-fit p = {r.alpha_gof_p:.2f}):"
                   f" {verdict}  <s> = {r.mean_size:.3g}")  # fmt: skip
         else:
-            print(f"{head}: none ({r.alpha_note})  <s> = {r.mean_size:.3g}")
+            print(f"{head}: none ({r.alpha_note})  <s> = {r.mean_size:.3g}"
+                  f" ({r.n_avalanches} avalanches)")  # fmt: skip
     print(f"  ({cpu_a:.1f} CPU s)")
     per = (cpu_s + cpu_a) / max(n_av, 1)
     print(f"  CPU per avalanche (sizes and alpha runs): {per:.3g} s")
