@@ -94,7 +94,7 @@ def _run(
     spec = _spec(model, settings[name], seed)
     with tempfile.TemporaryDirectory() as tmp, LocalExecutor(workers) as ex:
         out = Path(tmp) / "s" if keep is None else Path(keep) / f"{model}_{name}"
-        _, summary = run_avalanche(out, spec, ex)
+        summary = run_avalanche(out, spec, ex).summary
         with Study.open(out) as st:
             cpu = float(st.realizations(spec.flow_model)["cpu_s"].sum())
     return summary, cpu

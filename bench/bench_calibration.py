@@ -26,6 +26,7 @@ import numpy as np
 import pandas as pd
 
 from clog.pipeline import calibrate as cb
+from clog.pipeline.crossval import predict_held_out
 
 DATA = Path(__file__).resolve().parent.parent / "tests" / "data" / "dem_reference.csv"
 
@@ -58,7 +59,7 @@ def main() -> None:
         f" {dem_cpu:.0f} DEM CPU s); predict mu = {a.test} ({len(test)} points)"
     )
     t0 = time.perf_counter()
-    cal, table = cb.predict_held_out(
+    cal, table, _ = predict_held_out(
         train, test, runs=a.runs, workers=a.workers, max_evaluations=a.evaluations
     )
     wall = time.perf_counter() - t0

@@ -52,12 +52,10 @@ def main() -> None:
         if not study.exists():
             shutil.copytree(screen, study)
         t0 = time.perf_counter()
-        table = clog.refine(study, mu=a.mu, budget=a.budget, design=design, workers=a.workers, **kw)
+        result = clog.refine(study, mu=a.mu, budget=a.budget, design=design, workers=a.workers,
+                             **kw)  # fmt: skip
         wall = time.perf_counter() - t0
-        trans = table.attrs["transition"]
-        dem = trans[trans.model == "dem"].copy()
-        dem["halfwidth"] = (dem.D50_high - dem.D50_low) / 2
-        results[design] = (table, dem, wall)
+        results[design] = (result.points, result.transition, wall)
     print(f"reference scene, budget {a.budget} per design, frictions {a.mu}; studies in {root}")
     head = (
         f"{'design':<9} {'mu':>5} {'D50':>7} {'95% interval':>17} {'half':>6} {'bracketed':>9}"

@@ -297,3 +297,23 @@ def flow(lat, pos, held, rng: Xoshiro, thr_row, thr_wall, top, kl_top, m_top, si
             taps.append(t)
             release(tap_thr)
     return exits, taps, t, arrests
+
+
+def isotonic_decreasing(p, w):
+    """The non-increasing least-squares fit by brute force: the weighted mean of each block of
+    the partition that the minimum-maximum formula gives, y_i = min over a <= i of max over
+    b >= i of the mean of p[a..b] (Robertson, Wright & Dykstra 1988, thm 1.4.4, for the
+    decreasing order)."""
+    p, w = np.asarray(p, float), np.asarray(w, float)
+    n = p.size
+    out = np.empty(n)
+    for i in range(n):
+        best = np.inf
+        for a in range(i + 1):
+            worst = -np.inf
+            for b in range(i, n):
+                m = np.sum(p[a : b + 1] * w[a : b + 1]) / np.sum(w[a : b + 1])
+                worst = max(worst, m)
+            best = min(best, worst)
+        out[i] = best
+    return out

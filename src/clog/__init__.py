@@ -12,12 +12,13 @@ The distribution ``clog`` is one import package:
 The version below is the only place it is written (pyproject.toml reads it).
 
 The commands are functions too (:mod:`clog.pipeline.api`): ``clog.screen``, ``clog.refine``,
-``clog.calibrate``, ``clog.report`` and ``clog.export``, imported on first use.
+``clog.calibrate``, ``clog.report``, ``clog.export`` and ``clog.run`` (the main job), imported
+on first use.
 """
 
 __version__ = "0.3.0"
 
-_API = ("screen", "refine", "calibrate", "report", "export")
+_API = ("screen", "refine", "calibrate", "report", "export", "run")
 
 
 def __getattr__(name):

@@ -5,9 +5,12 @@ the default) and returns what the command writes::
 
     import clog
 
-    table = clog.screen("study", D="2:5:0.5", mu="0.25,0.5", runs=100, seed=1)
-    dem = clog.refine("study", mu="0.5", points=3, target_ci=0.1, budget="5m")
+    screen = clog.screen("study", D="2:5:0.5", mu="0.25,0.5", runs=100, seed=1)
+    refine = clog.refine("study", mu="0.5", budget="5m")
     page = clog.report("study")
+
+Each stage returns its typed result (:mod:`clog.pipeline.results`): ``screen.frame()`` is the
+table of ``screen.csv``, ``refine.transition`` the DEM's rows of ``transition.csv``.
 
 ``config`` is a study TOML file or a :class:`clog.pipeline.config.StudyConfig`. ``workers`` is
 the number of local threads (default: all cores); ``executor`` an entered executor of
@@ -26,8 +29,9 @@ from clog.pipeline import config as _config
 from clog.pipeline.config import MAX_RUNS, MAX_SEED, StudyConfig
 from clog.pipeline.errors import ClogError
 
-if TYPE_CHECKING:  # pandas loads off the start-up path (clog.pipeline.screen)
-    import pandas as pd
+if TYPE_CHECKING:  # the stages load off the start-up path
+    from clog.pipeline.job import JobResult
+    from clog.pipeline.results import RefineResult, ScreenResult
 
 
 def load_config(config=None) -> StudyConfig:
@@ -125,38 +129,45 @@ def screen(
     progress=None,
     confirm=None,
     calibration=None,
-) -> pd.DataFrame:
-    """``clog screen``: the CA over the (D, mu) grid into the study ``out``; returns its table
-    (one row per point: P_jam with its Wilson 95 % interval, mean N_out, remaining, CPU s) and
-    writes ``screen.csv``, ``screen.parquet`` and ``screen_pjam.png``. ``D`` and ``mu`` are
-    ranges ``"start:stop:step"`` (stop included), lists, or numbers. With ``calibration`` (a
-    study folder with a calibration, ``out`` itself for instance) it runs the calibrated CA
-    instead and writes ``screen_calibrated.*`` beside the raw screen."""
+) -> ScreenResult:
+    """``clog screen``: the CA over the (D, mu) grid into the study ``out``; returns its
+    :class:`~clog.pipeline.results.ScreenResult` (``.frame()``: one row per point, P_jam with
+    its Wilson 95 % interval, mean N_out, remaining, CPU s; ``.transition``: its D50 per
+    friction) and writes ``screen.csv``, ``screen.parquet``, ``screen_pjam.png`` and the
+    study's ``transition.csv``. ``D`` and ``mu`` are ranges ``"start:stop:step"`` (stop
+    included), lists, or numbers. With ``calibration`` (a study folder with a calibration,
+    ``out`` itself for instance) it runs the calibrated CA instead and writes
+    ``screen_calibrated.*`` beside the raw screen."""
     from clog.pipeline.screen import run_screen
 
     cfg = with_grains(load_config(config), grains)
-    spec, kind = screen_spec(screen_config(cfg, D, mu, runs, seed), calibration)
+    spec, kind, cal_id = screen_spec(screen_config(cfg, D, mu, runs, seed), calibration)
     with _local(executor, workers) as ex:
-        return run_screen(Path(out), spec, ex, progress=progress, confirm=confirm, kind=kind)
+        return run_screen(
+            Path(out), spec, ex, progress=progress, confirm=confirm, kind=kind,
+            calibration_id=cal_id,
+        )  # fmt: skip
 
 
 def screen_spec(s, calibration=None):
-    """The ScreenSpec of screen settings ``s`` and its kind: the raw CA, or the calibrated CA
-    of the study ``calibration`` (its fitted fields replace the screen's)."""
+    """(ScreenSpec, kind, calibration id) of screen settings ``s``: the raw CA ("screen", ""),
+    or the calibrated CA of the study ``calibration`` (its fitted fields replace the
+    screen's: "screen_calibrated" and the calibration's id)."""
     from clog.pipeline.screen import ScreenSpec
 
     if calibration is None:
-        return ScreenSpec(D=s.D, mu=s.mu, runs=s.runs, seed=s.seed, ca=s.ca), "screen"
+        return ScreenSpec(D=s.D, mu=s.mu, runs=s.runs, seed=s.seed, ca=s.ca), "screen", ""
     from clog.pipeline.calibrate import calibrated_ca  # scipy.optimize: half a second to import
 
-    cal = calibrated_ca(Path(calibration))
+    cal, cal_id = calibrated_ca(Path(calibration))
     if int(cal.get("n_grains", 200)) != int(s.ca.get("n_grains", 200)):
         raise ClogError(
             f"the calibration of {str(calibration)!r} is for {cal.get('n_grains', 200)} grains,"
             f" this screen has {s.ca.get('n_grains', 200)}"
         )
     ca = {**s.ca, **cal}
-    return ScreenSpec(D=s.D, mu=s.mu, runs=s.runs, seed=s.seed, ca=ca), "screen_calibrated"
+    spec = ScreenSpec(D=s.D, mu=s.mu, runs=s.runs, seed=s.seed, ca=ca)
+    return spec, "screen_calibrated", cal_id
 
 
 def calibrate(
@@ -172,8 +183,9 @@ def calibrate(
 ):
     """``clog calibrate``: fit the CA's free parameters to the study's DEM realizations by
     maximum likelihood (:mod:`clog.pipeline.calibrate`), validate by leave-one-friction-out,
-    and write ``calibration.csv`` (parameter, value, low, high) and ``calibration_cv.csv``.
-    Returns (Calibration, cross-validation table or None)."""
+    and write ``calibration.csv`` (parameter, value, low, high, free, converged) and
+    ``calibration_cv.csv``. Returns the
+    :class:`~clog.pipeline.results.CalibrationResult`."""
     from clog.pipeline import calibrate as cb
 
     i = _config._int
@@ -205,11 +217,12 @@ def refine(
     workers=None,
     executor=None,
     progress=None,
-) -> pd.DataFrame:
+) -> RefineResult:
     """``clog refine``: the DEM finds its own transition at each friction (the CA's prediction
     its prior), in rounds until every D50 interval is within ``target_d50`` and bracketed, or
-    ``budget`` is spent; returns the table it writes to ``refine.csv`` (``attrs["transition"]``:
-    ``transition.csv``; ``attrs["budget_hit"]``: the budget cut it)."""
+    ``budget`` is spent; returns the :class:`~clog.pipeline.results.RefineResult` (``.points``:
+    ``refine.csv``; ``.transition``: the DEM's rows of ``transition.csv``; ``.stopped_by``:
+    whether the budget cut it)."""
     from clog.pipeline.refine import run_refine
 
     cfg = with_grains(load_config(config), grains)
@@ -234,3 +247,36 @@ def export(study, out=None) -> list[Path]:
     from clog.pipeline.export import export as _export
 
     return _export(Path(study), out)
+
+
+def run(
+    out="demo",
+    runs=None,
+    mu=None,
+    target_d50=None,
+    target_ci=None,
+    budget=None,
+    max_runs=None,
+    deadline="7.5m",
+    grains=None,
+    config=None,
+    workers=None,
+    executor=None,
+    events=None,
+) -> JobResult:
+    """``clog run``: the main job (:func:`clog.pipeline.job.run`: screen, refine, calibrate,
+    the calibrated screen, report) on the study ``out``; without ``config``, the main job's
+    default study (:func:`clog.pipeline.job.main_job_config`). ``deadline``: the job's
+    wall-clock limit; ``events``: a :class:`clog.pipeline.job.Events` told of progress and of
+    each stage's result. Returns the :class:`clog.pipeline.job.JobResult`."""
+    from clog.pipeline import job
+
+    seconds = _config.parse_duration("deadline", deadline)
+    cfg = with_grains(load_config(config), grains)
+    if config is None:
+        cfg = job.main_job_config(cfg)
+    spec, _, _ = screen_spec(screen_config(cfg, None, None, runs, None))
+    cfg = refine_config(cfg, mu, None, target_ci, budget, None, max_runs, None, target_d50, None)
+    with _local(executor, workers) as ex:
+        return job.run(Path(out), cfg, spec, ex, workers=workers, deadline_s=seconds,
+                       events=events)  # fmt: skip

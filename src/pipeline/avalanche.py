@@ -33,9 +33,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from clog.fingerprint import fingerprint
 from clog.flow import decode_steps, segment
 from clog.pipeline.errors import ClogError
 from clog.pipeline.models import get_model
+from clog.pipeline.results import AvalancheResult
 from clog.pipeline.store import Study, write_atomic
 from clog.pipeline.sweep import SweepSize, execute, plan
 
@@ -115,9 +117,12 @@ def run_avalanche(
     executor,
     progress: Callable[[int, int], Callable[[int], None]] | None = None,
     confirm: Callable[[SweepSize], None] | None = None,
-) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Run (or resume) the avalanche sweep into the study ``out``; write and return its
-    ``avalanches.csv`` and ``avalanche_summary.csv`` tables."""
+) -> AvalancheResult:
+    """Run (or resume) the avalanche sweep into the study ``out``; write its
+    ``avalanches.csv`` and ``avalanche_summary.csv`` tables and return them as an
+    :class:`~clog.pipeline.results.AvalancheResult`. The study keeps, per recirculating model,
+    the result of all its runs of that model (``avalanche:<flow model>``: what the report
+    draws)."""
     points = spec.points()
     model = get_model(spec.flow_model)
     with Study.create(out) as study:
@@ -141,10 +146,18 @@ def run_avalanche(
             execute(study, pl, executor, bar)
         runs = runs_of(study, spec.flow_model, pl.point_ids, spec.seed)
         av = avalanche_table(study, spec.flow_model, runs=runs)
+        every = runs_of(study, spec.flow_model)
+        av_all = avalanche_table(study, spec.flow_model, runs=every)
+        study.put_result(
+            f"avalanche:{spec.flow_model}",
+            AvalancheResult(spec=spec.as_meta(), fingerprint=fingerprint(spec.flow_model),
+                            avalanches=av_all, summary=summary_table(av_all, every)),
+        )  # fmt: skip
     summary = summary_table(av, runs)
     write_atomic(Path(out) / "avalanches.csv", lambda p: av.to_csv(p, index=False))
     write_atomic(Path(out) / "avalanche_summary.csv", lambda p: summary.to_csv(p, index=False))
-    return av, summary
+    return AvalancheResult(spec=spec.as_meta(), fingerprint=fingerprint(spec.flow_model),
+                           avalanches=av, summary=summary)  # fmt: skip
 
 
 AVALANCHE_COLUMNS = (

@@ -21,8 +21,9 @@ the shape of the friction law (``mu_shape``) only with four or more frictions ab
 (``p_rough``, ``mu_c``, ``span_gain``, ``span_width``) always. A fixed parameter keeps
 its start value (the raw CA's, or a previous calibration's) and has no interval.
 
-Validation (:func:`cross_validate`): leave one DEM friction out, fit on the others, predict the
-held-out friction's D50 and its per-point P_jam, for the raw and the calibrated CA.
+Validation (:func:`clog.pipeline.crossval.cross_validate`): leave one DEM friction out, fit on
+the others, predict the held-out friction's D50 and its per-point P_jam, for the raw and the
+calibrated CA.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ from clog.ca import CAParams
 from clog.ca.run import RESULT_KEYS, grid_kernel_args, run_points
 from clog.outcomes import Outcome
 from clog.pipeline.errors import ClogError
-from clog.pipeline.stats import fit_transition, interpolated_transition
+from clog.pipeline.results import CalibrationFit, CalibrationResult
 from clog.rng import seeds
 from clog.threads import n_threads_of
 
@@ -66,11 +67,12 @@ START = {"span_width": 0.25, "span_max0": 2.0, "span_gain": 2.0}
 Z95 = 1.959963984540054
 DEFAULT_RUNS = 300
 DEFAULT_SEED = 11
-COLUMNS = ("parameter", "value", "low", "high")
 D50_RUNS = 400
-"""CA realizations per D of a held-out friction's D50 (its sampling error: 0.01-0.04 d, the most
-without friction, where the raw CA's curve is shallowest)."""
-_D50_COARSE = np.arange(1.0, 7.01, 0.125)
+"""CA realizations per D of a held-out friction's D50 (:func:`clog.pipeline.crossval.ca_d50`)."""
+D50_COARSE = np.arange(1.0, 7.01, 0.125)
+"""The widths of a CA's D50 search: the first stage of :func:`clog.pipeline.crossval.ca_d50`."""
+D50_FINE = np.arange(-0.75, 0.76, 1 / 16)
+"""The second stage's widths about the first stage's D50."""
 
 
 def _to_x(name: str, v: float) -> float:
@@ -121,49 +123,8 @@ def check_counts(counts: pd.DataFrame) -> None:
         )
 
 
-@dataclasses.dataclass(frozen=True)
-class Calibration:
-    """Fitted CA parameters: ``values`` (all calibratable fields), ``low``/``high`` (95 %
-    intervals of the free ones), the negative log-likelihood at the optimum and its data."""
-
-    values: dict
-    free: tuple
-    low: dict
-    high: dict
-    nll: float
-    nll_start: float
-    n_points: int
-    n_realizations: int
-    frictions: tuple
-    runs: int
-    seed: int
-    evaluations: int
-    cpu_s: float
-    converged: bool = True
-
-    def ca(self) -> dict:
-        """The CAParams fields of the calibrated CA."""
-        return {k: float(v) for k, v in self.values.items()}
-
-    def table(self) -> pd.DataFrame:
-        rows = [
-            (k, v, self.low.get(k, math.nan), self.high.get(k, math.nan))
-            for k, v in self.values.items()
-        ]
-        return pd.DataFrame(rows, columns=list(COLUMNS))
-
-    def as_meta(self) -> dict:
-        d = dataclasses.asdict(self)
-        d["free"] = list(self.free)
-        d["frictions"] = list(self.frictions)
-        return d
-
-    @classmethod
-    def from_meta(cls, meta: dict) -> Calibration:
-        m = dict(meta)
-        m["free"] = tuple(m["free"])
-        m["frictions"] = tuple(m["frictions"])
-        return cls(**{f.name: m[f.name] for f in dataclasses.fields(cls) if f.name in m})
+Calibration = CalibrationFit
+"""The fitted parameters (:class:`clog.pipeline.results.CalibrationFit`)."""
 
 
 class Emulator:
@@ -359,7 +320,7 @@ def fit(
                 high[name] = _from_x(name, xi + Z95 * s)
             else:
                 low[name] = high[name] = math.nan
-    return Calibration(
+    return CalibrationFit(
         values=best,
         free=free,
         low=low,
@@ -374,6 +335,7 @@ def fit(
         evaluations=evals[0],
         cpu_s=float(time.process_time() - t0),
         converged=bool(res.success),
+        max_evaluations=int(max_evaluations),
     )
 
 
@@ -406,8 +368,7 @@ def calibration_realizations(
     total = (1 + max_evaluations + hessian_evaluations(m)) * runs * n
     folds = np.unique(mus)
     if cv and folds.size >= 2:
-        coarse, fine = _D50_COARSE.size, int(np.arange(-0.75, 0.76, 1 / 32).size)
-        per_d50 = coarse * max(d50_runs // 4, 20) + fine * d50_runs
+        per_d50 = D50_COARSE.size * max(d50_runs // 4, 20) + D50_FINE.size * d50_runs
         for f in folds:
             held = int((mus == f).sum())
             total += (1 + cv_evaluations) * runs * (n - held)
@@ -433,174 +394,14 @@ def _standard_errors(f: Callable, x: np.ndarray, h: float) -> np.ndarray:
             H[i, j] = H[j, i] = (fpp + fmm - fp[i] - fm[i] - fp[j] - fm[j] + 2 * f0) / (2 * h**2)
     try:
         w = np.linalg.eigvalsh(H)
-        if w.min() <= 0:
-            d = np.diag(H)
-            return np.where(d > 0, 1 / np.sqrt(np.where(d > 0, d, 1)), math.nan)
+        if not np.all(np.isfinite(w)) or w.min() <= 0:
+            return np.full(m, math.nan)
         return np.sqrt(np.diag(np.linalg.inv(H)))
     except np.linalg.LinAlgError:
         return np.full(m, math.nan)
 
 
-# -- prediction and validation ------------------------------------------------------------------
-
-
-def d50(D, k, n) -> float:
-    """D50 of counts against D: the logistic MLE when it fits, else where the measured curve
-    falls through 1/2 (a transition sharper than the D grid)."""
-    f = fit_transition(D, k, n)
-    if f["ok"]:
-        return float(f["D50"])
-    return float(interpolated_transition(D, k, n)["D50"])
-
-
-def ca_d50(
-    values: dict,
-    mu: float,
-    base: dict | None = None,
-    runs: int = 200,
-    seed: int = DEFAULT_SEED,
-    workers: int | None = None,
-    grid: Sequence[float] | None = None,
-) -> float:
-    """The CA's D50 at friction ``mu`` for parameters ``values`` ({} is the raw CA): where its
-    P_jam, from ``runs`` realizations per D on ``grid``, falls through 1/2 (linear
-    interpolation: the CA's curve is measured finely enough to need no model of its shape,
-    which is not logistic at mu = 0). The default grid is two-stage: d/8 from 1 to 7 d with
-    runs/4 realizations to find the transition, then d/32 over +- 0.75 d around it."""
-    if grid is None:
-        coarse = _D50_COARSE
-        emu = Emulator(np.full(coarse.size, mu), coarse, base, max(runs // 4, 20), seed, workers)
-        centre = d50(coarse, emu.jams(values), np.full(coarse.size, emu.runs))
-        if not math.isfinite(centre):
-            return centre
-        grid = np.arange(max(centre - 0.75, 0.25), centre + 0.76, 1 / 32)
-    Ds = np.asarray(grid, float)
-    emu = Emulator(np.full(Ds.size, mu), Ds, base, runs, seed, workers)
-    j = emu.jams(values)
-    return float(interpolated_transition(Ds, j, np.full(Ds.size, runs))["D50"])
-
-
-CV_POINT_COLUMNS = ("mu", "D", "k", "n", "p_raw", "p_cal")
-CV_COLUMNS = (
-    "mu", "points", "D50_dem", "D50_raw", "D50_cal", "err_D50_raw", "err_D50_cal",
-    "points_inside", "mae_pjam_raw", "mae_pjam_cal", "within_015_raw", "within_015_cal",
-)  # fmt: skip
-
-
-def cross_validate(
-    counts: pd.DataFrame,
-    full: Calibration,
-    base: dict | None = None,
-    runs: int = DEFAULT_RUNS,
-    seed: int = DEFAULT_SEED,
-    workers: int | None = None,
-    max_evaluations: int = 120,
-    held_out: Sequence[float] | None = None,
-    on_evaluation: Callable[[int], None] | None = None,
-    raw: dict | None = None,
-    d50_runs: int = D50_RUNS,
-) -> pd.DataFrame:
-    """Leave-one-friction-out validation: for each DEM friction, fit on the others (from the
-    full fit's values, same free parameters less those the remaining data no longer
-    constrain), then predict the held-out friction with the raw (``raw``: the screen's
-    calibratable values, {} for the defaults) and the calibrated CA.
-
-    ``table.attrs["points"]``: the per-point predictions (mu, D, k, n, p_raw, p_cal).
-
-    Per friction: the DEM's D50 (:func:`d50` of its counts), the raw and calibrated CA's
-    (:func:`ca_d50`), their errors (CA - DEM, d), and over the held-out points whose DEM P_jam
-    lies in (0.05, 0.95) ("inside"): the mean |P_CA - P_DEM| and the share within 0.15.
-    """
-    mus = sorted(counts["mu"].unique()) if held_out is None else list(held_out)
-    rows, per_point = [], []
-    for mu in mus:
-        train = counts[counts["mu"] != mu]
-        test = counts[counts["mu"] == mu]
-        if train["mu"].nunique() < 1 or test.empty:
-            continue
-        free = tuple(f for f in full.free if f in free_parameters(train))
-        cal = fit(
-            train,
-            start=full.values,
-            free=free,
-            base=base,
-            runs=runs,
-            seed=seed,
-            workers=workers,
-            max_evaluations=max_evaluations,
-            intervals=False,
-            step=0.15,
-            on_evaluation=on_evaluation,
-        )
-        if on_evaluation is not None:
-            on_evaluation(max_evaluations + 1 - cal.evaluations)
-        rows.append(
-            _predict_row(mu, test, cal.values, base, runs, seed, workers, raw, per_point, d50_runs)
-        )
-    table = pd.DataFrame(rows, columns=list(CV_COLUMNS))
-    table.attrs["points"] = pd.DataFrame(per_point, columns=list(CV_POINT_COLUMNS))
-    return table
-
-
-def _predict_row(
-    mu, test, values, base, runs, seed, workers, raw=None, per_point=None, d50_runs=D50_RUNS
-) -> dict:
-    D, k, n = (test[c].to_numpy(float) for c in ("D", "k", "n"))
-    p_dem = k / n
-    emu = Emulator(np.full(D.size, mu), D, base, runs, seed, workers)
-    raw = dict(raw or {})
-    p_raw = emu.jams(raw) / runs
-    p_cal = emu.jams(values) / runs
-    inside = (p_dem > 0.05) & (p_dem < 0.95)
-    d_dem = d50(D, k, n)
-    d_raw = ca_d50(raw, mu, base, runs=d50_runs, workers=workers, seed=seed)
-    d_cal = ca_d50(values, mu, base, runs=d50_runs, workers=workers, seed=seed)
-
-    if per_point is not None:
-        per_point.extend(zip(np.full(D.size, float(mu)), D, k, n, p_raw, p_cal, strict=True))
-
-    def mae(p):
-        return float(np.abs(p - p_dem)[inside].mean()) if inside.any() else math.nan
-
-    def within(p):
-        return float((np.abs(p - p_dem)[inside] <= 0.15).mean()) if inside.any() else math.nan
-
-    return {
-        "mu": float(mu), "points": int(D.size), "D50_dem": d_dem, "D50_raw": d_raw,
-        "D50_cal": d_cal, "err_D50_raw": d_raw - d_dem, "err_D50_cal": d_cal - d_dem,
-        "points_inside": int(inside.sum()), "mae_pjam_raw": mae(p_raw),
-        "mae_pjam_cal": mae(p_cal), "within_015_raw": within(p_raw),
-        "within_015_cal": within(p_cal),
-    }  # fmt: skip
-
-
-def predict_held_out(
-    train: pd.DataFrame,
-    test: pd.DataFrame,
-    base: dict | None = None,
-    runs: int = DEFAULT_RUNS,
-    seed: int = DEFAULT_SEED,
-    workers: int | None = None,
-    max_evaluations: int = 220,
-) -> tuple[Calibration, pd.DataFrame]:
-    """Fit on ``train`` and predict every friction of ``test`` (the bench's split): the
-    calibration and a table of :data:`CV_COLUMNS` rows."""
-    cal = fit(
-        train, base=base, runs=runs, seed=seed, workers=workers, max_evaluations=max_evaluations
-    )
-    per_point: list = []
-    rows = [
-        _predict_row(mu, g, cal.values, base, runs, seed, workers, per_point=per_point)
-        for mu, g in test.groupby("mu")
-    ]
-    table = pd.DataFrame(rows, columns=list(CV_COLUMNS))
-    table.attrs["points"] = pd.DataFrame(per_point, columns=list(CV_POINT_COLUMNS))
-    return cal, table
-
-
 # -- a study's calibration ----------------------------------------------------------------------
-
-META = "calibration"
 
 
 def study_dem_counts(study) -> tuple[pd.DataFrame, dict]:
@@ -635,17 +436,49 @@ def study_dem_counts(study) -> tuple[pd.DataFrame, dict]:
     return dem_counts(real), json.loads(others.pop())
 
 
-def _ca_base(study) -> tuple[dict, dict]:
-    """(base, start) of the study's screen: the CAParams fields that stay as screened, and the
+def ca_base(screen) -> tuple[dict, dict]:
+    """(base, start) of a screen result: the CAParams fields that stay as screened, and the
     screened values of the calibratable ones."""
-    from clog.pipeline.store import no_screen
-
-    meta = study.get_meta("screen")
-    if meta is None:
-        raise no_screen(study)
-    ca = dict(meta.get("ca", {}))
+    ca = dict(screen.spec.ca)
     base = {k: v for k, v in ca.items() if k not in PARAMETERS}
     return base, {k: v for k, v in ca.items() if k in PARAMETERS}
+
+
+def calibration_id(fit: CalibrationFit, base: dict, counts: pd.DataFrame) -> str:
+    """A name of a calibration by its content: the SHA-256 (first 16 hex digits) of its fitted
+    values, its base and the DEM counts it was fitted to. A calibrated screen records the id of
+    the calibration it ran."""
+    import hashlib
+    import json
+
+    data = counts[["mu", "D", "k", "n"]].to_dict("list")
+    text = json.dumps({"values": fit.values, "base": base, "counts": data}, sort_keys=True,
+                      default=float)  # fmt: skip
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _reference(results):
+    """``reference(mu)`` of :func:`clog.pipeline.crossval.cross_validate` from a study's
+    current results: (the DEM's D50, the raw CA's D50) as ``transition.csv`` has them, or None
+    where the study lacks them (no refine line at a friction: both are estimated there)."""
+    from clog.pipeline import transition as tr
+
+    dem = results.refine.transition if results.refine is not None else None
+    raw = results.screen.transition
+
+    def ref(mu: float):
+        if dem is None:
+            return None
+        rows = dem[(dem["variant"] == "") & np.isclose(dem["mu"].to_numpy(float), mu)]
+        if rows.empty:
+            return None
+        try:
+            d_raw = tr.at_friction(raw, mu)
+        except ClogError:
+            return None
+        return float(rows["D50"].iloc[0]), d_raw
+
+    return ref
 
 
 def calibrate_study(
@@ -658,123 +491,86 @@ def calibrate_study(
     cv_evaluations: int = 80,
     progress: Callable[[str, int], Callable[[int], None]] | None = None,
     d50_runs: int = D50_RUNS,
-) -> tuple[Calibration, pd.DataFrame | None]:
+) -> CalibrationResult:
     """``clog calibrate``: fit the study's CA to its DEM realizations, validate by
-    leave-one-friction-out, store both in the study and write ``calibration.csv`` and
-    ``calibration_cv.csv``. Starts from the study's previous calibration when it has one.
-    ``d50_runs``: CA realizations per D of a held-out friction's D50 (:data:`D50_RUNS`).
+    leave-one-friction-out, store the result in the study and write ``calibration.csv``,
+    ``calibration_cv.csv`` and the study's ``transition.csv`` (whose calibrated-CA rows stay
+    only while the calibrated screen is of this calibration). Starts from the study's previous
+    calibration when it has a current one. ``d50_runs``: CA realizations per D of a held-out
+    friction's D50 (:data:`D50_RUNS`).
 
     ``progress(label, total)`` may return a callback told of each likelihood evaluation (the
     fit, then the cross-validation; totals are upper bounds, reached at the end of each)."""
     from pathlib import Path
 
     from clog.fingerprint import fingerprint
+    from clog.pipeline import crossval
     from clog.pipeline.identity import check_comparable
     from clog.pipeline.store import Study, write_atomic
+    from clog.pipeline.study_results import load, write_transition
 
     path = Path(path)
     with Study.open(path) as study:
-        base, screened = _ca_base(study)
+        results = load(study)
+        if results.screen is None:
+            raise ClogError(f"cannot calibrate study {str(path)!r}: {results.notes['screen']}")
+        base, screened = ca_base(results.screen)
         counts, dem_params = study_dem_counts(study)
         check_counts(counts)
         check_comparable(
             dataclasses.asdict(CAParams(D=3.0, mu=0.5, **base)), dem_params, "calibrate"
         )
-        previous = study.get_meta(META)
-    start = start_values({**screened, **(previous or {}).get("values", {})}, base)
+        previous = results.calibration
+    start = start_values({**screened, **(previous.fit.values if previous else {})}, base)
     n_free = len(free_parameters(counts))
     total = max_evaluations + hessian_evaluations(n_free) + 1
     bar = progress(f"fit ({len(counts)} DEM points)", total) if progress else None
-    cal = fit(
-        counts,
-        start=start,
-        base=base,
-        runs=runs,
-        seed=seed,
-        workers=workers,
-        max_evaluations=max_evaluations,
-        on_evaluation=bar,
-    )
+    fitted = fit(
+        counts, start=start, base=base, runs=runs, seed=seed, workers=workers,
+        max_evaluations=max_evaluations, on_evaluation=bar,
+    )  # fmt: skip
     if bar is not None:
-        bar(total - cal.evaluations)
-    table = None
+        bar(total - fitted.evaluations)
+    table = points = None
     n_mu = counts["mu"].nunique()
     if cv and n_mu >= 2:
         bar = progress("leave-one-friction-out", n_mu * (cv_evaluations + 1)) if progress else None
-        table = cross_validate(
-            counts, cal, base, runs, seed, workers, cv_evaluations, on_evaluation=bar,
-            raw=screened, d50_runs=d50_runs,
+        table, points = crossval.cross_validate(
+            counts, fitted, base, runs, seed, workers, cv_evaluations, on_evaluation=bar,
+            raw=screened, d50_runs=d50_runs, reference=_reference(results),
         )  # fmt: skip
-    meta = {
-        **cal.as_meta(), "base": base, "ca_fingerprint": fingerprint("ca"),
-        "max_evaluations": max_evaluations, "cv_evaluations": cv_evaluations if cv else None,
-        "d50_runs": d50_runs,
-        "dem_fingerprint": fingerprint("dem"),
-        "dem_points": counts.to_dict(orient="list"),
-        "cv": None if table is None else table.to_dict(orient="list"),
-        "cv_points": None if table is None else table.attrs["points"].to_dict(orient="list"),
-    }  # fmt: skip
+    result = CalibrationResult(
+        fit=fitted, base=base, screened=screened, ca_fingerprint=fingerprint("ca"),
+        dem_fingerprint=fingerprint("dem"), id=calibration_id(fitted, base, counts),
+        cv_evaluations=cv_evaluations if cv else None, d50_runs=d50_runs,
+        dem_counts=counts, cv=table, cv_points=points,
+    )  # fmt: skip
     with Study.open(path) as study:
-        study.set_meta(META, meta)
+        study.put_result("calibration", result)
     write_atomic(
         path / "calibration.csv",
-        lambda tmp: cal.table().to_csv(tmp, index=False, float_format="%.6g"),
+        lambda tmp: fitted.table().to_csv(tmp, index=False, float_format="%.6g"),
     )
     if table is not None:
         write_atomic(
             path / "calibration_cv.csv",
             lambda tmp: table.to_csv(tmp, index=False, float_format="%.6g"),
         )
-    return cal, table
+    write_transition(path)
+    return result
 
 
-def load(study) -> dict | None:
-    """The study's stored calibration (its meta), or None."""
-    return study.get_meta(META)
-
-
-def calibrated_ca(path) -> dict:
-    """The CAParams fields of the calibrated CA of the study at ``path`` (one clear error if it
-    has none, or if it was fitted for another CA code)."""
+def calibrated_ca(path) -> tuple[dict, str]:
+    """The CAParams fields of the current calibrated CA of the study at ``path`` and the
+    calibration's id (one clear error if it has none, or if it was fitted for other code)."""
     from pathlib import Path
 
-    from clog.fingerprint import fingerprint
     from clog.pipeline.store import Study
+    from clog.pipeline.study_results import load
 
     with Study.open(Path(path)) as study:
-        meta = load(study)
-    if meta is None:
-        raise ClogError(f"study {str(path)!r} has no calibration; run clog calibrate first")
-    if meta.get("ca_fingerprint") != fingerprint("ca"):
-        raise ClogError(
-            f"the calibration of {str(path)!r} was fitted for other CA code; rerun clog calibrate"
-        )
-    return {**meta["base"], **{k: float(v) for k, v in meta["values"].items()}}
-
-
-def calibrated_priors(lines, meta: dict, study) -> list:
-    """The refine's lines with the calibrated CA's D50 as prior where the DEM has not run yet.
-
-    Only lines of the base physics (no variant) at frictions without DEM realizations in the
-    study take it: elsewhere the calibration was fitted to the very data the line's posterior
-    uses, and using it as the prior would count them twice. A calibration of other CA code is
-    not used.
-    """
-    from clog.fingerprint import fingerprint
-
-    if meta.get("ca_fingerprint") != fingerprint("ca"):
-        return list(lines)
-    sums = study.summaries("dem")
-    measured = {
-        round(float(m), 9)
-        for m, v in zip(sums["mu"], sums["variant"].fillna(""), strict=True)
-        if v == ""
-    }
-    out = []
-    for ln in lines:
-        if ln.variant == "" and round(ln.mu_dem, 9) not in measured:
-            d = ca_d50(meta["values"], ln.mu_dem, meta.get("base", {}))
-            if math.isfinite(d):
-                ln = dataclasses.replace(ln, prior_D50=d, prior="calibrated CA")
-        out.append(ln)
-    return out
+        results = load(study)
+    if results.calibration is None:
+        why = results.notes.get("calibration", "it has no calibration; run clog calibrate first")
+        raise ClogError(f"study {str(path)!r} has no calibration to screen: {why}")
+    return results.calibration.ca(), results.calibration.id

@@ -8,9 +8,9 @@ non-zero exit (2), never as a traceback; Ctrl-C saves finished work and exits wi
 from __future__ import annotations
 
 import atexit
-import dataclasses
 import functools
 import gc
+import math
 import os
 import signal
 import sqlite3
@@ -94,8 +94,9 @@ def main() -> None:
     """Jam probability P_jam(D, mu) of granular flow through a 2D funnel orifice.
 
     A fast lattice cellular automaton screens a wide (D, mu) grid (clog screen); a Numba DEM
-    engine refines the transition region (clog refine); a report compares both (clog report).
-    clog run does all three on a small default study.
+    engine finds its own transition where the CA predicts it (clog refine); the CA is fitted to
+    the DEM (clog calibrate) and screened again (clog screen --calibration); a report compares
+    them (clog report). clog run does these five stages in order on a small default study.
     """
 
 
@@ -253,57 +254,74 @@ def _workers_opt(f):
     return wrapper
 
 
-def _do_screen(out, scfg, ex, yes=False, calibration=None):
-    from clog.pipeline.screen import run_screen
-
-    spec, kind = _api().screen_spec(scfg, calibration)
-    label = "screen" if kind == "screen" else "calibrated screen"
-    with _executor(ex) as executor:
-        table = run_screen(
-            out, spec, executor, progress=_progress(label), confirm=_confirm(yes, label),
-            kind=kind, frame=False,
-        )  # fmt: skip
-    for fp, n in table.other_fingerprints.items():
+def _print_screen(result, out) -> None:
+    """What a finished screen says: realizations kept apart, its size, its D50 note, files."""
+    label = "screen" if result.kind == "screen" else "calibrated screen"
+    for fp, n in result.other.items():
         click.echo(
             f"screen: {n} stored realizations of these points were made by other CA code ({fp});"
             " they are kept apart, not pooled",
             err=True,
         )
+    if result.d50_note:
+        click.echo(f"{label}: {result.d50_note}", err=True)
     click.echo(
-        f"{label}: {len(table)} points x {scfg.runs} runs,"
-        f" {table.columns['cpu_s'].sum():.1f} CPU s;"
-        f" wrote {out}/{kind}.csv and {out}/{kind}_pjam.png"
+        f"{label}: {len(result)} points x {result.spec.runs} runs, {result.cpu_s:.1f} CPU s;"
+        f" wrote {out}/{result.kind}.csv, {out}/{result.kind}_pjam.png and {out}/transition.csv"
     )
-    return table
+
+
+def _do_screen(out, scfg, ex, yes=False, calibration=None):
+    from clog.pipeline.screen import run_screen
+
+    spec, kind, cal_id = _api().screen_spec(scfg, calibration)
+    label = "screen" if kind == "screen" else "calibrated screen"
+    with _executor(ex) as executor:
+        result = run_screen(
+            out, spec, executor, progress=_progress(label), confirm=_confirm(yes, label),
+            kind=kind, calibration_id=cal_id,
+        )  # fmt: skip
+    _print_screen(result, out)
+    return result
+
+
+def _print_calibration(result, study) -> None:
+    click.echo(_format_calibration(result))
+    click.echo(
+        f"calibrate: wrote {study}/calibration.csv"
+        + (f" and {study}/calibration_cv.csv" if result.cv is not None else "")
+    )
 
 
 def _do_calibrate(
     study, ex, runs=None, seed=None, cv=True, evaluations=None, cv_evaluations=None, d50_runs=None
 ):
     workers = _local_workers(ex)
-    cal, cv_table = _api().calibrate(
+    result = _api().calibrate(
         study, runs=runs, seed=seed, workers=workers, cv=cv, evaluations=evaluations,
         cv_evaluations=cv_evaluations, d50_runs=d50_runs,
         progress=lambda label, total: _progress(f"calibrate: {label}")(total, 0),
     )  # fmt: skip
-    click.echo(_format_calibration(cal, cv_table))
-    click.echo(
-        f"calibrate: wrote {study}/calibration.csv"
-        + (f" and {study}/calibration_cv.csv" if cv_table is not None else "")
-    )
-    return cal, cv_table
+    _print_calibration(result, study)
+    return result
 
 
-def _format_calibration(cal, cv_table) -> str:
+def _format_calibration(result) -> str:
+    cal, cv_table = result.fit, result.cv
     lines = [
         f"calibration: {cal.n_points} DEM points ({cal.n_realizations} realizations) at"
         f" mu = {', '.join(f'{m:g}' for m in cal.frictions)}; -log L {cal.nll_start:.1f}"
         f" -> {cal.nll:.1f} in {cal.evaluations} evaluations, {cal.cpu_s:.0f} CPU s"
-        + ("" if cal.converged else " (stopped at the evaluation limit before converging;"
-           " rerun clog calibrate to go on from here)")
+        + ("" if cal.converged else "; NOT CONVERGED: the fit stopped at its evaluation limit"
+           " (rerun clog calibrate to go on from here, or give it more --evaluations)")
     ]  # fmt: skip
     for r in cal.table().itertuples():
-        ci = f"[{r.low:.4g}, {r.high:.4g}]" if r.parameter in cal.free else "(fixed)"
+        if r.parameter not in cal.free:
+            ci = "(fixed)"
+        elif not (math.isfinite(r.low) and math.isfinite(r.high)):
+            ci = "(no interval: the data do not pin it down)"
+        else:
+            ci = f"[{r.low:.4g}, {r.high:.4g}] (95 %)"
         lines.append(f"  {r.parameter:11s} {r.value:8.4g}  {ci}")
     if cv_table is not None and len(cv_table):
         lines.append(
@@ -318,23 +336,29 @@ def _format_calibration(cal, cv_table) -> str:
     return "\n".join(lines)
 
 
-def _do_refine(study, cfg, ex, stop_at=None):
-    from clog.pipeline.refine import format_table, run_refine
+def _print_refine(result, study) -> None:
+    from clog.pipeline.refine import format_table
 
-    with _executor(ex) as executor:
-        table = run_refine(study, cfg, executor, progress=_progress("refine"), stop_at=stop_at)
-    click.echo(format_table(table, table.attrs.get("transition")))
-    if table.attrs.get("stopped_by") == "deadline":
+    click.echo(format_table(result))
+    if result.stopped_by == "deadline":
         click.echo(
             "refine: stopped early to leave the calibration, the calibrated screen and the"
             " report their time before the job's --deadline; rerun to continue"
         )
-    elif table.attrs.get("budget_hit"):
+    elif result.stopped_by:
         click.echo(
             "refine: budget spent before every interval reached the target; rerun to continue"
         )
     click.echo(f"refine: wrote {study}/refine.csv, refine.parquet and transition.csv")
-    return table
+
+
+def _do_refine(study, cfg, ex):
+    from clog.pipeline.refine import run_refine
+
+    with _executor(ex) as executor:
+        result = run_refine(study, cfg, executor, progress=_progress("refine"))
+    _print_refine(result, study)
+    return result
 
 
 def _do_report(study, out):
@@ -551,43 +575,39 @@ def run(
     Without --config: the DEM's transition at mu = 0, 0.25, 0.5, 0.6, 0.75 and 1, slices at
     D = 3, 3.5 and 4 for the friction figures, and a 10 % radius-noise variant at mu = 0.6.
     """
-    import time
-
-    from clog.pipeline.config import parse_duration
-    from clog.pipeline.job import MAIN_JOB_CALIBRATION, Deadline, screen_allowance
-
-    t0 = time.monotonic()
-    end = t0 + parse_duration("deadline", deadline)
-    cfg = _api().with_grains(_config(config_path), grains)
-    if config_path is None:
-        refine, variants = _main_job()
-        cfg = dataclasses.replace(cfg, refine=refine, variants=variants)
-    scfg = _api().screen_config(cfg, None, None, runs, None)
-    cfg = _api().refine_config(
-        cfg, mu, None, target_ci, budget, None, max_runs, None, target_d50, None
-    )
-    screened = _do_screen(out, scfg, ex, yes)
-    workers = _local_workers(ex)
-    allowance = screen_allowance(screened.columns["cpu_s"].sum(), workers)
-    stop_at = Deadline.for_study(out, end, allowance, workers, MAIN_JOB_CALIBRATION)
-    refined = _do_refine(out, cfg, ex, stop_at=stop_at)
-    if refined.attrs.get("stopped_by") == "deadline":
-        click.echo(f"run: the refine kept {stop_at.describe()}")
-    if "calibration" not in refined.attrs:  # a resumed study's refine has refreshed it
-        _do_calibrate(out, ex, **MAIN_JOB_CALIBRATION)
-    _do_screen(out, scfg, ex, yes, calibration=out)
-    _do_report(out, None)
-    click.echo(f"run: done in {time.monotonic() - t0:.0f} s (deadline {end - t0:.0f} s)")
+    events = _JobEcho(out, yes)
+    with _executor(ex) as executor:
+        done = _api().run(
+            out, runs=runs, mu=mu, target_d50=target_d50, target_ci=target_ci, budget=budget,
+            max_runs=max_runs, deadline=deadline, grains=grains, config=config_path,
+            workers=_local_workers(ex), executor=executor, events=events,
+        )  # fmt: skip
+    if done.kept:
+        click.echo(f"run: the refine kept {done.kept}")
+    click.echo(f"run: done in {done.seconds:.0f} s (deadline {done.deadline_s:.0f} s)")
 
 
-def _main_job():
-    from clog.pipeline.config import RefineConfig, Variant
+class _JobEcho:
+    """The main job's events (:class:`clog.pipeline.job.Events`) on the terminal."""
 
-    refine = RefineConfig(
-        mu=(0.0, 0.25, 0.5, 0.6, 0.75, 1.0), target_d50=0.1, target_ci=0.2, budget=300.0,
-        min_runs=4, batch=4, max_runs=48, slice_D=(3.0, 3.5, 4.0),
-    )  # fmt: skip
-    return refine, (Variant("radius noise 10 %", {"radius_noise": 0.1}, (0.6,)),)
+    def __init__(self, out, yes: bool):
+        self.out, self.yes = out, yes
+
+    def progress(self, label: str):
+        return _progress(label)
+
+    def confirm(self, label: str):
+        return _confirm(self.yes, label)
+
+    def done(self, stage: str, result) -> None:
+        if stage in ("screen", "screen_calibrated"):
+            _print_screen(result, self.out)
+        elif stage == "refine":
+            _print_refine(result, self.out)
+        elif stage == "calibration":
+            _print_calibration(result, self.out)
+        elif stage == "report":
+            click.echo(f"report: wrote {result}")
 
 
 @main.command()
@@ -625,23 +645,14 @@ def convergence(D, mu, runs, seed, dt_fractions, k_ns, out, ex):
     if min(fr) <= 0 or min(kn) <= 0:
         raise ClogError("dt fractions and stiffnesses must be positive")
     with _executor(ex) as executor:
-        table = run_convergence(
-            out,
-            D,
-            mu,
-            runs,
-            seed,
-            dt_fractions=fr,
-            k_ns=kn,
-            executor=executor,
+        result = run_convergence(
+            out, D, mu, runs, seed, dt_fractions=fr, k_ns=kn, executor=executor,
             progress=_progress("convergence"),
-        )
-    click.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-    from clog.dem.validation import order_check
-
-    oc = order_check(mu=mu)
+        )  # fmt: skip
+    click.echo(result.table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    oc = result.order
     click.echo(
-        f"order of the scheme (fixed trajectory against dt/4 refinements, {oc['n_contacts']}"
+        f"order of the scheme (fixed trajectory against dt/4 refinements, {oc['n_contacts']:.0f}"
         f" contacts, none opened or closed: {not oc['contacts_changed']}): positions"
         f" {oc['order']:.2f}, velocities {oc['order_velocity']:.2f} (velocity Verlet: 2)"
     )
@@ -720,7 +731,7 @@ def avalanche(
         avalanches=K, runs=runs, seed=seed, params=params,
     )  # fmt: skip
     with _executor(ex) as executor:
-        av, summary = run_avalanche(
+        result = run_avalanche(
             out, spec, executor, progress=_progress("avalanche"),
             confirm=_confirm(yes, "avalanche"),
         )  # fmt: skip
@@ -729,6 +740,7 @@ def avalanche(
         "mean_size_high", "alpha", "alpha_low", "alpha_high", "alpha_gof_p", "flow_rate",
         "time_unit",
     ]  # fmt: skip
+    summary = result.summary
     show = summary[[c for c in cols if c in summary]]
     click.echo(show.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     for r in summary.itertuples(index=False):  # why a point has no tail exponent

@@ -15,8 +15,8 @@ Every unknown key and every out-of-range value is reported by its dotted name, e
     seed = 1
     [screen.ca]           # further clog.ca.CAParams fields, e.g. p_geo = 0.06
 
-    [refine]              # the DEM in the CA's transition band
-    mu = [0.25, 0.5, 0.75]   # CA friction values to refine (nearest grid values are used)
+    [refine]              # the DEM finds its transition at each friction
+    mu = [0.25, 0.5, 0.75]   # frictions to refine (within the CA screen's mu range)
     points = 3            # DEM points per mu across the band
     design = "adaptive"   # the DEM finds its transition ("fixed": points across the CA band)
     target_d50 = 0.1      # half-width (d) of each friction's DEM D50 95 % interval
@@ -27,11 +27,6 @@ Every unknown key and every out-of-range value is reported by its dotted name, e
     min_runs = 10
     max_runs = 400
     seed = 1
-    [refine.mapping]      # D_dem = D_scale * D_ca + D_offset, mu_dem = mu_scale * mu_ca + mu_offset
-    D_scale = 1.0
-    D_offset = 0.0
-    mu_scale = 1.0
-    mu_offset = 0.0
 
     [dem]                 # clog.dem.Scene fields that differ from the reference scene
     k_n = 2e5
@@ -101,28 +96,6 @@ def _float(name, v, lo=None, hi=None, lo_open=False) -> float:
     return v
 
 
-@dataclass(frozen=True)
-class Mapping:
-    """CA -> DEM parameter mapping: D_dem = D_scale D_ca + D_offset; mu likewise."""
-
-    D_scale: float = 1.0
-    D_offset: float = 0.0
-    mu_scale: float = 1.0
-    mu_offset: float = 0.0
-
-    def D(self, d_ca: float) -> float:
-        return self.D_scale * d_ca + self.D_offset
-
-    def mu(self, mu_ca: float) -> float:
-        return self.mu_scale * mu_ca + self.mu_offset
-
-    def as_dict(self) -> dict:
-        return {
-            "D": {"scale": self.D_scale, "offset": self.D_offset},
-            "mu": {"scale": self.mu_scale, "offset": self.mu_offset},
-        }
-
-
 SHARED_FIELDS = ("n_grains", "wall_angle_deg", "wall_height")
 """Silo fields, set once in ``[silo]`` and carried to both models (not in [screen.ca]/[dem])."""
 
@@ -178,7 +151,6 @@ class RefineConfig:
     min_runs: int = 10  # first-round realizations per point
     max_runs: int = 400
     seed: int = 1
-    mapping: Mapping = Mapping()
     design: str = "adaptive"
     target_d50: float = 0.1  # half-width of the DEM D50's 95 % interval (adaptive design)
     batch: int = 4  # realizations per chosen point and round
@@ -311,13 +283,12 @@ def from_dict(data: dict) -> StudyConfig:
         ca=_model_overrides("screen.ca", s.get("ca", {}), "ca"),
     )
     r = dict(data.get("refine", {}))
+    if "mapping" in r:
+        raise ClogError(
+            "refine.mapping: clog no longer maps CA units to DEM units; remove it (clog"
+            " calibrate fits the CA to the DEM at the same D and mu)"
+        )
     _check_keys("refine", r, {f.name for f in fields(RefineConfig)})
-    m = r.get("mapping", {})
-    _check_keys("refine.mapping", m, {f.name for f in fields(Mapping)})
-    mapping = Mapping(**{k: _float(f"refine.mapping.{k}", v) for k, v in m.items()})
-    for k in ("D_scale", "mu_scale"):
-        if getattr(mapping, k) <= 0:
-            raise ClogError(f"refine.mapping.{k} must be > 0, got {getattr(mapping, k):g}")
     mus = r.get("mu", list(RefineConfig.mu))
     mus = tuple(_range("refine.mu", mus))
     if min(mus) < 0:
@@ -330,7 +301,6 @@ def from_dict(data: dict) -> StudyConfig:
         min_runs=_int("refine.min_runs", r.get("min_runs", 10), 1, MAX_RUNS),
         max_runs=_int("refine.max_runs", r.get("max_runs", 400), 1, MAX_RUNS),
         seed=_int("refine.seed", r.get("seed", 1), 0, MAX_SEED),
-        mapping=mapping,
         design=_choice("refine.design", r.get("design", "adaptive"), DESIGNS),
         target_d50=_float("refine.target_d50", r.get("target_d50", 0.1), 0, 5, lo_open=True),
         batch=_int("refine.batch", r.get("batch", 4), 1, 10_000),

@@ -38,13 +38,16 @@ from clog.dem.validation import (
     Rung,
     convergence_rungs,
     energy_check,
+    order_check,
     realization_record,
     system_energy,
 )
+from clog.fingerprint import fingerprint
 from clog.outcomes import UNSTABLE
 from clog.pipeline.errors import ClogError, raise_if_stopped
 from clog.pipeline.executors import LocalExecutor
 from clog.pipeline.models import params_dict
+from clog.pipeline.results import ConvergenceResult
 from clog.pipeline.stats import Z95, summarize
 from clog.pipeline.store import Study, write_atomic
 from clog.pipeline.sweep import seeding_key
@@ -81,8 +84,10 @@ def run_convergence(
     k_dt_fraction: float = K_DT_FRACTION,
     t_energy: float = T_ENERGY,
     **scene_overrides,
-) -> pd.DataFrame:
-    """Run both ladders at (D, mu), write ``convergence.csv`` and ``convergence.png``.
+) -> ConvergenceResult:
+    """Run both ladders at (D, mu), write ``convergence.csv`` and ``convergence.png``; store
+    and return the :class:`~clog.pipeline.results.ConvergenceResult` (its ``table``, and its
+    ``order``: the scheme's order of accuracy, :func:`clog.dem.validation.order_check` at mu).
 
     out_dir: a study folder (created if absent); every realization is recorded in its
     study.sqlite (variant "convergence", max_overlap_d in ``extra``) as it finishes, so a rerun
@@ -135,13 +140,30 @@ def run_convergence(
     for sc, pid in zip(scenes, pids, strict=True):
         per_scene[sc] = _rung_summary(rows[rows["point_id"] == pid], energy[pid])
     table = convergence_table(rungs, per_scene)
-    out.mkdir(parents=True, exist_ok=True)
+    oc = order_check(mu=mu)
+    order = {k: (bool(v) if isinstance(v, bool | np.bool_) else float(v))
+             for k, v in oc.items() if k in ORDER_KEYS}  # fmt: skip
+    result = ConvergenceResult(
+        D=float(D),
+        mu=float(mu),
+        runs=int(runs),
+        seed=int(seed),
+        fingerprint=fingerprint("dem"),
+        order=order,
+        table=table,
+    )
+    with Study.open(out) as study:
+        study.put_result(f"convergence:D={float(D)!r}:mu={float(mu)!r}", result)
     write_atomic(out / TABLE_NAME, lambda tmp: table.to_csv(tmp, index=False))
     ax = work_precision(table, title=f"DEM convergence at D={D:g}, mu={mu:g} ({runs} runs/rung)")
     from clog.pipeline.figures import save
 
     save(ax[0], out / FIGURE_NAME)
-    return table
+    return result
+
+
+ORDER_KEYS = ("order", "order_velocity", "n_contacts", "contacts_changed")
+"""What a convergence result keeps of :func:`clog.dem.validation.order_check`."""
 
 
 def _energy_key(pid: int, seed: int, t_energy: float) -> str:

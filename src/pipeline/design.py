@@ -27,7 +27,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats as sps
 
 from clog.pipeline.stats import wilson
 
@@ -226,6 +225,8 @@ def next_points(
 
 def initial_points(prior_mean: float, n_points: int = 2) -> list[float]:
     """Round 0: ``n_points`` lattice widths at evenly spaced quantiles of the CA prior."""
+    from scipy import stats as sps  # only here: a screen's transition rows need no scipy
+
     qs = (np.arange(n_points) + 0.5) / n_points
     Ds = sorted({snap(prior_mean + PRIOR_SD * float(sps.norm.ppf(q)) * 0.9) for q in qs})
     return Ds

@@ -1,17 +1,16 @@
 """Figures of a study. Each plot function takes ``ax=None`` (a new figure when absent) and returns
 the axes; :func:`save` writes a figure atomically.
 
-Intervals are 95 %: Wilson score intervals for P_jam, mean +- 1.96 s.e.m. for means. "Seed study
-Fig. N" is figure N of the study this toolkit reproduces: Huisman and Mejía, "Clogging in Granular
-Flow through a Bottleneck" (2025). A figure draws no more than the data hold: a fitted curve only
-where the fit is usable (:func:`usable_logistic`), a line's parameter errors only where there are
-degrees of freedom left to estimate them; no interval of a grain count is drawn outside [0, N].
+Intervals are 95 %: Wilson score intervals for P_jam, the posterior's quantiles for D50. "Seed
+study Fig. N" is figure N of the study this toolkit reproduces: Huisman and Mejía, "Clogging in
+Granular Flow through a Bottleneck" (2025). The report's own curves are in
+:mod:`clog.pipeline.report.plots`.
 
-This module holds the maps and the curves of point summaries, and re-exports the rest, so that
-every figure is importable from here: the comparisons of the two models
-(:mod:`pipeline.comparison_figures`), the pictures of a silo, its states and the workflow
-(:mod:`pipeline.scene_figures`), and the shared helpers (:mod:`pipeline.figure_style`: axes,
-saving, titles wrapped to their axes, legends whose swatches can be seen).
+This module holds the P_jam maps and the error against run time, and re-exports the rest, so
+that every figure is importable from here: the pictures of a silo, its states and the workflow
+(:mod:`pipeline.scene_figures`), and the shared helpers
+(:mod:`pipeline.figure_style`: axes, saving, titles wrapped to their axes, legends whose
+swatches can be seen).
 """
 
 from __future__ import annotations
@@ -34,40 +33,10 @@ from clog.pipeline.figure_style import (
     set_ylabel,
     short,
 )
-from clog.pipeline.stats import Z95, logistic
+from clog.pipeline.stats import logistic
 
 if TYPE_CHECKING:  # the frames come from the callers (a screen's map needs no pandas)
     import pandas as pd
-
-
-def usable_logistic(fit) -> bool:
-    """Whether a :func:`pipeline.stats.fit_transition` result may be drawn as a curve.
-
-    Usable: the fit's ``ok`` flag, a finite positive D50 standard error, and a finite width whose
-    standard error is smaller than the width itself. A transition too sharp for the logistic
-    (P_jam jumps between two grid widths) drives the width to 0 with an error many times larger
-    (e.g. w = 0.027 +- 14): that curve is a step the data do not resolve, and is not drawn.
-    """
-    if not fit:
-        return False
-
-    def num(key):
-        try:
-            return float(fit.get(key, np.nan))
-        except (TypeError, ValueError):
-            return np.nan
-
-    d50, d50_se, w, w_se = num("D50"), num("D50_se"), num("width"), num("width_se")
-    return bool(
-        fit.get("ok", False)
-        and np.isfinite(d50)
-        and np.isfinite(d50_se)
-        and d50_se > 0
-        and np.isfinite(w)
-        and w > 0
-        and np.isfinite(w_se)
-        and w_se < w
-    )
 
 
 HALF_LINE_MIN_RUNS = 10
@@ -296,144 +265,6 @@ BAND_ALPHA = 0.3
 """Opacity of the DEM map's white D50 band."""
 
 
-def posterior_curve(ax, row, D_range, color="C0", label=None):
-    """A friction's transition line ``row`` (D50, D50_low, D50_high, width: a posterior's median
-    and 95 % interval) on P_jam-against-D axes: the logistic with the median D50 and width over
-    ``D_range``, and the D50 interval as a horizontal bar at P = 0.5. Returns the axes."""
-    d50, lo, hi, w = (float(row[k]) for k in ("D50", "D50_low", "D50_high", "width"))
-    if np.isfinite(d50) and np.isfinite(w) and w > 0:
-        grid = np.linspace(D_range[0], D_range[1], 200)
-        ax.plot(grid, logistic(grid, d50, w), color=color, lw=1, label=label)
-    if np.isfinite(d50):
-        ax.errorbar(
-            [d50], [0.5], xerr=nonneg(np.array([[d50 - lo], [hi - d50]])), fmt="|", ms=9,
-            capsize=3, color=color,
-        )  # fmt: skip
-    return ax
-
-
-# -- curves of point summaries ---------------------------------------------------------------
-def pick(values, k: int = 4) -> list[float]:
-    """Up to ``k`` values spread evenly over the sorted unique ``values`` (ends included)."""
-    u = np.unique(np.asarray(values, dtype=float))
-    u = u[np.isfinite(u)]
-    if u.size <= k:
-        return u.tolist()
-    idx = np.unique(np.round(np.linspace(0, u.size - 1, k)).astype(int))
-    return u[idx].tolist()
-
-
-def _select(table: pd.DataFrame, col: str, value: float) -> pd.DataFrame:
-    return table[np.isclose(table[col].to_numpy(float), value, rtol=0, atol=1e-9)]
-
-
-COUNTS = ("n_out_mean", "remaining_mean")
-"""The grain-count means: between 0 and the silo's N grains, and so are their drawn intervals."""
-
-
-def _n_max(sub: pd.DataFrame, n_grains=None):
-    """The silo's grains per row of ``sub``: ``n_grains`` if given, else the table's
-    ``n_grains`` column if it has one, else None (no upper bound known)."""
-    if n_grains is not None:
-        n = np.broadcast_to(np.asarray(n_grains, float), (len(sub),))
-    elif "n_grains" in sub:
-        n = sub["n_grains"].to_numpy(float)
-    else:
-        return None
-    return np.where(np.isfinite(n), n, np.inf)  # a row without N: no upper bound
-
-
-def _interval(sub: pd.DataFrame, y: str, n_grains=None):
-    """Lower and upper ends of the 95 % interval of column ``y`` of a point table.
-
-    ``p_jam`` uses its Wilson interval (``p_jam_low``, ``p_jam_high``); a mean ``q_mean`` uses
-    ``q_mean +- 1.96 q_sem`` (normal approximation). For the grain counts (:data:`COUNTS`:
-    ``n_out``, ``remaining``), whose mean lies in [0, N], the interval is cut to [0, N]: N is
-    ``n_grains`` (a number, or one per row) or the table's ``n_grains`` column; without either
-    only the lower end is cut, at 0.
-    """
-    v = sub[y].to_numpy(float)
-    if y == "p_jam":
-        return sub["p_jam_low"].to_numpy(float), sub["p_jam_high"].to_numpy(float)
-    sem = sub[y.removesuffix("_mean") + "_sem"].to_numpy(float)
-    lo, hi = v - Z95 * sem, v + Z95 * sem
-    if y in COUNTS:
-        lo = np.maximum(lo, 0.0)
-        n = _n_max(sub, n_grains)
-        if n is not None:
-            lo, hi = np.minimum(lo, n), np.clip(hi, 0.0, n)
-    return lo, hi
-
-
-def _count_limits(ax, table: pd.DataFrame, y: str, n_grains=None) -> None:
-    """The y axis of a grain-count curve over its physical range: [0, 1.02 N] for N_out,
-    [-0.02 N, 1.02 N] for the remaining grains (whose mean is 0 wherever every run emptied the
-    silo), N the largest of :func:`_n_max`. Nothing is changed when N is not known."""
-    n = _n_max(table, n_grains) if y in COUNTS else None
-    if n is None or not np.isfinite(n).any():
-        return
-    top = float(np.max(n[np.isfinite(n)]))
-    ax.set_ylim(0.0 if y == "n_out_mean" else -0.02 * top, 1.02 * top)
-
-
-def curves(
-    table: pd.DataFrame,
-    x: str,
-    y: str,
-    by: str,
-    values=None,
-    ax=None,
-    label_fmt: str = "{by} = {v:g}",
-    linestyle: str = "-",
-    color_offset: int = 0,
-    n_grains=None,
-):
-    """One error-bar curve of ``y`` against ``x`` per value of ``by`` (95 % intervals).
-
-    ``table`` is a point table (:func:`pipeline.stats.point_table`); ``values`` selects the
-    values of ``by`` to draw (default: up to four spread over the range), each labelled with
-    ``label_fmt`` rounded to :data:`figure_style.SIGNIFICANT` significant digits. For a grain
-    count (N_out, the remaining grains) ``n_grains`` (or the table's ``n_grains`` column) is the
-    silo's N: the intervals are cut to [0, N] and the y axis spans it (:func:`_count_limits`).
-    Returns the axes.
-    """
-    ax = new_axes(ax)
-    values = pick(table[by]) if values is None else [float(v) for v in values]
-    for i, v in enumerate(values):
-        sub = _select(table, by, v).sort_values(x)
-        sub = sub[np.isfinite(sub[y].to_numpy(float))]
-        if sub.empty:
-            continue
-        yv = sub[y].to_numpy(float)
-        lo, hi = _interval(sub, y, n_grains)
-        err = np.vstack([yv - lo, hi - yv])
-        ax.errorbar(
-            sub[x].to_numpy(float),
-            yv,
-            yerr=nonneg(err),
-            fmt=MARKERS[i % len(MARKERS)],
-            linestyle=linestyle,
-            ms=4,
-            capsize=2,
-            color=f"C{(i + color_offset) % 10}",
-            label=label_fmt.format(by=_SYMBOL.get(by, by), v=float(short(v))),
-        )
-    _count_limits(ax, table, y, n_grains)
-    set_xlabel(ax, _LABEL[x])
-    set_ylabel(ax, _LABEL.get(y, y))
-    if ax.get_legend_handles_labels()[0]:
-        legend(ax, fontsize=8)
-    return ax
-
-
-_SYMBOL = {"mu": r"$\mu$", "D": "D", "variant": "variant"}
-_LABEL = {
-    "D": "orifice width D [grain diameters]",
-    "mu": r"friction coefficient $\mu$",
-    "p_jam": r"$P_\mathrm{jam}$ (95 % Wilson interval)",
-    "n_out_mean": r"mean grains out $\langle N_\mathrm{out} \rangle$ (95 % CI)",
-}
-
 REMAINING_DEFINITION = {
     "ca": "grains left when the run ends",
     "dem": "grains inside at t = {t:g} tau of discharge",
@@ -454,136 +285,50 @@ def remaining_definition(model: str, t_remaining: float | None = None) -> str:
     raise ValueError(f"unknown model {model!r}")
 
 
-def pjam_vs_D(table, mus=None, ax=None, fits=None, title=None):
-    """P_jam against D at fixed mu with Wilson intervals (seed study Fig. 3).
+# -- error against run time ----------------------------------------------------------------------
+def error_vs_cpu(convergence: dict, ax=None, title=None):
+    """Error of P_jam against the CPU seconds spent, per model (log-log).
 
-    ``fits`` optionally maps mu -> a fit (:func:`pipeline.stats.fit_transition` result, or a row
-    of ``pipeline.report.transition_fits``). Its logistic ``1 / (1 + exp((D - D50)/w))`` is drawn
-    as a thin line of the same colour only where :func:`usable_logistic` holds. A fit whose
-    ``method`` is "interpolated" instead marks its D50 (where the measured P_jam falls through
-    0.5) with an "x" at P = 0.5 and its band ``D50_low .. D50_high`` as a horizontal bar.
-    """
-    ax = curves(table, "D", "p_jam", "mu", mus, ax=ax, linestyle="none")
-    mus = pick(table["mu"]) if mus is None else [float(m) for m in mus]
-    if fits:
-        Ds = table["D"].to_numpy(float)
-        grid = np.linspace(Ds.min(), Ds.max(), 200)
-        for i, m in enumerate(mus):
-            f = _fit_at(fits, m)
-            if f is None:
-                continue
-            if usable_logistic(f):
-                ax.plot(grid, logistic(grid, f["D50"], f["width"]), color=f"C{i % 10}", lw=1)
-            elif f.get("method") == "interpolated" and np.isfinite(float(f["D50"])):
-                d50 = float(f["D50"])
-                lo, hi = float(f.get("D50_low", d50)), float(f.get("D50_high", d50))
-                ax.errorbar(
-                    [d50],
-                    [0.5],
-                    xerr=nonneg(np.array([[d50 - lo], [hi - d50]])),
-                    fmt="x",
-                    ms=7,
-                    capsize=3,
-                    color=f"C{i % 10}",
-                )
-    ax.set_ylim(-0.03, 1.03)
-    set_title(ax, title or r"$P_\mathrm{jam}$ against D")
-    return ax
-
-
-def _fit_at(fits, m):
-    for k, f in fits.items():
-        if abs(float(k) - m) < 1e-9:
-            return f
-    return None
-
-
-def pjam_vs_mu(table, Ds=None, ax=None, title=None):
-    """P_jam against mu for several D with Wilson intervals (seed study Fig. 6)."""
-    ax = curves(table, "mu", "p_jam", "D", Ds, ax=ax)
-    ax.set_ylim(-0.03, 1.03)
-    set_title(ax, title or r"$P_\mathrm{jam}$ against $\mu$")
-    return ax
-
-
-def nout_vs_D(table, mus=None, ax=None, title=None, n_grains=None):
-    """Mean grains out against D at fixed mu, 95 % intervals cut to [0, N] for a silo of
-    ``n_grains`` N (or the table's ``n_grains`` column), the y axis [0, 1.02 N] (seed study
-    Fig. 2)."""
-    ax = curves(table, "D", "n_out_mean", "mu", mus, ax=ax, n_grains=n_grains)
-    set_title(ax, title or r"$\langle N_\mathrm{out} \rangle$ against D")
-    return ax
-
-
-def nout_vs_mu(table, Ds=None, ax=None, title=None, n_grains=None):
-    """Mean grains out against mu for several D, 95 % intervals cut to [0, N] for a silo of
-    ``n_grains`` N (or the table's ``n_grains`` column), the y axis [0, 1.02 N] (seed study
-    Fig. 5)."""
-    ax = curves(table, "mu", "n_out_mean", "D", Ds, ax=ax, n_grains=n_grains)
-    set_title(ax, title or r"$\langle N_\mathrm{out} \rangle$ against $\mu$")
-    return ax
-
-
-def remaining_vs_mu(
-    table, Ds=None, ax=None, title=None, *, model: str, t_remaining=None, n_grains=None
-):
-    """Mean remaining grains against mu for several D (seed study Fig. 7), 95 % intervals cut
-    to [0, N] for a silo of ``n_grains`` N (or the table's ``n_grains`` column).
-
-    The y label is the model's own observable (:func:`remaining_definition`): for the CA the
-    grains left when its run ends, for the DEM the grains inside at ``t_remaining`` tau of
-    discharge. The two are different quantities: draw them on separate axes.
-    """
-    ax = curves(table, "mu", "remaining_mean", "D", Ds, ax=ax, n_grains=n_grains)
-    name = {"ca": "CA", "dem": "DEM"}[model]
-    set_ylabel(ax, f"{name}: mean {remaining_definition(model, t_remaining)} (95 % CI)")
-    set_title(ax, title or rf"{name}: remaining grains against $\mu$")
-    return ax
-
-
-def variants_vs_D(table, mu: float, y: str = "n_out_mean", ax=None, title=None, n_grains=None):
-    """``y`` against D at friction ``mu``, one curve per scene variant (seed study Fig. 4).
-
-    ``table`` is a point table with a ``variant`` column; the base scene ('') is labelled "base".
-    A grain count's intervals are cut to [0, N] as in :func:`curves` (``n_grains``, or the
-    table's ``n_grains`` column, which may differ between variants).
+    ``convergence`` maps a label to a DataFrame with columns cpu_s (cumulative) and halfwidth
+    (the 95 % Wilson half-width, the statistical error); a dotted line of slope -1/2 through each
+    curve's last point (from its tenth realization on) shows the 1/sqrt(n) fall. A frame with a
+    ``total`` column (the total error, e.g. the half-width combined with the model's bias against
+    a reference) also draws it, dashed in the curve's colour, with ``bias`` (if given) as a thin
+    horizontal line: the floor the total error cannot go below however long the model runs. A
+    frame whose bias is 0 (the reference) draws no total: it is the half-width itself.
     """
     ax = new_axes(ax)
-    sub = _select(table, "mu", mu)
-    for i, (name, g) in enumerate(sorted(sub.groupby("variant"), key=lambda t: t[0])):
-        g = g.sort_values("D")
-        yv = g[y].to_numpy(float)
-        lo, hi = _interval(g, y, n_grains)
-        err = np.vstack([yv - lo, hi - yv])
-        ax.errorbar(
-            g["D"].to_numpy(float),
-            yv,
-            yerr=nonneg(err),
-            fmt=MARKERS[i % len(MARKERS)] + "-",
-            ms=4,
-            capsize=2,
-            color=f"C{i % 10}",
-            label=(name or "base").replace("$", r"\$"),
-        )
-    _count_limits(ax, sub, y, n_grains)
-    set_xlabel(ax, _LABEL["D"])
-    set_ylabel(ax, _LABEL.get(y, y))
+    for i, (label, c) in enumerate(convergence.items()):
+        cpu = c["cpu_s"].to_numpy(float)
+        hw = c["halfwidth"].to_numpy(float)
+        ok = (cpu > 0) & np.isfinite(hw) & (hw > 0)
+        if not ok.any():
+            continue
+        color = f"C{i % 10}"
+        ax.loglog(cpu[ok], hw[ok], "-", color=color, lw=1.2, label=label)
+        x1, y1 = cpu[ok][-1], hw[ok][-1]
+        n = c["n"].to_numpy(float)[ok] if "n" in c else np.arange(1, ok.sum() + 1)
+        first = int(np.argmax(n >= min(10, n[-1])))  # below ~10 runs Wilson is not 1/sqrt(n)
+        g = np.geomspace(cpu[ok][first], x1, 20)
+        ax.loglog(g, y1 * np.sqrt(x1 / g), ":", color=color, lw=1)
+        bias = c["bias"].to_numpy(float) if "bias" in c else np.array([np.nan])
+        if "total" in c and not (bias.size and bias[0] == 0):  # bias 0: total = half-width
+            tot = c["total"].to_numpy(float)
+            t_ok = ok & np.isfinite(tot)
+            if t_ok.any():
+                ax.loglog(cpu[t_ok], tot[t_ok], "--", color=color, lw=1.6,
+                          label=f"{label}: total")  # fmt: skip
+            if bias.size and np.isfinite(bias[0]) and bias[0] > 0:
+                ax.hlines(bias[0], cpu[ok][0], cpu[ok][-1], colors=color, lw=0.6)
+    set_xlabel(ax, "CPU seconds spent at the point (cumulative over realizations)")
+    set_ylabel(ax, r"error of $P_\mathrm{jam}$ (solid: 95 % Wilson half-width)")
     if ax.get_legend_handles_labels()[0]:
         legend(ax, fontsize=8)
-    set_title(ax, title or rf"scene variants at $\mu$ = {short(mu)}")
+    set_title(ax, title or r"error against run time (dotted: $\propto 1/\sqrt{n}$; dashed: total)")
     return ax
 
 
 # -- re-exported: every figure is importable from clog.pipeline.figures -------------------------
-from clog.pipeline.comparison_figures import (  # noqa: E402
-    CAL_TWO_POINTS,
-    d50_calibration,
-    d50_difference,
-    error_vs_cpu,
-    pjam_difference,
-    pjam_models_vs_D,
-    pjam_residuals,
-)
 from clog.pipeline.scene_figures import (  # noqa: E402
     FORCE_LW_MAX,
     WORKFLOW,
@@ -598,13 +343,10 @@ from clog.pipeline.scene_figures import (  # noqa: E402
 )
 
 __all__ = [
-    "CAL_TWO_POINTS", "FORCE_LW_MAX", "HALF_LINE_MIN_RUNS", "LONE_HALF_WIDTH", "MARKERS",
-    "MAX_HALF_LABELS", "REMAINING_DEFINITION", "WORKFLOW", "cell_edges", "curves",
-    "d50_calibration", "d50_difference", "dem_map", "error_vs_cpu", "fixed_axes", "force_key",
-    "force_key_values", "force_segments", "force_width", "grains", "grid_of", "legend", "new_axes",
-    "nonneg", "nout_vs_D", "nout_vs_mu", "pick", "pjam_difference", "pjam_heatmap",
-    "pjam_models_vs_D", "pjam_residuals", "pjam_vs_D", "pjam_vs_mu", "plt", "posterior_curve",
-    "remaining_definition", "remaining_vs_mu", "round_floats", "save", "set_title", "set_xlabel",
-    "set_ylabel", "shared_limits", "short", "silo_scene", "transition_surface", "usable_logistic",
-    "variants_vs_D", "workflow",
+    "FORCE_LW_MAX", "HALF_LINE_MIN_RUNS", "LONE_HALF_WIDTH", "MARKERS", "MAX_HALF_LABELS",
+    "REMAINING_DEFINITION", "WORKFLOW", "cell_edges", "dem_map", "error_vs_cpu", "fixed_axes",
+    "force_key", "force_key_values", "force_segments", "force_width", "grains", "grid_of",
+    "legend", "new_axes", "nonneg", "pjam_heatmap", "plt", "remaining_definition", "round_floats",
+    "save", "set_title", "set_xlabel", "set_ylabel", "shared_limits", "short", "silo_scene",
+    "transition_surface", "workflow",
 ]  # fmt: skip

@@ -1,9 +1,10 @@
-"""The main job (``clog run``) within one wall-clock deadline.
+"""The main job (``clog run``): the order of the stages, within one wall-clock deadline.
 
-The job's stages are the screen, the refine, the calibration, the calibrated screen and the
-report. All but the refine are a fixed amount of work; the refine runs until its targets are met
-or its budget is spent, so it is the stage that gives way on a slow machine. It starts no new
-DEM realization once
+The job's stages are, in this order and only here: the screen, the refine, the calibration, the
+calibrated screen and the report (:func:`run`); each stage hands the next its typed result
+through the study store, and none runs another. All but the refine are a fixed amount of work;
+the refine runs until its targets are met or its budget is spent, so it is the stage that gives
+way on a slow machine. It starts no new DEM realization once
 
     now + f t_CA R_cal(points) + t_screen + t_report > deadline,
 
@@ -26,6 +27,7 @@ the refine's own budget first, and the job is the same as without a deadline.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 
@@ -97,9 +99,10 @@ class Deadline:
         """The deadline of the study at ``path``, whose screen has been run: its CA rate is
         measured now, with the screen's silo."""
         from clog.pipeline.store import Study
+        from clog.pipeline.study_results import load
 
         with Study.open(path) as study:
-            base, _ = calibrate._ca_base(study)
+            base, _ = calibrate.ca_base(load(study).screen)
         return cls(end, ca_rate(base, workers), screen_s, calibration)
 
     def reserve(self, points) -> float:
@@ -135,3 +138,103 @@ def screen_allowance(ca_cpu_s: float, workers: int | None = None) -> float:
     kernels on a fresh machine, or nothing where the screen was resumed from the store)."""
     threads = workers or os.cpu_count() or 1
     return SCREEN_OVERHEAD * float(ca_cpu_s) / threads
+
+
+def main_job_config(cfg):
+    """The main job's study, ``cfg`` with its refine and variant: the DEM's transition at
+    mu = 0, 0.25, 0.5, 0.6, 0.75 and 1, slices at D = 3, 3.5 and 4 for the friction figures,
+    and a 10 % radius-noise variant at mu = 0.6."""
+    import dataclasses
+
+    from clog.pipeline.config import RefineConfig, Variant
+
+    refine = RefineConfig(
+        mu=(0.0, 0.25, 0.5, 0.6, 0.75, 1.0), target_d50=0.1, target_ci=0.2, budget=300.0,
+        min_runs=4, batch=4, max_runs=48, slice_D=(3.0, 3.5, 4.0),
+    )  # fmt: skip
+    variants = (Variant("radius noise 10 %", {"radius_noise": 0.1}, (0.6,)),)
+    return dataclasses.replace(cfg, refine=refine, variants=variants)
+
+
+@dataclasses.dataclass(frozen=True)
+class JobResult:
+    """What the main job made: each stage's result, the report's path, how the refine ended
+    (``kept``: what the deadline kept for the stages after it, "" when it did not cut the
+    refine) and the job's wall seconds against its deadline."""
+
+    screen: object
+    refine: object
+    calibration: object
+    calibrated: object
+    report: object
+    kept: str
+    seconds: float
+    deadline_s: float
+
+
+class Events:
+    """What the main job tells its caller: ``progress(label)`` returns a progress factory
+    (``factory(total, done) -> callback``) or None; ``confirm(label)`` the size guard of a
+    sweep or None; ``done(stage, result)`` is called as each stage finishes ("screen",
+    "refine", "calibration", "screen_calibrated", "report"). The defaults say nothing."""
+
+    def progress(self, label: str):
+        return None
+
+    def confirm(self, label: str):
+        return None
+
+    def done(self, stage: str, result) -> None:
+        pass
+
+
+def run(out, cfg, screen_spec, executor, workers=None, deadline_s: float = 450.0,
+        events: Events | None = None) -> JobResult:  # fmt: skip
+    """The main job on the study ``out``: the screen of ``screen_spec``, the refine of
+    ``cfg.refine`` (cut so that what follows fits the deadline, module docstring), the
+    calibration (:data:`MAIN_JOB_CALIBRATION`), the calibrated screen on the screen's grid and
+    the report. ``executor``: an entered executor for the sweeps; ``workers``: local threads of
+    the CA work that runs in this process (the calibration). Returns a :class:`JobResult`."""
+    from clog.pipeline import screen as sc
+    from clog.pipeline.refine import run_refine
+    from clog.pipeline.report import build_report
+
+    ev = events or Events()
+    t0 = time.monotonic()
+    end = t0 + float(deadline_s)
+    screened = sc.run_screen(
+        out, screen_spec, executor, progress=ev.progress("screen"), confirm=ev.confirm("screen")
+    )
+    ev.done("screen", screened)
+    allowance = screen_allowance(screened.cpu_s, workers)
+    stop_at = Deadline.for_study(out, end, allowance, workers, MAIN_JOB_CALIBRATION)
+    refined = run_refine(out, cfg, executor, progress=ev.progress("refine"), stop_at=stop_at)
+    ev.done("refine", refined)
+    kept = stop_at.describe() if refined.stopped_by == "deadline" else ""
+    c = MAIN_JOB_CALIBRATION
+    cal = calibrate.calibrate_study(
+        out, runs=c["runs"], workers=workers, max_evaluations=c["evaluations"],
+        cv_evaluations=c["cv_evaluations"], d50_runs=c.get("d50_runs", calibrate.D50_RUNS),
+        progress=_labelled(ev, "calibrate"),
+    )  # fmt: skip
+    ev.done("calibration", cal)
+    spec = dataclasses.replace(screen_spec, ca={**screen_spec.ca, **cal.ca()})
+    calibrated = sc.run_screen(
+        out, spec, executor, progress=ev.progress("calibrated screen"),
+        confirm=ev.confirm("calibrated screen"), kind="screen_calibrated", calibration_id=cal.id,
+    )  # fmt: skip
+    ev.done("screen_calibrated", calibrated)
+    page = build_report(out)
+    ev.done("report", page)
+    return JobResult(screened, refined, cal, calibrated, page, kept, time.monotonic() - t0,
+                     float(deadline_s))  # fmt: skip
+
+
+def _labelled(ev: Events, stage: str):
+    """The calibration's ``progress(label, total)`` from the events' factories."""
+
+    def make(label, total):
+        factory = ev.progress(f"{stage}: {label}")
+        return factory(total, 0) if factory is not None else None
+
+    return make

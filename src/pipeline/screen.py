@@ -16,6 +16,7 @@ from clog.outcomes import FLOWED, JAMMED, TIMEOUT, UNSTABLE
 from clog.pipeline.csvfile import write_csv
 from clog.pipeline.errors import ClogError
 from clog.pipeline.models import get_model, params_dict
+from clog.pipeline.results import ScreenResult
 from clog.pipeline.store import Study, is_being_created, is_study, write_atomic
 from clog.pipeline.sweep import PointsTask, SweepSize, _missing_ranges, execute, sweep_size
 from clog.rng import grid_seeding_keys
@@ -344,30 +345,10 @@ class _ScreenPlan:
         if order is not None:
             sums = {c: v[order] for c, v in sums.items()}
         cols = sums_columns(sums)
-        del cols["point_id"]
         n_grains = np.full(len(cols["D"]), int(self.base["n_grains"]), dtype=np.int64)
-        return {"D": cols.pop("D"), "mu": cols.pop("mu"), "n_grains": n_grains, **cols}
-
-
-@dataclasses.dataclass(frozen=True)
-class ScreenTable:
-    """A screen's table as NumPy arrays, the columns of ``screen.csv`` in its order (one row
-    per grid point, by D then mu), and the realizations of its points that other code made
-    (:func:`run_screen`'s ``other_fingerprints``)."""
-
-    columns: dict[str, np.ndarray]
-    other_fingerprints: dict[str, int]
-
-    def __len__(self) -> int:
-        return len(self.columns["D"])
-
-    def frame(self) -> pd.DataFrame:
-        """The table as :func:`run_screen` returns it by default."""
-        import pandas as pd
-
-        table = pd.DataFrame(self.columns)
-        table.attrs["other_fingerprints"] = dict(self.other_fingerprints)
-        return table
+        pid = cols.pop("point_id")
+        D, mu = cols.pop("D"), cols.pop("mu")
+        return {"point_id": pid, "D": D, "mu": mu, "n_grains": n_grains, **cols}
 
 
 def run_screen(
@@ -377,30 +358,36 @@ def run_screen(
     progress: Callable[[int, int], Callable[[int], None]] | None = None,
     confirm: Callable[[SweepSize], None] | None = None,
     kind: str = "screen",
-    frame: bool = True,
-) -> pd.DataFrame | ScreenTable:
-    """Run (or resume) the screen into the study ``out``; write its table and map; return the table.
+    calibration_id: str = "",
+) -> ScreenResult:
+    """Run (or resume) the screen into the study ``out``; store its result, write its table,
+    map and the study's ``transition.csv``; return the result
+    (:class:`clog.pipeline.results.ScreenResult`).
 
     ``kind`` names the screen: "screen" (the raw CA: ``screen.csv``, the map the refine starts
-    from) or "screen_calibrated" (the calibrated CA of ``clog screen --calibration``: its own
-    ``screen_calibrated.csv`` and map, beside the raw screen in the same study).
+    from) or "screen_calibrated" (the calibrated CA of ``clog screen --calibration``, whose
+    calibration ``calibration_id`` names: its own ``screen_calibrated.csv`` and map, beside the
+    raw screen in the same study). The result's transition rows (one per friction) are
+    :func:`clog.pipeline.transition.screen_rows` of its table.
 
     ``progress(total, 0)`` is called at the start and may return a callback that is told how
     many realizations each finished chunk held (and, through its ``skip(n)`` method where it
     has one, how many were found already stored; else they are passed to the callback itself).
     Points this code has not run yet, but that the study holds from another code version
-    (another physics fingerprint), are run anew and never pooled with the old ones;
-    ``table.attrs["other_fingerprints"]`` counts the old realizations kept apart.
-    ``confirm(size)``, called before anything is built or written, may refuse the sweep by
-    raising (the CLI's size guard: :data:`clog.pipeline.sweep.CONFIRM_CPU_S`).
+    (another physics fingerprint), are run anew and never pooled with the old ones; the
+    result's ``other`` counts the old realizations kept apart. ``confirm(size)``, called before
+    anything is built or written, may refuse the sweep by raising (the CLI's size guard:
+    :data:`clog.pipeline.sweep.CONFIRM_CPU_S`).
 
     Points are registered and planned in batches of :data:`BATCH_POINTS` while the first ones
     run, and a task carries many points when ``runs`` is below the model's chunk, so memory
-    and per-point work do not grow with the grid beyond its output table.
-
-    ``frame=False`` returns the table as a :class:`ScreenTable` of arrays instead: a screen of
-    new points then never loads pandas (about half a CPU second, ``clog screen``'s way).
+    and per-point work do not grow with the grid beyond its output table. A screen of new
+    points never loads pandas (about half a CPU second).
     """
+    from clog.pipeline import transition as tr
+
+    if kind not in tr.SCREEN_MODELS:
+        raise ValueError(f"kind must be one of {', '.join(tr.SCREEN_MODELS)}, got {kind!r}")
     spec.validate()
     if confirm is not None:
         Study.check_target(out)
@@ -418,15 +405,24 @@ def run_screen(
         chunk = executor.chunk(get_model("ca").chunk)
         tasks = _ScreenPlan(study, spec, chunk, on_stored, then=preload.start)
         execute(study, tasks, executor, cb, on_result=tasks.on_result)
-        table = ScreenTable(tasks.columns(), tasks.others)
+        columns = tasks.columns()
+        rows, note = tr.screen_rows(columns, tr.SCREEN_MODELS[kind])
+        result = ScreenResult(
+            kind=kind, spec=spec, fingerprint=fingerprint("ca"), table=columns,
+            transition=rows, other=dict(tasks.others), calibration_id=calibration_id,
+            d50_note=note,
+        )  # fmt: skip
         meta = spec.as_meta()
         screens = [m for m in study.get_meta("screens", []) if m != meta]
         study.set_meta("screens", [*screens, meta])
-        study.set_meta(kind, meta)
+        study.put_result(kind, result)
     if tasks.join_warm():  # it starts the preload
         preload.join()
-    write_outputs(Path(out), table.columns, kind)
-    return table.frame() if frame else table
+    write_outputs(Path(out), columns, kind)
+    from clog.pipeline.study_results import write_transition
+
+    write_transition(Path(out))
+    return result
 
 
 def _preload_outputs() -> None:
@@ -471,7 +467,7 @@ def screen_table(
         first = get_model("ca").params(D=float(spec.D[0]), mu=float(spec.mu[0]), **spec.ca)
         base = params_dict(first)
     table.insert(table.columns.get_loc("mu") + 1, "n_grains", int(base["n_grains"]))
-    return table.drop(columns=["point_id", "variant"]).reset_index(drop=True)
+    return table.drop(columns=["variant"]).reset_index(drop=True)
 
 
 def _write_parquet(path: Path, columns: dict) -> None:
@@ -508,6 +504,7 @@ def write_outputs(out: Path, table, kind: str = "screen") -> dict[str, Path]:
     reads it back as the same frame."""
     if hasattr(table, "to_csv"):
         table = {str(c): table[c].to_numpy() for c in table.columns}
+    table = {c: v for c, v in table.items() if c != "point_id"}
     paths = {"csv": out / f"{kind}.csv", "png": out / f"{kind}_pjam.png"}
     write_atomic(paths["csv"], lambda tmp: write_csv(tmp, table))
     paths["parquet"] = out / f"{kind}.parquet"

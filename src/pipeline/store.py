@@ -48,7 +48,7 @@ if TYPE_CHECKING:  # pandas loads off the start-up path (clog.pipeline.screen)
     import pandas as pd
 
 DB_NAME = "study.sqlite"
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 _HEADER = b"SQLite format 3\x00"
 CACHE_KIB = 2048
 """SQLite's page cache per connection, KiB (its default, 2 MiB): a cap, not a reservation.
@@ -109,6 +109,22 @@ CREATE TABLE IF NOT EXISTS {name} (
 """The realizations table (schema 4). ``code_version``: NULL for the point's own fingerprint
 (every row clog writes)."""
 
+_RESULTS = """
+CREATE TABLE IF NOT EXISTS results (
+    name TEXT PRIMARY KEY,
+    record TEXT NOT NULL,
+    created REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS result_tables (
+    name TEXT NOT NULL REFERENCES results(name),
+    part TEXT NOT NULL,
+    data BLOB NOT NULL,
+    PRIMARY KEY (name, part)
+) WITHOUT ROWID
+"""
+"""The stages' typed results (schema 5, :mod:`clog.pipeline.results`): one row per result
+(its JSON record), one per table of it (Parquet bytes)."""
+
 _SCHEMA = (
     """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);"""
@@ -117,6 +133,8 @@ CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);"""
     + _POINTS_VIEW
     + ";"
     + _REALIZATIONS.format(name="realizations")
+    + ";"
+    + _RESULTS
 )
 
 COLUMNS = RESULT_COLUMNS
@@ -153,6 +171,9 @@ def _upgrade(conn: sqlite3.Connection, db: Path) -> None:
             now = 3
         if now == 3:
             _migrate_3_4(conn)
+            now = 4
+        if now == 4:
+            _migrate_4_5(conn)
 
 
 def _migrate_2_3(conn: sqlite3.Connection, db: Path) -> None:
@@ -213,6 +234,16 @@ def _migrate_3_4(conn: sqlite3.Connection) -> None:
     conn.execute("DROP TABLE realizations")
     conn.execute("ALTER TABLE realizations_4 RENAME TO realizations")
     conn.execute("UPDATE meta SET value = '4' WHERE key = 'schema_version'")
+
+
+def _migrate_4_5(conn: sqlite3.Connection) -> None:
+    """Schema 4 -> 5, inside the caller's transaction: the tables of the stages' typed results
+    (empty: results an older clog kept in its meta records are not read; rerunning a stage
+    rebuilds its result from the stored realizations)."""
+    for stmt in _RESULTS.split(";"):
+        if stmt.strip():
+            conn.execute(stmt)
+    conn.execute("UPDATE meta SET value = '5' WHERE key = 'schema_version'")
 
 
 def params_hash(model: str, params: Mapping, fp: str | None = None) -> str:
@@ -471,6 +502,44 @@ class Study:
             return json.loads(row[0])
         except json.JSONDecodeError:
             return row[0]
+
+    # -- typed results --------------------------------------------------------------------------
+    def put_result(self, name: str, result) -> None:
+        """Store a stage's result (:mod:`clog.pipeline.results`) under ``name``, replacing the
+        one stored there, record and tables in one transaction."""
+        record, tables = result.parts()
+        with _transaction(self._conn):
+            self._conn.execute("DELETE FROM result_tables WHERE name = ?", (name,))
+            self._conn.execute(
+                "INSERT OR REPLACE INTO results VALUES (?, ?, ?)", (name, record, time.time())
+            )
+            self._conn.executemany(
+                "INSERT INTO result_tables VALUES (?, ?, ?)",
+                [(name, part, sqlite3.Binary(data)) for part, data in tables.items()],
+            )
+
+    def result(self, name: str, cls=None):
+        """The result stored under ``name`` as its class (``cls``, if given, must be it), or
+        None when there is none or it was written by another layout of the result classes."""
+        from clog.pipeline import results
+
+        row = self._conn.execute("SELECT record FROM results WHERE name = ?", (name,)).fetchone()
+        if row is None:
+            return None
+        rec = results.read_record(row[0])
+        if rec is None or rec.get("kind") not in results.CLASSES:
+            return None
+        kind = results.CLASSES[rec["kind"]]
+        if cls is not None and kind is not cls:
+            return None
+        parts = self._conn.execute(
+            "SELECT part, data FROM result_tables WHERE name = ?", (name,)
+        ).fetchall()
+        return kind.from_parts(rec, {p: bytes(d) for p, d in parts})
+
+    def result_names(self) -> list[str]:
+        """The names of the stored results."""
+        return [r[0] for r in self._conn.execute("SELECT name FROM results ORDER BY name")]
 
     # -- points and realizations ---------------------------------------------------------------
     def point_id(self, model: str, params: Mapping, variant: str = "") -> int:

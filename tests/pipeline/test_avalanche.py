@@ -170,7 +170,8 @@ def test_executor_runs_the_spec_directly(tmp_path):
 
     spec = AvalancheSpec("ca", (3.0,), (0.5,), avalanches=20, params={"n_grains": 200})
     with LocalExecutor(1) as ex:
-        av, sm = run_avalanche(tmp_path / "s", spec, ex)
+        res = run_avalanche(tmp_path / "s", spec, ex)
+        av, sm = res.avalanches, res.summary
     assert sm["n_avalanches"].item() == 20 and av["kept"].sum() == 20
 
 

@@ -203,19 +203,30 @@ def calibrated(study):
 
 
 def test_calibrate_writes_the_table_and_the_cross_validation(calibrated):
+    from clog.pipeline.crossval import CV_COLUMNS
+    from clog.pipeline.results import CalibrationResult
+    from clog.pipeline.store import Study
+
     study, result = calibrated
     assert result.exit_code == 0, result.output
     table = pd.read_csv(study / "calibration.csv")
-    assert list(table.columns) == list(cb.COLUMNS)
+    assert list(table.columns) == ["parameter", "value", "low", "high", "free", "converged"]
     assert set(table["parameter"]) == set(cb.PARAMETERS)
     free = table[table["parameter"].isin(cb.ALWAYS)]
-    assert free[["low", "high"]].notna().all().all()
-    assert (free["low"] <= free["value"]).all() and (free["value"] <= free["high"]).all()
+    assert free["free"].all() and not table.loc[~table["free"], "parameter"].isin(cb.ALWAYS).any()
+    pinned = free.dropna(subset=["low", "high"])  # NaN: the Hessian is not positive definite
+    assert (pinned["low"] <= pinned["value"]).all() and (pinned["value"] <= pinned["high"]).all()
     fixed = table[~table["parameter"].isin(cb.ALWAYS)]
     assert fixed[["low", "high"]].isna().all().all()  # not fitted: no interval
     cv = pd.read_csv(study / "calibration_cv.csv")
-    assert list(cv["mu"]) == [0.25, 0.5] and list(cv.columns) == list(cb.CV_COLUMNS)
+    assert list(cv["mu"]) == [0.25, 0.5] and list(cv.columns) == list(CV_COLUMNS)
     assert "leave-one-friction-out" in result.output
+    with Study.open(study) as st:  # the stored result is the one written, whole
+        stored = st.result("calibration", CalibrationResult)
+    assert stored.fit.table()["value"].tolist() == pytest.approx(table["value"].tolist(), rel=1e-5)
+    pd.testing.assert_frame_equal(stored.cv.reset_index(drop=True), cv, check_dtype=False)
+    converged = "NOT CONVERGED" not in result.output
+    assert bool(table["converged"].iloc[0]) == stored.fit.converged == converged
 
 
 def test_calibrated_screen_sits_beside_the_raw_one(calibrated):
@@ -245,52 +256,46 @@ def test_calibrated_screen_sits_beside_the_raw_one(calibrated):
     assert not np.allclose(cal["p_jam"], raw["p_jam"])
 
 
-def test_calibrated_ca_gives_the_refine_its_prior_where_the_dem_has_not_run(calibrated):
-    from clog.pipeline.refine import Line
-    from clog.pipeline.store import Study
-
-    study, _ = calibrated
-    lines = [Line("", 0.5, 0.5, 9.0, {}), Line("", 0.9, 0.9, 9.0, {}), Line("v", 0.9, 0.9, 9.0, {})]
-    with Study.open(study) as st:
-        out = cb.calibrated_priors(lines, cb.load(st), st)
-    assert out[0] == lines[0]  # measured by the DEM: the raw CA prior stays
-    assert out[1].prior == "calibrated CA" and 1.0 < out[1].prior_D50 < 6.0
-    assert out[2] == lines[2]  # a variant's physics differs from the calibrated one
-
-
-def test_refine_uses_and_then_refreshes_the_calibration(calibrated, tmp_path, monkeypatch):
+def test_the_refine_takes_the_calibrated_prior_and_does_not_calibrate(calibrated, tmp_path,
+                                                                       monkeypatch):  # fmt: skip
+    """A line the DEM has not run starts from the calibrated CA's D50 there (its calibrated
+    screen's row of transition.csv); the refine runs the DEM only, so the calibration stays as
+    it was, and the study says it was fitted to fewer DEM realizations than it now holds."""
     import shutil
 
     from clog.pipeline import refine as rf
+    from clog.pipeline import transition as tr
     from clog.pipeline.config import from_dict
+    from clog.pipeline.results import CalibrationResult
     from clog.pipeline.store import Study
+    from clog.pipeline.study_results import load
 
     study = tmp_path / "s"
     shutil.copytree(calibrated[0], study)
     with Study.open(study) as st:
-        before = cb.load(st)
+        before = st.result("calibration", CalibrationResult)
     cfg = from_dict(
         {"silo": {"n_grains": 40},
-         "refine": {"mu": [0.75], "min_runs": 4, "max_runs": 8, "budget": "2m"}}
+         "refine": {"mu": [0.5, 0.75], "min_runs": 4, "max_runs": 8, "budget": "2m"}}
     )  # fmt: skip
     monkeypatch.setattr(rf, "get_model", lambda name: StandIn(D50=2.0, w=0.2, slope=1.2))
+    ca, cal_id = cb.calibrated_ca(study)
     with LocalExecutor(2) as ex:
-        spec = ScreenSpec(
-            D=(2.0, 3.0), mu=(0.5,), runs=10, seed=1, ca={"n_grains": 40, **cb.calibrated_ca(study)}
-        )
-        run_screen(study, spec, ex, kind="screen_calibrated")
-        table = rf.run_refine(study, cfg, ex)
+        spec = ScreenSpec(D=tuple(np.arange(1.0, 5.01, 0.25)), mu=(0.25, 0.5, 0.75), runs=20,
+                          seed=1, ca={"n_grains": 40, **ca})  # fmt: skip
+        calibrated_screen = run_screen(study, spec, ex, kind="screen_calibrated",
+                                       calibration_id=cal_id)  # fmt: skip
+        result = rf.run_refine(study, cfg, ex)
+    lines = result.lines.set_index("mu")
+    assert lines.loc[0.5, "prior"] == "raw CA"  # measured by the DEM before: the raw CA stays
+    assert lines.loc[0.75, "prior"] == "calibrated CA"  # no DEM data there before
+    want = tr.at_friction(calibrated_screen.transition, 0.75)
+    assert lines.loc[0.75, "prior_D50"] == pytest.approx(want)
     with Study.open(study) as st:
-        lines = st.get_meta("refine")["lines"]
-        after = cb.load(st)
-    assert [ln["prior"] for ln in lines] == ["calibrated CA"]  # mu = 0.75: no DEM data before
-    assert 0.75 not in before["dem_points"]["mu"] and 0.75 in after["dem_points"]["mu"]
-    assert after["n_points"] > before["n_points"] and "calibration" in table.attrs
-    assert (after["runs"], after["max_evaluations"]) == (before["runs"], before["max_evaluations"])
-    with Study.open(study) as st:  # the calibrated screen was rerun with the new values
-        ca = st.get_meta("screen_calibrated")["ca"]
-    assert all(ca[k] == pytest.approx(v) for k, v in after["values"].items())
-    assert before["values"] != after["values"]
+        after = st.result("calibration", CalibrationResult)
+        note = load(st).calibration_dem_note()
+    assert after.id == before.id and after.fit.values == before.fit.values
+    assert "rerun clog calibrate" in note
 
 
 def test_bad_calibration_input_gives_one_line(tmp_path, study):
@@ -332,7 +337,9 @@ def test_calibrated_ca_predicts_held_out_dem_frictions_better_than_the_raw_ca():
     counts = cb.dem_counts(pd.read_csv(DATA))
     train = counts[counts["mu"].isin([0.25, 0.75])]
     test = counts[counts["mu"].isin([0.0, 0.5, 1.0])]
-    cal, table = cb.predict_held_out(train, test, runs=200, workers=2, max_evaluations=120)
+    from clog.pipeline.crossval import predict_held_out
+
+    cal, table, _ = predict_held_out(train, test, runs=200, workers=2, max_evaluations=120)
     assert list(table["mu"]) == [0.0, 0.5, 1.0]
     err_cal, err_raw = table["err_D50_cal"].abs(), table["err_D50_raw"].abs()
     assert (err_cal <= 0.4).all(), table
@@ -361,9 +368,11 @@ def test_dem_counts_read_outcome_codes_and_names():
 
 def test_the_start_keeps_the_raw_cas_frictionless_d50():
     """Switching the span limit on at the start values does not move the frictionless D50."""
+    from clog.pipeline.crossval import ca_d50
+
     grid = np.arange(1.5, 2.3, 1 / 32)
-    raw = cb.ca_d50({}, 0.0, runs=800, seed=5, workers=2, grid=grid)
-    start = cb.ca_d50(cb.start_values(), 0.0, runs=800, seed=5, workers=2, grid=grid)
+    raw = ca_d50({}, 0.0, runs=800, seed=5, workers=2, grid=grid).D50
+    start = ca_d50(cb.start_values(), 0.0, runs=800, seed=5, workers=2, grid=grid).D50
     assert abs(start - raw) < 0.05, (raw, start)
 
 
@@ -382,9 +391,10 @@ def test_calibration_realizations_count_what_a_calibration_runs(study, tmp_path,
         return real(iargs, fargs, thr, counts, states, n_threads=n_threads)
 
     monkeypatch.setattr(cb, "run_points_parallel", counted)
-    cal, cv = cb.calibrate_study(
+    result = cb.calibrate_study(
         path, runs=20, workers=2, max_evaluations=4, cv_evaluations=3, d50_runs=40
     )
+    cal = result.fit
     m = len(cal.free)
     assert cal.evaluations == 1 + 4 + cb.hessian_evaluations(m) and not cal.converged
     from clog.pipeline.store import Study
@@ -393,8 +403,7 @@ def test_calibration_realizations_count_what_a_calibration_runs(study, tmp_path,
         counts, _ = cb.study_dem_counts(st)
     expected = cb.calibration_realizations(counts["mu"], 20, 4, 3, d50_runs=40)
     assert sum(ran) == expected
-    with Study.open(path) as st:
-        assert st.get_meta(cb.META)["d50_runs"] == 40  # a refresh by the refine keeps it
+    assert result.d50_runs == 40 and result.cv_evaluations == 3
     assert cb.calibration_realizations(counts["mu"], 20, 4, 3, cv=False) == (
         (1 + 4 + cb.hessian_evaluations(m)) * 20 * len(counts)
     )

@@ -337,10 +337,12 @@ def test_convergence_command_prints_the_ladder_and_the_order(tmp_path):
 
 
 def test_the_main_job_asks_for_the_seed_studys_figures():
-    from clog.pipeline.cli import _main_job
+    from clog.pipeline.config import StudyConfig
     from clog.pipeline.design import LATTICE
+    from clog.pipeline.job import main_job_config
 
-    refine, variants = _main_job()
+    cfg = main_job_config(StudyConfig())
+    refine, variants = cfg.refine, cfg.variants
     assert refine.design == "adaptive" and refine.mu == (0.0, 0.25, 0.5, 0.6, 0.75, 1.0)
     assert len(refine.slice_D) >= 3 and all(d % LATTICE == 0 for d in refine.slice_D)
     assert [(v.overrides, v.mu) for v in variants] == [({"radius_noise": 0.1}, (0.6,))]

@@ -26,9 +26,6 @@ points = 2
 target_ci = 0.1
 budget = "90s"
 max_runs = 30
-[refine.mapping]
-D_scale = 1.1
-mu_offset = 0.05
 [[variants]]
 name = "noise"
 sigma = 0.5
@@ -38,8 +35,6 @@ sigma = 0.5
     assert cfg.screen.D == (2.0, 2.5, 3.0, 3.5, 4.0) and cfg.screen.mu == (0.1, 0.5)
     assert (cfg.screen.runs, cfg.screen.seed) == (50, 3)
     assert cfg.refine.budget == 90.0 and cfg.refine.points == 2
-    assert cfg.refine.mapping.D(2.0) == pytest.approx(2.2)
-    assert cfg.refine.mapping.mu(0.5) == pytest.approx(0.55)
     assert cfg.variants[0].name == "noise" and cfg.variants[0].overrides == {"sigma": 0.5}
 
 
@@ -55,8 +50,7 @@ sigma = 0.5
         ({"refine": {"target_ci": 0}}, "refine.target_ci must be > 0"),
         ({"refine": {"budget": 0}}, "refine.budget must be a positive duration"),
         ({"refine": {"budget": "soon"}}, "refine.budget must be a duration"),
-        ({"refine": {"mapping": {"D_scale": -1}}}, "refine.mapping.D_scale must be > 0"),
-        ({"refine": {"mapping": {"bogus": 1}}}, "unknown key refine.mapping.bogus"),
+        ({"refine": {"mapping": {"D_scale": 1}}}, "refine.mapping: clog no longer maps"),
         ({"refine": {"min_runs": 50, "max_runs": 10}}, "below refine.min_runs"),
         ({"refine": {"mu": [-0.5]}}, "refine.mu must be >= 0"),
         ({"variants": [{"sigma": 1.0}]}, "variants\\[0\\].name"),

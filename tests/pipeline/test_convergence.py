@@ -83,8 +83,8 @@ def ladder(tmp_path_factory):
         return calls.append
 
     with LocalExecutor(2) as ex:
-        table = cv.run_convergence(out, 3.0, 0.5, 3, 5, executor=ex, progress=progress, **LADDER)
-    return out, table, calls
+        result = cv.run_convergence(out, 3.0, 0.5, 3, 5, executor=ex, progress=progress, **LADDER)
+    return out, result.table, calls
 
 
 def test_ladder_writes_its_table_figure_and_study(ladder):
@@ -117,9 +117,17 @@ def test_ladder_resumes_from_its_study_and_does_not_depend_on_workers(ladder, tm
     calls = []
     again = cv.run_convergence(out, 3.0, 0.5, 3, 5, progress=lambda *a: calls.append(a), **LADDER)
     assert calls == []  # everything was stored: nothing to run, no progress bar
-    pd.testing.assert_frame_equal(again, t)
+    pd.testing.assert_frame_equal(again.table, t)
+    assert abs(again.order["order"] - 2.0) < 0.3 and not again.order["contacts_changed"]
+    from clog.pipeline.results import ConvergenceResult
+    from clog.pipeline.store import Study
+
+    with Study.open(out) as st:  # the store gives the result back whole
+        stored = st.result("convergence:D=3.0:mu=0.5", ConvergenceResult)
+    pd.testing.assert_frame_equal(stored.table, t)
+    assert stored.order == again.order
     with LocalExecutor(1) as ex:
-        one = cv.run_convergence(tmp_path / "w1", 3.0, 0.5, 3, 5, executor=ex, **LADDER)
+        one = cv.run_convergence(tmp_path / "w1", 3.0, 0.5, 3, 5, executor=ex, **LADDER).table
     keep = ["runs", "n_jammed", "n_flowed", "p_jam", "n_out_mean", "flow_rate_mean",
             "max_overlap_mean", "energy_error"]  # fmt: skip
     pd.testing.assert_frame_equal(one[keep], t[keep])

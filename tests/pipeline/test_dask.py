@@ -59,7 +59,7 @@ def test_dask_screen_equals_local_bit_for_bit(cluster, local_study, tmp_path):
     lc, client = cluster
     with DaskExecutor(client=client) as ex:
         assert ex.workers == 2
-        table = run_screen(tmp_path / "study", SPEC, ex)
+        table = run_screen(tmp_path / "study", SPEC, ex).frame()
     assert rows(tmp_path / "study") == rows(local_study)
     assert len(table) == 6 and (table["runs"] == SPEC.runs).all()
 
@@ -134,4 +134,5 @@ def test_dask_refine_equals_local(cluster, tmp_path):
     with DaskExecutor(client=client) as ex:
         remote = run_refine(tmp_path / "dask", cfg, ex)
     assert rows(tmp_path / "dask") == rows(base)
-    assert remote.drop(columns="cpu_s").equals(local.drop(columns="cpu_s"))
+    assert remote.points.drop(columns="cpu_s").equals(local.points.drop(columns="cpu_s"))
+    assert remote.transition.drop(columns="cpu_s").equals(local.transition.drop(columns="cpu_s"))

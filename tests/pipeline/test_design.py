@@ -133,27 +133,35 @@ def _refine(study, monkeypatch, **refine):
 def test_the_refine_finds_each_frictions_own_transition(screened, tmp_path, monkeypatch):
     import shutil
 
+    from clog.pipeline import transition as tr
+    from clog.pipeline.results import RefineResult
+
     study = shutil.copytree(screened, tmp_path / "s")
-    table = _refine(study, monkeypatch, slice_D=[3.0])
+    result = _refine(study, monkeypatch, slice_D=[3.0])
+    table = result.points
     trans = pd.read_csv(study / "transition.csv", keep_default_na=False, na_values=[""])
     trans["variant"] = trans["variant"].fillna("")
-    assert list(trans.columns) == list(rf.TRANSITION_COLUMNS)
+    assert list(trans.columns) == list(tr.COLUMNS)
     dem = trans[trans.model == "dem"].set_index("mu")
     for mu in (0.25, 0.75):
         truth = 3.0 + 0.2 * mu
         row = dem.loc[mu]
         assert row.bracketed and row.D50_low <= truth <= row.D50_high
-        assert (row.D50_high - row.D50_low) / 2 <= 0.1 + 1e-9
-    assert set(trans.model) == {"ca", "dem"} and (trans[trans.model == "ca"].bracketed).all()
-    assert all(d / dz.LATTICE == round(d / dz.LATTICE) for d in table.D_dem)
-    sl = table[table.role == "slice"]
-    assert sorted(sl.mu_dem) == [0.25, 0.75] and (sl.D_dem == 3.0).all()  # both frictions
-    pd.testing.assert_frame_equal(
-        table.attrs["transition"].reset_index(drop=True), trans, check_dtype=False, atol=1e-6
+        assert row.halfwidth <= 0.1 + 1e-9 and row.target_met
+    assert (
+        set(trans.model) == {"ca_raw", "dem"} and (trans[trans.model == "ca_raw"].bracketed).all()
     )
+    assert all(d / dz.LATTICE == round(d / dz.LATTICE) for d in table.D)
+    sl = table[table.role == "slice"]
+    assert sorted(sl.mu) == [0.25, 0.75] and (sl.D == 3.0).all()  # both frictions
+    got = result.transition.reset_index(drop=True)
+    pd.testing.assert_frame_equal(
+        got.drop(columns="target_met"), trans[trans.model == "dem"].reset_index(drop=True)
+        .drop(columns="target_met"), check_dtype=False, atol=1e-6,
+    )  # fmt: skip
     with Study.open(study) as st:
-        meta = st.get_meta("refine")
-    assert meta["rounds"] > 1 and len(meta["transition"]) == 4
+        stored = st.result("refine", RefineResult)
+    assert stored.rounds == result.rounds > 1 and len(stored.transition) == 2
 
 
 def test_a_rerun_replays_the_rounds_and_adds_nothing(screened, tmp_path, monkeypatch):
@@ -166,7 +174,8 @@ def test_a_rerun_replays_the_rounds_and_adds_nothing(screened, tmp_path, monkeyp
     again = _refine(study, monkeypatch)
     with Study.open(study) as st:
         assert st.count("dem") == n
-    pd.testing.assert_frame_equal(first, again)
+    pd.testing.assert_frame_equal(first.points, again.points)
+    pd.testing.assert_frame_equal(first.history, again.history)
 
 
 def test_the_fixed_design_spreads_points_across_the_ca_band(screened, tmp_path, monkeypatch):
@@ -174,7 +183,8 @@ def test_the_fixed_design_spreads_points_across_the_ca_band(screened, tmp_path, 
 
     study = shutil.copytree(screened, tmp_path / "s")
     table = _refine(study, monkeypatch, design="fixed", points=3, target_ci=0.2, max_runs=20)
+    table = table.points
     assert len(table) == 6 and (table.role == "design").all()
-    for _, g in table.groupby("mu_dem"):
-        gaps = np.diff(np.sort(g.D_dem))
-        assert len(g) == 3 and np.allclose(gaps, gaps[0], atol=2e-3)  # evenly (D_ca: 3 d.p.)
+    for _, g in table.groupby("mu"):
+        gaps = np.diff(np.sort(g.D))
+        assert len(g) == 3 and np.allclose(gaps, gaps[0], atol=2e-3)  # evenly (3 d.p.)

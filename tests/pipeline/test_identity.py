@@ -19,7 +19,7 @@ from clog.pipeline.errors import ClogError
 from clog.pipeline.executors import LocalExecutor
 from clog.pipeline.export import tables
 from clog.pipeline.identity import check_comparable, shared_physics, varying_columns
-from clog.pipeline.refine import ca_table, run_refine
+from clog.pipeline.refine import check_screen, run_refine
 from clog.pipeline.screen import ScreenSpec, run_screen
 from clog.pipeline.store import DB_NAME, Study
 
@@ -31,8 +31,8 @@ def mixed(tmp_path_factory):
     """One study screened at N = 120, then at N = 60, on the same (D, mu) grid."""
     out = tmp_path_factory.mktemp("mixed") / "study"
     with LocalExecutor(2) as ex:
-        big = run_screen(out, ScreenSpec(**GRID, ca={"n_grains": 120}), ex)
-        small = run_screen(out, ScreenSpec(**GRID, ca={"n_grains": 60}), ex)
+        big = run_screen(out, ScreenSpec(**GRID, ca={"n_grains": 120}), ex).frame()
+        small = run_screen(out, ScreenSpec(**GRID, ca={"n_grains": 60}), ex).frame()
     return out, big, small
 
 
@@ -52,14 +52,17 @@ def test_screens_of_different_grain_counts_are_kept_apart(mixed):
 
 
 def test_the_refine_reads_only_the_screen_whose_silo_it_shares(mixed):
+    from clog.pipeline.study_results import load
+
     out, big, small = mixed
     with Study.open(out) as st:
-        t = ca_table(st, from_dict({"silo": {"n_grains": 60}}).silo)
+        results = load(st)
+        screen = check_screen(results, st, from_dict({"silo": {"n_grains": 60}}))
         pd.testing.assert_series_equal(
-            t["p_jam"].reset_index(drop=True), small["p_jam"].reset_index(drop=True)
+            screen.frame()["p_jam"].reset_index(drop=True), small["p_jam"].reset_index(drop=True)
         )
         with pytest.raises(ClogError, match="n_grains=60.*n_grains=200"):
-            ca_table(st, StudyConfig().silo)
+            check_screen(results, st, StudyConfig())
 
 
 def test_refine_refuses_a_dem_whose_shared_physics_differs_in_one_line(mixed, tmp_path):
@@ -103,14 +106,14 @@ def test_a_resumed_screen_under_other_code_is_not_pooled(tmp_path, monkeypatch):
     spec = ScreenSpec(D=(2.0, 3.0), mu=(0.5,), runs=30, seed=1)
     with LocalExecutor(1) as ex:
         first = run_screen(out, spec, ex)
-        assert first.attrs["other_fingerprints"] == {}
+        assert first.other == {}
         old = fpmod.fingerprint("ca")
         fake = {"ca": "9.9+ca.changed", "dem": fpmod.fingerprint("dem")}
         for where in ("clog.pipeline.store", "clog.pipeline.screen", "clog.pipeline.refine"):
             monkeypatch.setattr(f"{where}.fingerprint", fake.get)
         again = run_screen(out, spec, ex)
-    assert (again["runs"] == 30).all()  # 30 new realizations, not 30 old + 30 new
-    assert again.attrs["other_fingerprints"] == {old: 60}
+    assert (again.frame()["runs"] == 30).all()  # 30 new realizations, not 30 old + 30 new
+    assert again.other == {old: 60}
     with Study.open(out) as st:
         fps = st.points("ca")["fingerprint"].value_counts().to_dict()
         versions = set(st.realizations("ca")["code_version"])
@@ -123,7 +126,8 @@ def test_refine_of_a_screen_made_by_other_code_is_refused(tmp_path, monkeypatch)
         run_screen(out, ScreenSpec(D=(2.0, 3.0), mu=(0.5,), runs=10, seed=1), ex)
     monkeypatch.setattr("clog.pipeline.store.fingerprint", lambda m: f"{m}-new")
     monkeypatch.setattr("clog.pipeline.refine.fingerprint", lambda m: f"{m}-new")
-    with pytest.raises(ClogError, match="another version of the CA code.*rerun clog screen"):
+    monkeypatch.setattr("clog.pipeline.study_results.fingerprint", lambda m: f"{m}-new")
+    with pytest.raises(ClogError, match="run by other CA code.*rerun clog screen"):
         with LocalExecutor(1) as ex:
             run_refine(out, StudyConfig(), ex)
 

@@ -16,6 +16,7 @@ from clog.outcomes import UNSTABLE
 from clog.pipeline.config import load
 from clog.pipeline.executors import LocalExecutor
 from clog.pipeline.refine import run_refine
+from clog.pipeline.results import RefineResult
 from clog.pipeline.screen import ScreenSpec, run_screen
 from clog.pipeline.stats import wilson
 from clog.pipeline.store import DB_NAME, Study
@@ -79,37 +80,44 @@ def refined(screened, config, tmp_path_factory):
     out = tmp_path_factory.mktemp("ref") / "study"
     shutil.copytree(screened, out)
     with LocalExecutor(2) as ex:
-        table = run_refine(out, load(config), ex)
-    return out, table
+        result = run_refine(out, load(config), ex)
+    return out, result
 
 
 def test_the_dem_finds_its_own_transition_on_the_lattice(refined):
-    out, table = refined
+    out, result = refined
+    table = result.points
     with Study.open(out) as st:
-        meta = st.get_meta("refine")
+        stored = st.result("refine", RefineResult)
         df = st.realizations("dem")
-    assert meta["mapping"] == {
-        "D": {"scale": 1.0, "offset": 0.0},
-        "mu": {"scale": 1.0, "offset": 0.0},
-    }
-    assert (table["mu_dem"] == 0.5).all() and len(table) >= 4
-    assert np.allclose(table["D_dem"] * 8, np.round(table["D_dem"] * 8))  # the 1/8 d lattice
+    pd.testing.assert_frame_equal(stored.points, table)  # the store gives the result back whole
+    pd.testing.assert_frame_equal(stored.transition, result.transition)
+    assert (table["mu"] == 0.5).all() and len(table) >= 4
+    assert np.allclose(table["D"] * 8, np.round(table["D"] * 8))  # the 1/8 d lattice
     for row in table.itertuples():
-        g = df[df["D"] == row.D_dem]
+        g = df[df["D"] == row.D]
         ok = g["outcome"] != UNSTABLE
         lo, hi = wilson(int((g["outcome"] == 0).sum()), int(ok.sum()))
         assert row.runs == len(g) and 4 <= row.runs <= 8
         assert (row.p_jam_low, row.p_jam_high) == pytest.approx((lo, hi))
     assert (table["cpu_s"] > 0).all()
-    assert table.loc[table.role == "slice", "D_dem"].tolist() == [3.0]
-    trans = pd.read_csv(out / "transition.csv")
+    assert table.loc[table.role == "slice", "D"].tolist() == [3.0]
+    trans = pd.read_csv(out / "transition.csv", keep_default_na=False)
     dem = trans[trans.model == "dem"].iloc[0]
-    ca = trans[trans.model == "ca"].iloc[0]
+    ca = trans[(trans.model == "ca_raw") & (trans.mu == 0.5)].iloc[0]
     # the DEM's transition is its own: bracketed by measured points, inside its interval
-    assert dem.bracketed and (dem.D50_high - dem.D50_low) / 2 <= 0.25
-    jam = table[table.p_jam > 0.5].D_dem.min()
-    flow = table[table.p_jam < 0.5].D_dem.max()
+    assert dem.bracketed and dem.halfwidth <= 0.25 and dem.target_met
+    jam = table[table.p_jam > 0.5].D.min()
+    flow = table[table.p_jam < 0.5].D.max()
     assert jam < dem.D50 < flow and dem.D50 < ca.D50  # the 40-grain DEM clogs below the CA
+    # its prior was the raw CA's D50 there, the value of transition.csv
+    line = result.lines.iloc[0]
+    assert line.prior == "raw CA" and line.prior_D50 == pytest.approx(ca.D50, rel=1e-5)
+    # every round's estimate of the line, ending with the row of transition.csv
+    h = result.history
+    assert (np.diff(h["round"]) == 1).all() and (np.diff(h["runs"]) > 0).all()
+    assert h["D50"].iloc[-1] == pytest.approx(dem.D50, rel=1e-5)
+    assert h["runs"].iloc[-1] == dem.runs
     # transition.csv is written with 6 significant digits
     assert dem.runs == table.runs.sum() and dem.cpu_s == pytest.approx(table.cpu_s.sum(), rel=1e-5)
 
@@ -123,13 +131,16 @@ def test_budget_stop_then_rerun_equals_an_uninterrupted_refine(screened, config,
     short = dataclasses.replace(cfg, refine=dataclasses.replace(cfg.refine, budget=0.3))
     with LocalExecutor(2) as ex:
         partial = run_refine(out, short, ex)
-    assert partial.attrs["budget_hit"]
+    assert partial.budget_hit and partial.stopped_by == "budget"
     assert len(dem_rows(out)) < len(dem_rows(refined[0]))
     with LocalExecutor(1) as ex:
         final = run_refine(out, cfg, ex)
     assert dem_rows(out) == dem_rows(refined[0])
-    cols = ["D_dem", "runs", "n_jammed", "p_jam", "p_jam_low", "p_jam_high", "n_out_mean"]
-    pd.testing.assert_frame_equal(final[cols], refined[1][cols])
+    cols = ["D", "runs", "n_jammed", "p_jam", "p_jam_low", "p_jam_high", "n_out_mean"]
+    pd.testing.assert_frame_equal(final.points[cols], refined[1].points[cols])
+    for name in ("transition", "history"):  # all but the CPU seconds, which vary run to run
+        a, b = getattr(final, name), getattr(refined[1], name)
+        pd.testing.assert_frame_equal(a.drop(columns="cpu_s"), b.drop(columns="cpu_s"))
 
 
 @pytest.mark.slow
@@ -182,14 +193,14 @@ def test_a_deadline_stops_the_refine_and_a_rerun_finishes_it(screened, config, r
 
     with LocalExecutor(2) as ex:
         partial = run_refine(out, load(config), ex, stop_at=stop_at)
-    assert partial.attrs["stopped_by"] == "deadline" and partial.attrs["budget_hit"]
+    assert partial.stopped_by == "deadline" and partial.budget_hit
     assert [len(a) for a in asked] == [1, 2, 3]
     assert set(asked[0]) < set(asked[1]) < set(asked[2])
     rows = dem_rows(out)
     assert len(rows) == 2 and {(r[0], r[1]) for r in rows} == set(asked[1])
     with LocalExecutor(2) as ex:
         final = run_refine(out, load(config), ex)
-    assert final.attrs["stopped_by"] is None and not final.attrs["budget_hit"]
+    assert final.stopped_by == "" and not final.budget_hit
     assert dem_rows(out) == dem_rows(refined[0])
 
 
@@ -215,8 +226,8 @@ def test_a_cut_round_leaves_its_points_evenly_measured(screened, config, tmp_pat
 
     with LocalExecutor(2) as ex:
         partial = run_refine(out, load(config), ex, stop_at=stop_at)
-    assert partial.attrs["stopped_by"] == "deadline"
-    assert len(partial) >= 3  # two design points and the slice
+    assert partial.stopped_by == "deadline"
+    assert len(partial.points) >= 3  # two design points and the slice
     per_point = Counter((r[0], r[1]) for r in dem_rows(out))
     assert sum(per_point.values()) == 5 and len(per_point) == 3
     assert max(per_point.values()) - min(per_point.values()) <= 1

@@ -33,7 +33,7 @@ def test_points_in_batches_and_tasks_give_the_per_point_realizations(tmp_path, m
     monkeypatch.setattr(screen_mod, "BATCH_POINTS", 7)  # several batches, tasks across them
     spec = ScreenSpec(D=(0.75, 1.5, 2.25, 3.0, 4.5), mu=(0.0, 0.3, 0.9), runs=3, seed=4)
     with LocalExecutor(2) as ex:
-        table = run_screen(tmp_path / "s", spec, ex)
+        table = run_screen(tmp_path / "s", spec, ex).frame()
     assert len(table) == 15 and (table["runs"] == 3).all()
     with Study.open(tmp_path / "s") as st:
         rows = st.realizations("ca")
@@ -53,7 +53,9 @@ def test_a_resumed_screen_runs_only_what_is_missing_and_counts_the_rest_as_store
     with LocalExecutor(2) as ex:
         run_screen(tmp_path / "s", ScreenSpec(**base, runs=2), ex)
         bar = Bar()
-        table = run_screen(tmp_path / "s", ScreenSpec(**base, runs=5), ex, progress=bar.start)
+        table = run_screen(
+            tmp_path / "s", ScreenSpec(**base, runs=5), ex, progress=bar.start
+        ).frame()
     assert bar.total == 30 and bar.skipped == 12 and bar.ran == 18
     assert (table["runs"] == 5).all()
     with Study.open(tmp_path / "s") as st:
@@ -75,12 +77,12 @@ def test_a_screen_found_stored_whole_loads_no_kernel(tmp_path, monkeypatch):
     monkeypatch.setattr(model, "warm", counted)
     base = dict(D=(1.5, 2.5, 3.5), mu=(0.2, 0.7), seed=9)
     with LocalExecutor(2) as ex:
-        first = run_screen(tmp_path / "s", ScreenSpec(**base, runs=4), ex)
+        first = run_screen(tmp_path / "s", ScreenSpec(**base, runs=4), ex).frame()
         assert len(loads) == 1
-        again = run_screen(tmp_path / "s", ScreenSpec(**base, runs=4), ex)
+        again = run_screen(tmp_path / "s", ScreenSpec(**base, runs=4), ex).frame()
         assert len(loads) == 1  # all stored: nothing to run, no kernel loaded
         _assert_same_table(again, first)
-        more = run_screen(tmp_path / "s", ScreenSpec(**base, runs=6), ex)
+        more = run_screen(tmp_path / "s", ScreenSpec(**base, runs=6), ex).frame()
         assert len(loads) == 2 and (more["runs"] == 6).all()
 
 
@@ -135,24 +137,25 @@ def test_the_sums_kept_in_memory_give_the_table_of_the_sql_sums(tmp_path, monkey
 
     monkeypatch.setattr(screen_mod, "screen_table", spy)
     with LocalExecutor(2) as ex:
-        t1 = run_screen(out, first, ex)
+        t1 = run_screen(out, first, ex).frame()
         assert calls == []  # all four points from memory, as arrays (no frame is summed)
         _assert_same_table(t1, _sql_table(out, first))
-        t2 = run_screen(out, second, ex)
+        t2 = run_screen(out, second, ex).frame()
         assert calls[0] == (4, 8)  # the first screen's four points from SQL, eight from memory
         _assert_same_table(t2, _sql_table(out, second))
         assert (t2["runs"] == 1300).all() and len(t2) == 12
         assert t2["D"].is_monotonic_increasing
         # a grid with a repeated value has one point twice: its sums come from SQL
         rep = ScreenSpec(D=(1.0, 1.0), mu=(0.25,), runs=2, seed=2)
-        t3 = run_screen(out, rep, ex)
+        t3 = run_screen(out, rep, ex).frame()
         assert calls[1] == (2, None) and len(t3) == 1 and int(t3["runs"].iloc[0]) == 2
         # new points, one run each, D out of order: the arrays' table, ordered as SQL's
         one = ScreenSpec(D=(5.0, 4.0, 7.0, 6.0), mu=(0.3, 0.1, 0.2), runs=1, seed=2)
-        t4 = run_screen(out, one, ex, frame=False)
-        assert len(calls) == 2 and isinstance(t4, screen_mod.ScreenTable) and len(t4) == 12
-        t4 = t4.frame()
-        assert t4.attrs["other_fingerprints"] == {} and (t4["runs"] == 1).all()
+        r4 = run_screen(out, one, ex)
+        assert len(calls) == 2 and isinstance(r4.table, dict) and len(r4) == 12
+        assert r4.other == {}
+        t4 = r4.frame()
+        assert (t4["runs"] == 1).all()
         assert t4["n_jammed"].sum() + t4["n_flowed"].sum() + t4["n_timeout"].sum() > 0
         _assert_same_table(t4, _sql_table(out, one))
 

@@ -422,7 +422,8 @@ def test_a_schema_3_study_keeps_every_row_and_value_when_upgraded(tmp_path):
     before = con.execute("SELECT * FROM realizations ORDER BY point_id, seed, r").fetchall()
     con.close()
     with Study.open(folder) as st:
-        assert st.get_meta("schema_version") == SCHEMA_VERSION == 4
+        assert st.get_meta("schema_version") == SCHEMA_VERSION == 5
+        assert st.result_names() == []  # the stages' results: none kept by the older clog
         raw = st._conn.execute("SELECT * FROM realizations ORDER BY point_id, seed, r").fetchall()
         df = st.realizations()
         assert st.done(1, 7) == {0, 1, 2, 3} and st.count() == 12

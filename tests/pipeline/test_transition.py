@@ -1,59 +1,181 @@
+"""The one transition estimator of every model (clog.pipeline.transition)."""
+
+import math
+
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats as sps
 
+from clog.pipeline import design as dz
+from clog.pipeline import transition as tr
 from clog.pipeline.errors import ClogError
 from clog.pipeline.refine import next_target
-from clog.pipeline.stats import logistic
-from clog.pipeline.transition import band, choose_points, fit_map
+from clog.pipeline.stats import fit_transition, logistic
+from naive import isotonic_decreasing
 
 
-def synthetic_map(d50_of_mu, width=0.35, runs=200, seed=5):
-    """A CA-like point table whose true D50(mu) is known."""
+def test_the_isotonic_fit_is_the_brute_force_one():
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        n = int(rng.integers(1, 9))
+        p, w = rng.random(n), rng.integers(1, 20, n).astype(float)
+        np.testing.assert_allclose(tr.isotonic(p, w), isotonic_decreasing(p, w), atol=1e-12)
+    assert (np.diff(tr.isotonic(rng.random(50), np.ones(50))) <= 1e-12).all()
+
+
+def test_the_crossing_interpolates_between_the_bracketing_widths():
+    c = tr._sorted([3.0, 2.0, 4.0], [2, 9, 0], [10, 10, 10])  # unsorted widths are sorted
+    i, D = tr.crossing(c)
+    assert i == 0 and D == pytest.approx(2.0 + 0.4 / 0.7)  # p = 0.9, 0.2, 0
+    c = tr._sorted([2.0, 3.0], [8, 2], [10, 10])
+    assert tr.crossing(c)[1] == pytest.approx(2.5)
+    assert tr.crossing(tr._sorted([2.0, 3.0], [1, 0], [10, 10])) is None  # no point above 1/2
+    # repeated widths are pooled before anything else
+    c = tr._sorted([2.0, 2.0, 3.0], [5, 3, 0], [5, 5, 10])
+    assert c.D.tolist() == [2.0, 3.0] and c.k.tolist() == [8, 0] and c.n.tolist() == [10, 10]
+
+
+def test_the_logistic_mle_is_scipys_and_its_deviance_the_binomial_one():
+    rng = np.random.default_rng(2)
+    D = np.arange(2.0, 5.01, 0.25)
+    n = np.full(D.size, 60.0)
+    k = rng.binomial(60, logistic(D, 3.4, 0.3)).astype(float)
+    d50, w, dev = tr.logistic_mle(D, k, n)
+    ref = fit_transition(D, k, n)
+    assert d50 == pytest.approx(ref["D50"], abs=2e-4) and w == pytest.approx(ref["width"], rel=2e-3)
+    p = logistic(D, d50, w)
+    ll = sps.binom.logpmf(k, n, p).sum() - sps.binom.logpmf(k, n, k / n).sum()
+    assert dev == pytest.approx(-2 * ll, rel=1e-8)
+    assert tr.logistic_mle([1.0, 2.0], [5, 0], [5, 5])[1:] == (0.0, 0.0)  # separated: w -> 0
+
+
+def test_chi2_sf_is_scipys():
+    for dof in range(1, 12):
+        for x in (0.0, 0.3, 1.0, 4.0, 11.0, 30.0):
+            assert tr.chi2_sf(x, dof) == pytest.approx(sps.chi2.sf(x, dof), rel=1e-10, abs=1e-15)
+
+
+def _counts(p, D, runs, rng):
+    return rng.binomial(runs, p).astype(float), np.full(D.size, float(runs))
+
+
+def test_a_sparse_line_is_the_design_posterior_itself():
+    """A DEM line of a few realizations per width: the window is the whole line, and the
+    estimate is the refine design's posterior (its median and 2.5-97.5 % quantiles)."""
+    D = np.arange(2.5, 4.51, 0.25)
+    k = np.array([4, 4, 3, 3, 2, 1, 0, 0, 0], float)
+    n = np.full(D.size, 4.0)
+    est = tr.estimate(D, k, n, prior=3.4)
+    s = dz.posterior(3.4, dz.Counts.of(D, k, n)).summary()
+    assert (est.D50, est.D50_low, est.D50_high, est.width) == (
+        s["D50"],
+        s["D50_low"],
+        s["D50_high"],
+        s["width"],
+    )
+    assert (est.window_low, est.window_high, est.points) == (2.5, 4.5, 9) and est.bracketed
+
+
+def test_a_kinked_curve_is_estimated_at_its_crossing_not_by_a_global_logistic():
+    """A CA-like curve that falls slowly from 1, then steeply (the calibrated CA's span limit):
+    a logistic through all of it misses the crossing and its interval excludes it; the
+    transition window keeps the estimate at the crossing of the measured widths' true P_jam,
+    inside its interval."""
+    D = np.arange(1.0, 6.01, 0.25)
+    slow = 1 - 0.45 / (1 + np.exp(-(D - 3.0) / 0.35))
+    truth = slow * logistic(D, 3.7, 0.08)  # the kink: cut off steeply at 3.7 d
+    target = tr.crossing(tr._sorted(D, 1e6 * truth, np.full(D.size, 1e6)))[1]
+    rng = np.random.default_rng(3)
+    hits, off, global_off = 0, [], []
+    for _ in range(40):
+        k, n = _counts(truth, D, 200, rng)
+        est = tr.estimate(D, k, n)
+        off.append(est.D50 - target)
+        hits += est.D50_low <= target <= est.D50_high
+        global_off.append(fit_transition(D, k, n)["D50"] - target)
+    assert abs(np.mean(off)) < 0.03 and hits >= 34, (np.mean(off), hits)
+    assert np.mean(global_off) < -0.1  # a logistic through every point pulls D50 down
+
+
+def test_the_interval_covers_a_logistic_truth_at_about_95_percent():
+    """Dense CA-like data on a logistic: the 95 % interval covers the truth in 95 % of trials
+    (the 99 % binomial range for 80 trials is 69-80)."""
+    D = np.arange(1.0, 6.01, 0.25)
+    rng = np.random.default_rng(4)
+    cover = 0
+    for _ in range(80):
+        d50 = rng.uniform(2.5, 4.5)
+        k, n = _counts(logistic(D, d50, 0.4), D, 200, rng)
+        est = tr.estimate(D, k, n)
+        cover += est.D50_low <= d50 <= est.D50_high
+    assert cover >= 69, cover
+
+
+def test_a_ca_line_without_a_crossing_has_no_d50():
+    est = tr.estimate([1.0, 2.0, 3.0], [10, 9, 8], [10, 10, 10])
+    assert math.isnan(est.D50) and not est.bracketed and est.points == 3
+    with pytest.raises(ValueError, match="prior"):
+        tr.estimate([1.0, 2.0], [5, 0], [5, 5], prior=math.nan)
+
+
+def _screen_table(runs, mus=(0.0, 0.5), seed=5):
     rng = np.random.default_rng(seed)
-    rows = []
-    for mu in np.round(np.arange(0.0, 1.01, 0.1), 10):
-        for D in np.arange(1.0, 6.01, 0.25):
-            k = rng.binomial(runs, logistic(D, d50_of_mu(mu), width))
-            rows.append({"D": D, "mu": mu, "n_jammed": k, "n_flowed": runs - k, "n_timeout": 0})
-    return pd.DataFrame(rows)
+    D = np.arange(1.0, 6.01, 0.25)
+    cols = {c: [] for c in ("D", "mu", "runs", "n_jammed", "n_unstable", "cpu_s")}
+    for mu in mus:
+        k = rng.binomial(runs, logistic(D, 2.0 + 2 * mu, 0.35))
+        for d, kk in zip(D, k, strict=True):
+            for c, v in zip(cols, (d, mu, runs, kk, 0, 0.01), strict=True):
+                cols[c].append(v)
+    return {c: np.asarray(v) for c, v in cols.items()}
 
 
-def d50_true(mu):
-    return 2.2 + 2.5 * mu
+def test_a_screens_rows_are_one_per_friction_with_their_runs_and_cpu():
+    rows, note = tr.screen_rows(_screen_table(100), "ca_raw")
+    assert note == "" and list(rows) == list(tr.COLUMNS)
+    assert rows["mu"].tolist() == [0.0, 0.5] and (rows["model"] == "ca_raw").all()
+    assert rows["runs"].tolist() == [2100, 2100] and rows["cpu_s"] == pytest.approx([0.21, 0.21])
+    assert np.all(np.abs(rows["D50"] - np.array([2.0, 3.0])) < 3 * rows["halfwidth"])
+    assert all(v is None for v in rows["target_met"])  # the CA has no target
+    few, note = tr.screen_rows(_screen_table(3), "ca_raw")
+    assert len(few["mu"]) == 0 and "needs 10 or more" in note
 
 
-def test_fit_map_recovers_the_known_transition_line():
-    fits = fit_map(synthetic_map(d50_true))
-    assert fits["ok"].all()
-    err = fits["D50"] - d50_true(fits["mu"])
-    assert np.all(np.abs(err) < 3 * fits["D50_se"] + 1e-6)
-    assert np.all(fits["D50_se"] < 0.05)
+def test_a_ca_friction_off_the_grid_is_interpolated_and_outside_it_refused():
+    rows = {"mu": np.array([0.0, 0.5, 1.0]), "D50": np.array([2.0, 3.0, 3.5])}
+    assert tr.at_friction(rows, 0.5) == 3.0 and tr.at_friction(rows, 0.75) == pytest.approx(3.25)
+    with pytest.raises(ClogError, match="outside the CA screen's frictions"):
+        tr.at_friction(rows, 1.2)
 
 
-def test_points_span_the_band_of_each_requested_mu():
-    table = synthetic_map(d50_true)
-    pts = choose_points(table, [0.18, 0.5], n_points=3)
-    assert sorted(set(pts["mu_ca"])) == [0.2, 0.5]  # nearest grid values
-    for mu, g in pts.groupby("mu_ca"):
-        D = np.sort(g["D_ca"].to_numpy())
-        assert len(D) == 3
-        assert D[1] == pytest.approx(d50_true(mu), abs=0.1)
-        # the ends sit where the true curve is near 0.9 and 0.1
-        assert logistic(D[0], d50_true(mu), 0.35) == pytest.approx(0.9, abs=0.05)
-        assert logistic(D[-1], d50_true(mu), 0.35) == pytest.approx(0.1, abs=0.05)
+def test_the_table_orders_models_variants_and_frictions():
+    def part(model, variant, mus):
+        n = len(mus)
+        return {c: np.full(n, 0.0) for c in tr.COLUMNS} | {
+            "model": np.array([model] * n, object), "variant": np.array([variant] * n, object),
+            "mu": np.array(mus, float), "target_met": np.array([None] * n, object),
+        }  # fmt: skip
+
+    t = tr.frame([part("dem", "v", [0.5]), part("dem", "", [0.6, 0.2]),
+                  part("ca_calibrated", "", [0.1]), part("ca_raw", "", [0.3])])  # fmt: skip
+    assert t["model"].tolist() == ["ca_raw", "ca_calibrated", "dem", "dem", "dem"]
+    assert t["mu"].tolist() == [0.3, 0.1, 0.2, 0.6, 0.5]
+    assert isinstance(t, pd.DataFrame) and list(t.columns) == list(tr.COLUMNS)
 
 
-def test_band_of_a_fit():
-    lo, hi = band({"ok": True, "D50": 3.0, "width": 0.5}, p_lo=0.1)
-    assert logistic(lo, 3.0, 0.5) == pytest.approx(0.9)
-    assert logistic(hi, 3.0, 0.5) == pytest.approx(0.1)
+def test_the_band_of_a_row_is_its_logistic_between_p_and_1_minus_p():
+    lo, hi = tr.band({"D50": 3.0, "width": 0.2}, 0.1)
+    assert logistic(lo, 3.0, 0.2) == pytest.approx(0.9) and hi - 3.0 == pytest.approx(3.0 - lo)
 
 
-def test_no_transition_is_a_clear_error():
-    table = synthetic_map(lambda mu: 50.0)  # everything jams in the screened range
-    with pytest.raises(ClogError, match="no jamming transition at mu = 0.5"):
-        choose_points(table, [0.5], 3)
+def test_the_posterior_band_of_p_jam_brackets_its_median_and_narrows_with_data():
+    D = np.arange(2.5, 4.51, 0.25)
+    k = np.array([8, 8, 7, 6, 4, 2, 1, 0, 0], float)
+    med, lo, hi = tr.pjam_band(3.4, D, k, np.full(D.size, 8.0), [3.0, 3.5, 4.0])
+    assert (lo <= med).all() and (med <= hi).all() and med[0] > med[1] > med[2]
+    _, lo4, hi4 = tr.pjam_band(3.4, D, 4 * k, np.full(D.size, 32.0), [3.0, 3.5, 4.0])
+    assert ((hi4 - lo4) < (hi - lo)).all()
 
 
 def test_next_target_grows_until_the_interval_is_tight():
@@ -62,19 +184,3 @@ def test_next_target_grows_until_the_interval_is_tight():
     assert next_target(380, 190, 380, 0.05, 1000) == 384  # +4 at least when still too wide
     assert next_target(400, 200, 400, 0.05, 400) == 400  # capped
     assert next_target(50, 0, 50, 0.05, 400) == 50  # Wilson half-width 0.036: done
-
-
-def test_a_map_too_sharp_to_fit_still_gives_a_band():
-    from clog.pipeline.stats import fit_transition
-    from clog.pipeline.transition import empirical_band
-
-    D = np.arange(1.0, 4.01, 0.5)
-    k = np.array([100, 100, 100, 0, 0, 0, 0])
-    assert not fit_transition(D, k, np.full(7, 100))["ok"]  # separated: no finite error
-    assert empirical_band(D, k / 100) == (2.0, 2.5)
-    rows = [
-        {"D": d, "mu": 0.5, "n_jammed": kk, "n_flowed": 100 - kk, "n_timeout": 0}
-        for d, kk in zip(D, k, strict=True)
-    ]
-    pts = choose_points(pd.DataFrame(rows), [0.5], 3)
-    assert pts["D_ca"].tolist() == [2.0, 2.25, 2.5]

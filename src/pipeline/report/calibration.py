@@ -1,0 +1,132 @@
+"""The calibration: the CA's parameters fitted to the DEM (whether the fit converged, their
+intervals where the data pin them down), and how well it predicts a friction held out."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from clog.pipeline.compare import dem_points, noise_floor
+from clog.pipeline.crossval import cv_summary
+from clog.pipeline.figure_style import legend, nonneg, set_title
+from clog.pipeline.report.data import ReportData
+from clog.pipeline.report.page import (
+    Section,
+    caption,
+    cell,
+    cpu,
+    mus_text,
+    num,
+    panels,
+    percent,
+    save_fig,
+    table,
+    write_csv,
+)
+
+TITLE = "Calibrated CA: the CA fitted to the DEM"
+
+
+def parameters(data: ReportData) -> pd.DataFrame:
+    """Every calibratable CA parameter: its raw value, its calibrated value, and its 95 %
+    interval (or why it has none)."""
+    cal = data.results.calibration
+    f = cal.fit
+    rows = []
+    for k, v in f.values.items():
+        lo, hi = f.low.get(k, math.nan), f.high.get(k, math.nan)
+        if k not in f.free:
+            interval = "fixed (not fitted)"
+        elif not (math.isfinite(lo) and math.isfinite(hi)):
+            interval = "free, not pinned down by the data (no interval)"
+        else:
+            interval = f"[{lo:.3g}, {hi:.3g}]" + ("" if f.converged else " (not converged)")
+        raw = cal.screened.get(k)
+        rows.append({"parameter": k, "raw CA": cell(float(raw)) if raw is not None else "",
+                     "calibrated": f"{float(v):.4g}", "95 % interval": interval})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def cv_display(cv: pd.DataFrame) -> pd.DataFrame:
+    def err(a, e):
+        return f"{a:.3f} ({e:+.3f})" if math.isfinite(a) else "n/a"
+
+    return pd.DataFrame({
+        "held-out mu": cv["mu"].map("{:g}".format),
+        "DEM points (inside)": [f"{int(a)} ({int(b)})"
+                                for a, b in zip(cv["points"], cv["points_inside"], strict=True)],
+        "DEM D50": cv["D50_dem"].map(lambda v: num(v)),
+        "raw CA D50 (error)": [err(a, e) for a, e in
+                               zip(cv["D50_raw"], cv["err_D50_raw"], strict=True)],
+        "calibrated CA D50 [95 %] (error)": [
+            f"{a:.3f} [{lo:.3f}, {hi:.3f}] ({e:+.3f})" if math.isfinite(a) else "n/a"
+            for a, lo, hi, e in zip(cv["D50_cal"], cv["D50_cal_low"], cv["D50_cal_high"],
+                                    cv["err_D50_cal"], strict=True)],
+        "mean |dP| raw": cv["mae_pjam_raw"].map(lambda v: num(v)),
+        "mean |dP| calibrated": cv["mae_pjam_cal"].map(lambda v: num(v)),
+        "within 0.15 raw": cv["within_015_raw"].map(percent),
+        "within 0.15 calibrated": cv["within_015_cal"].map(percent),
+    })  # fmt: skip
+
+
+def _cv_figure(data: ReportData, cv: pd.DataFrame):
+    fig, axes = panels(1, height=3.4, width=6.4)
+    ax = axes[0]
+    mu = cv["mu"].to_numpy(float)
+    ax.axhline(0, color="0.5", lw=0.8)
+    ax.plot(mu, cv["err_D50_raw"], "^--", color="C1", alpha=0.6, label="raw CA - DEM")
+    e = cv["err_D50_cal"].to_numpy(float)
+    lo = cv["D50_cal_low"].to_numpy(float) - cv["D50_cal"].to_numpy(float)
+    hi = cv["D50_cal_high"].to_numpy(float) - cv["D50_cal"].to_numpy(float)
+    ax.errorbar(mu, e, yerr=nonneg(np.vstack([-lo, hi])), fmt="o-", color="C0", capsize=3,
+                label="held-out calibrated CA - DEM")  # fmt: skip
+    ax.set_xlabel(r"held-out friction $\mu$")
+    ax.set_ylabel(r"$D_{50}$ error [grain diameters]")
+    set_title(ax, "leave-one-friction-out: D50 error at the held-out friction", fontsize=10)
+    legend(ax, fontsize=8)
+    return save_fig(fig, data.out / "calibration_cv.png")
+
+
+def calibration(data: ReportData) -> Section:
+    res = data.results
+    cal = res.calibration
+    if cal is None:
+        why = res.notes.get("calibration", "")
+        return Section(
+            TITLE,
+            "calibrated",
+            caption(
+                "calibration", absent=True, why=why, has_dem=data.has_dem, study=str(data.path)
+            ),
+        )
+    f = cal.fit
+    csv = write_csv(data.out / "calibration.csv", f.table())
+    tables = [table("Calibrated CA parameters (calibration.csv): maximum likelihood; 95 %"
+                    " interval from the observed information, NaN where it is not positive"
+                    " definite" + ("" if f.converged else "; NOT CONVERGED"),
+                    parameters(data), csv, "calibration")]  # fmt: skip
+    ctx = dict(
+        absent=False, free=", ".join(f.free), n_points=f.n_points, runs_dem=f.n_realizations,
+        mus=mus_text(f.frictions), ca_runs=f.runs, seed=f.seed, nll0=f"{f.nll_start:.4g}",
+        nll=f"{f.nll:.4g}", evaluations=f.evaluations, max_evaluations=f.max_evaluations,
+        converged=f.converged, cpu=cpu(f.cpu_s), dem_note=res.calibration_dem_note(),
+        calibrated_screen=data.cal is not None, note=res.notes.get("screen_calibrated", ""),
+        study=str(data.path), has_cv=cal.cv is not None and len(cal.cv) > 0,
+    )  # fmt: skip
+    path = None
+    if ctx["has_cv"]:
+        cv = cal.cv.sort_values("mu").reset_index(drop=True)
+        s = cv_summary(cv)
+        floor = noise_floor(dem_points(cal.dem_counts), f.runs)
+        ctx.update(cv={k: (num(v) if isinstance(v, float) else v) for k, v in s.items()},
+                   within_raw=percent(s["within_raw"]), within_cal=percent(s["within_cal"]),
+                   floor=num(floor), has_floor=math.isfinite(floor))  # fmt: skip
+        cv_csv = write_csv(data.out / "calibration_cv.csv", cv)
+        tables.append(table("Leave-one-friction-out cross-validation (calibration_cv.csv): D50 in"
+                            " grain diameters, error = CA - DEM; |dP| = |P_CA - P_DEM| at the"
+                            " held-out DEM points with 0.05 < P_DEM < 0.95 ('inside')",
+                            cv_display(cv), cv_csv, "calibration-cv"))  # fmt: skip
+        path = _cv_figure(data, cv)
+    return Section(TITLE, "calibrated", caption("calibration", **ctx), path, tables)
