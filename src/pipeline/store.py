@@ -24,12 +24,9 @@ Only the client process writes the store; workers return plain arrays.
 
 from __future__ import annotations
 
-import contextlib
 import functools
-import hashlib
 import itertools
 import json
-import math
 import os
 import sqlite3
 import time
@@ -41,15 +38,34 @@ import numpy as np
 
 from clog import __version__
 from clog.fingerprint import fingerprint
-from clog.outcomes import RESULT_COLUMNS
 from clog.pipeline.errors import ClogError
+from clog.pipeline.store_keys import (  # noqa: F401 (the keys are the store's API too)
+    _check_axis,
+    _family_hash,
+    _family_id,
+    _grid_template,
+    _jsonable,
+    _split,
+    _text,
+    params_hash,
+    params_json,
+)
+from clog.pipeline.store_schema import (  # noqa: F401 (the schema is the store's API too)
+    _HEADER,
+    _SCHEMA,
+    COLUMNS,
+    LEGACY_FINGERPRINT,
+    SCHEMA_VERSION,
+    _check_header,
+    _existing_schema,
+    _transaction,
+    _upgrade,
+)
 
 if TYPE_CHECKING:  # pandas loads off the start-up path (clog.pipeline.screen)
     import pandas as pd
 
 DB_NAME = "study.sqlite"
-SCHEMA_VERSION = 5
-_HEADER = b"SQLite format 3\x00"
 CACHE_KIB = 2048
 """SQLite's page cache per connection, KiB (its default, 2 MiB): a cap, not a reservation.
 Schema 2 keyed points by a hash, whose index a screen filled in random order, and needed 16 MiB
@@ -57,300 +73,6 @@ Schema 2 keyed points by a hash, whose index a screen filled in random order, an
 (D, mu) keys and its realizations' keys all grow, so an insert touches the right-hand edge of
 each B-tree. The fine screen (192,001 points) inserts as fast with 2 MiB as with 16 and peaks
 16 MiB lower; the SQL sums and the done look-ups of its study take the same time."""
-
-_FAMILIES = """
-CREATE TABLE IF NOT EXISTS families (
-    family_id INTEGER PRIMARY KEY,
-    model TEXT NOT NULL,
-    fingerprint TEXT NOT NULL,
-    template TEXT NOT NULL,
-    family_hash TEXT NOT NULL UNIQUE
-);
-CREATE TABLE IF NOT EXISTS point_rows (
-    point_id INTEGER PRIMARY KEY,
-    family_id INTEGER NOT NULL REFERENCES families(family_id),
-    D REAL NOT NULL,
-    mu REAL NOT NULL,
-    variant TEXT NOT NULL DEFAULT '',
-    UNIQUE (family_id, D, mu)
-)
-"""
-"""A point's two parts (schema 3). ``template`` is the canonical parameter text
-(:func:`params_json`) with D and mu left as ``str.format`` fields (:func:`_split`);
-``family_hash`` is the SHA-256 of (model, fingerprint, template)."""
-
-_POINTS_VIEW = """
-CREATE VIEW IF NOT EXISTS points AS
-    SELECT p.point_id, f.model, p.D, p.mu, p.variant, f.fingerprint, p.family_id
-    FROM point_rows p JOIN families f USING (family_id)
-"""
-"""The points as one table for readers: model, D, mu, variant, fingerprint by point_id."""
-
-_REALIZATIONS = """
-CREATE TABLE IF NOT EXISTS {name} (
-    point_id INTEGER NOT NULL REFERENCES point_rows(point_id),
-    seed INTEGER NOT NULL,
-    r INTEGER NOT NULL,
-    outcome INTEGER NOT NULL,
-    n_out INTEGER NOT NULL,
-    remaining INTEGER NOT NULL,
-    arch_size INTEGER NOT NULL,
-    n_steps INTEGER,
-    t_jam_steps REAL,
-    t_jam_tau REAL,
-    flow_rate_per_tau REAL,
-    cpu_s REAL NOT NULL,
-    extra TEXT NOT NULL DEFAULT '{{}}',
-    code_version TEXT,
-    created REAL NOT NULL,
-    PRIMARY KEY (point_id, seed, r)
-) WITHOUT ROWID
-"""
-"""The realizations table (schema 4). ``code_version``: NULL for the point's own fingerprint
-(every row clog writes)."""
-
-_RESULTS = """
-CREATE TABLE IF NOT EXISTS results (
-    name TEXT PRIMARY KEY,
-    record TEXT NOT NULL,
-    created REAL NOT NULL
-);
-CREATE TABLE IF NOT EXISTS result_tables (
-    name TEXT NOT NULL REFERENCES results(name),
-    part TEXT NOT NULL,
-    data BLOB NOT NULL,
-    PRIMARY KEY (name, part)
-) WITHOUT ROWID
-"""
-"""The stages' typed results (schema 5, :mod:`clog.pipeline.results`): one row per result
-(its JSON record), one per table of it (Parquet bytes)."""
-
-_SCHEMA = (
-    """
-CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);"""
-    + _FAMILIES
-    + ";"
-    + _POINTS_VIEW
-    + ";"
-    + _REALIZATIONS.format(name="realizations")
-    + ";"
-    + _RESULTS
-)
-
-COLUMNS = RESULT_COLUMNS
-"""The result columns of a realization row (:data:`clog.outcomes.RESULT_SCHEMA`)."""
-_REALIZATION_COLUMNS = ("point_id", "seed", "r", *COLUMNS, "extra", "code_version", "created")
-
-LEGACY_FINGERPRINT = "0.1.0 (schema 1, no fingerprint)"
-"""The fingerprint given to points of a schema-1 study when it is upgraded."""
-
-_MIGRATE_1_2 = f"""
-ALTER TABLE points ADD COLUMN fingerprint TEXT NOT NULL DEFAULT '{LEGACY_FINGERPRINT}';
-ALTER TABLE realizations RENAME COLUMN flow_rate TO flow_rate_per_tau;
-ALTER TABLE realizations RENAME COLUMN t_jam TO t_jam_tau;
-ALTER TABLE realizations ADD COLUMN t_jam_steps REAL;
-UPDATE realizations SET t_jam_tau = NULL
-    WHERE point_id IN (SELECT point_id FROM points WHERE model = 'ca');
-UPDATE meta SET value = '2' WHERE key = 'schema_version'
-"""
-"""Schema 1 -> 2, in one transaction: result columns with units; points get a fingerprint. The
-CA's schema-1 t_jam (the step its jam was declared) is the row's n_steps already, so it goes."""
-
-
-def _upgrade(conn: sqlite3.Connection, db: Path) -> None:
-    """Bring an older study to this schema, in one transaction (all steps or none)."""
-    with _transaction(conn):
-        now = _existing_schema(conn, db)  # another process may have upgraded it meanwhile
-        if now == 1:
-            for stmt in _MIGRATE_1_2.split(";"):
-                if stmt.strip():
-                    conn.execute(stmt)
-            now = 2
-        if now == 2:
-            _migrate_2_3(conn, db)
-            now = 3
-        if now == 3:
-            _migrate_3_4(conn)
-            now = 4
-        if now == 4:
-            _migrate_4_5(conn)
-
-
-def _migrate_2_3(conn: sqlite3.Connection, db: Path) -> None:
-    """Schema 2 -> 3, inside the caller's transaction: each point's row (its full parameter
-    text and hash) becomes its family's and its (D, mu) row, under the same point id; the
-    realizations are not touched. Points that schema 3 cannot tell apart (the same numbers
-    once written 2, once 2.0: never by clog) are refused with the database left as it was."""
-    for stmt in _FAMILIES.split(";"):
-        if stmt.strip():
-            conn.execute(stmt)
-    families: dict[tuple[str, str, str], int] = {}
-    rows = []
-    old = conn.execute(
-        "SELECT point_id, model, params, variant, fingerprint FROM points ORDER BY point_id"
-    )
-    for pid, model, params, variant, fp in old.fetchall():
-        try:
-            template, D, mu = _split(json.loads(params))
-        except (ValueError, KeyError, TypeError, AttributeError) as exc:  # never written by clog
-            raise ClogError(
-                f"{db}: point {pid} has parameters schema 3 cannot store ({exc}); the study was"
-                " left as it was"
-            ) from None
-        key = (model, fp, template)
-        if key not in families:
-            families[key] = _family_id(conn, model, fp, template)
-        rows.append((pid, families[key], D, mu, variant))
-    try:
-        conn.executemany(
-            "INSERT INTO point_rows (point_id, family_id, D, mu, variant) VALUES (?, ?, ?, ?, ?)",
-            rows,
-        )
-    except sqlite3.IntegrityError:
-        raise ClogError(
-            f"{db}: two points differ only in how D or mu was written; schema 3 cannot keep"
-            " them apart, and the study was left as it was"
-        ) from None
-    conn.execute("DROP TABLE points")
-    conn.execute(_POINTS_VIEW)
-    conn.execute("UPDATE meta SET value = '3' WHERE key = 'schema_version'")
-
-
-def _migrate_3_4(conn: sqlite3.Connection) -> None:
-    """Schema 3 -> 4, inside the caller's transaction: the realizations are copied, row for
-    row, into a ``WITHOUT ROWID`` table, each ``code_version`` equal to its point's fingerprint
-    as NULL (a row whose point is missing keeps its own)."""
-    conn.execute(_REALIZATIONS.format(name="realizations_4"))
-    cols = ", ".join(_REALIZATION_COLUMNS)
-    conn.execute(
-        f"INSERT INTO realizations_4 ({cols}) SELECT "
-        + ", ".join(
-            "NULLIF(r.code_version, f.fingerprint)" if c == "code_version" else f"r.{c}"
-            for c in _REALIZATION_COLUMNS
-        )
-        + " FROM realizations r LEFT JOIN point_rows p USING (point_id)"
-        " LEFT JOIN families f USING (family_id)"
-    )
-    conn.execute("DROP TABLE realizations")
-    conn.execute("ALTER TABLE realizations_4 RENAME TO realizations")
-    conn.execute("UPDATE meta SET value = '4' WHERE key = 'schema_version'")
-
-
-def _migrate_4_5(conn: sqlite3.Connection) -> None:
-    """Schema 4 -> 5, inside the caller's transaction: the tables of the stages' typed results
-    (empty: results an older clog kept in its meta records are not read; rerunning a stage
-    rebuilds its result from the stored realizations)."""
-    for stmt in _RESULTS.split(";"):
-        if stmt.strip():
-            conn.execute(stmt)
-    conn.execute("UPDATE meta SET value = '5' WHERE key = 'schema_version'")
-
-
-def params_hash(model: str, params: Mapping, fp: str | None = None) -> str:
-    """SHA-256 of the model name, its canonical (sorted-key JSON) parameters and the physics
-    fingerprint of the code (default: this code's, :func:`clog.fingerprint.fingerprint`): a
-    point's identity as one text (the store keys points by family and (D, mu) instead)."""
-    fp = fingerprint(model) if fp is None else fp
-    text = f"{_hash_head(fp, model)}{params_json(params)}}}"
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
-def params_json(params: Mapping) -> str:
-    """The canonical text of a point's parameters (sorted-key JSON), as the store keeps it."""
-    return json.dumps(_jsonable(params), sort_keys=True)
-
-
-@functools.cache
-def _hash_head(fp: str, model: str) -> str:
-    # the text json.dumps({"model", "params", "fingerprint"}, sort_keys=True) begins with
-    return f'{{"fingerprint": {json.dumps(fp)}, "model": {json.dumps(model)}, "params": '
-
-
-_SLOTS = {"D": ("{0}", "{2}"), "mu": ("{1}", "{3}")}
-"""The ``str.format`` fields of a template for D and mu: as floats (``repr``), as integers."""
-
-
-def _split(params: Mapping) -> tuple[str, float, float]:
-    """A point's family template and its D and mu.
-
-    The template is :func:`params_json` of ``params`` with D and mu replaced by format fields,
-    so that ``_text(template, D, mu) == params_json(params)``: an integer D (or mu) has a field
-    of its own, so 2 and 2.0 stay different points, as their different seeding keys need. A
-    negative zero is written into the template itself, with 0.0 as its key (the (D, mu) key
-    compares numbers, and -0.0 == 0.0): -0.0 and 0.0 are two families, so two points, as their
-    texts and random streams are two. D and mu must be finite numbers.
-    """
-    d = dict(params)
-    values, fields = [], {}
-    for name in ("D", "mu"):
-        v = d[name]
-        if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
-            raise ValueError(f"{name} must be a number, got {v!r}")
-        x = float(v)
-        if not math.isfinite(x):
-            raise ValueError(f"{name} must be finite, got {v!r}")
-        if x == 0.0 and math.copysign(1.0, x) < 0:
-            fields[name], x = "-0.0", 0.0
-        else:
-            fields[name] = _SLOTS[name][isinstance(v, int | np.integer)]
-        values.append(x)
-        d[name] = f"\0{name}\0"
-    template = params_json(d).replace("{", "{{").replace("}", "}}")
-    for name in ("D", "mu"):
-        template = template.replace(f'"\\u0000{name}\\u0000"', fields[name])
-    return template, values[0], values[1]
-
-
-def _grid_template(base: Mapping) -> str:
-    """The family template of a grid's points: ``base`` with float D and mu fields."""
-    return _split({**base, "D": 0.0, "mu": 0.0})[0]
-
-
-def _text(template: str, D: float, mu: float) -> str:
-    """A point's :func:`params_json` text from its family's template and its D and mu."""
-    return template.format(repr(D), repr(mu), str(int(D)), str(int(mu)))
-
-
-def _family_hash(model: str, fp: str, template: str) -> str:
-    return hashlib.sha256(json.dumps([model, fp, template]).encode()).hexdigest()
-
-
-def _family_id(conn: sqlite3.Connection, model: str, fp: str, template: str) -> int:
-    """The id of the family (model, fingerprint, template), registered on first use (inside
-    the caller's write transaction)."""
-    h = _family_hash(model, fp, template)
-    conn.execute(
-        "INSERT OR IGNORE INTO families (model, fingerprint, template, family_hash)"
-        " VALUES (?, ?, ?, ?)",
-        (model, fp, template, h),
-    )
-    return int(
-        conn.execute("SELECT family_id FROM families WHERE family_hash = ?", (h,)).fetchone()[0]
-    )
-
-
-def _check_axis(name: str, values: np.ndarray) -> None:
-    """A grid's D or mu values: finite, and no negative zero (a grid's points share one
-    template, whose fields are floats' repr, and -0.0 would take 0.0's key)."""
-    if np.any((values == 0.0) & np.signbit(values)):
-        raise ValueError(f"{name} holds -0.0; give 0.0")
-    if not np.isfinite(values).all():
-        raise ValueError(f"{name} must be finite")
-
-
-_SCALARS = (str, int, float, bool, type(None))
-
-
-def _jsonable(v):
-    if isinstance(v, dict) and all(type(x) in _SCALARS for x in v.values()):
-        return v  # the common case (a flat parameter dict): nothing to convert
-    if isinstance(v, Mapping):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.generic):
-        return v.item()
-    return v
 
 
 def is_study(path: Path) -> bool:
@@ -925,45 +647,6 @@ def _column(values, n: int) -> list:
         for i in bad:
             out[i] = None
     return out
-
-
-def _check_header(db: Path) -> None:
-    try:
-        with open(db, "rb") as fh:
-            head = fh.read(16)
-    except OSError as exc:
-        raise ClogError(f"cannot read {db}: {exc.strerror}") from None
-    if head == b"":  # a study another process has just begun to create (SQLite's empty file)
-        return
-    if head != _HEADER:
-        raise ClogError(f"{db} is corrupt or not an SQLite database; it was left untouched")
-
-
-def _existing_schema(conn: sqlite3.Connection, db: Path) -> int | None:
-    tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
-    if not tables:
-        return None
-    if "meta" not in tables:
-        raise ClogError(f"{db} is an SQLite database but not a clog study; it was left untouched")
-    row = conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
-    if row is None:
-        raise ClogError(f"{db} has no schema version; it was left untouched")
-    try:
-        return int(row[0])
-    except ValueError:
-        raise ClogError(f"{db} has a malformed schema version {row[0]!r}") from None
-
-
-@contextlib.contextmanager
-def _transaction(conn: sqlite3.Connection):
-    conn.execute("BEGIN IMMEDIATE")
-    try:
-        yield
-    except BaseException:
-        conn.execute("ROLLBACK")
-        raise
-    else:
-        conn.execute("COMMIT")
 
 
 def write_atomic(path: Path, write) -> Path:

@@ -6,7 +6,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import pytest
-from matplotlib.collections import EllipseCollection, LineCollection
+from matplotlib.collections import EllipseCollection, LineCollection, PolyCollection
 from matplotlib.container import ErrorbarContainer
 
 from clog.outcomes import FLOWED, JAMMED, UNSTABLE
@@ -55,198 +55,17 @@ def _bars(container):
     return np.asarray(x, float), np.asarray(y, float), lo, hi
 
 
-def test_pick_spreads_values_and_keeps_the_ends():
-    assert figures.pick([3, 1, 2]) == [1.0, 2.0, 3.0]
-    got = figures.pick(np.linspace(0, 1, 21), k=4)
-    assert len(got) == 4 and got[0] == 0.0 and got[-1] == 1.0
-    assert np.all(np.diff(got) > 0.25)
-
-
-def test_pjam_vs_D_error_bars_are_the_wilson_intervals(table):
-    ax = figures.pjam_vs_D(table, mus=[0.2, 0.8])
-    conts = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
-    assert len(conts) == 2
-    for c, mu in zip(conts, (0.2, 0.8), strict=True):
-        sub = table[table["mu"] == mu].sort_values("D")
-        x, y, lo, hi = _bars(c)
-        n = (sub["runs"] - sub["n_unstable"]).to_numpy()
-        wl, wh = wilson(sub["n_jammed"].to_numpy(), n)
-        assert x.tolist() == sub["D"].tolist()
-        np.testing.assert_allclose(y, sub["n_jammed"] / n)
-        np.testing.assert_allclose(lo, wl, atol=1e-12)
-        np.testing.assert_allclose(hi, wh, atol=1e-12)
-    assert ax.get_legend() is not None
-    assert [t.get_text() for t in ax.get_legend().get_texts()] == [r"$\mu$ = 0.2", r"$\mu$ = 0.8"]
-
-
-GOOD_FIT = {"D50": 2.5, "D50_se": 0.1, "width": 0.4, "width_se": 0.1, "ok": True}
-
-
-def _curves(ax):
-    return [ln for ln in ax.get_lines() if len(ln.get_xdata()) == 200]
-
-
-def test_pjam_vs_D_draws_the_fitted_logistic(table):
-    fits = {0.5: GOOD_FIT, 0.2: {**GOOD_FIT, "D50": float("nan")}}
-    ax = figures.pjam_vs_D(table, mus=[0.2, 0.5], fits=fits)
-    curves = _curves(ax)
-    assert len(curves) == 1  # the NaN fit draws nothing
-    x, y = curves[0].get_data()
-    np.testing.assert_allclose(y, logistic(np.asarray(x), 2.5, 0.4))
-    assert x.min() == 1.0 and x.max() == 4.0
-
-
-@pytest.mark.parametrize(
-    "bad",
-    [
-        {"width": 0.027, "width_se": 14.0},  # the DEM mu = 0.25 "fit": a step, not a curve
-        {"ok": False},
-        {"D50_se": float("nan")},
-        {"width_se": float("inf")},
-    ],
-)
-def test_pjam_vs_D_draws_no_curve_for_an_unusable_fit(table, bad):
-    fit = {**GOOD_FIT, **bad}
-    ax = figures.pjam_vs_D(table, mus=[0.5], fits={0.5: fit})
-    assert _curves(ax) == []
-    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]  # the points alone
-    assert len(c.lines[0].get_xdata()) == 4
-    assert figures.usable_logistic(GOOD_FIT) and not figures.usable_logistic(fit)
-
-
-def test_pjam_vs_D_marks_the_interpolated_crossing_of_a_too_sharp_transition():
-    from clog.pipeline.report import transition_fits
-
-    sharp = pd.DataFrame(
-        {"model": "dem", "variant": "", "mu": 0.25, "D": [2.46, 3.16, 3.86, 4.55],
-         "runs": [18, 60, 18, 18], "n_unstable": 0, "n_jammed": [18, 32, 0, 0], "cpu_s": 1.0}
-    )  # fmt: skip
-    (f,) = transition_fits(sharp).to_dict("records")
-    lo, hi = wilson(sharp["n_jammed"].to_numpy(), sharp["runs"].to_numpy())
-    pts = sharp.assign(p_jam=sharp["n_jammed"] / sharp["runs"], p_jam_low=lo, p_jam_high=hi)
-    ax = figures.pjam_vs_D(pts, fits={0.25: f})
-    assert _curves(ax) == []  # no logistic of width ~0 drawn through the points
-    points, cross = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
-    assert len(points.lines[0].get_xdata()) == 4
-    x, y = (np.asarray(v, float) for v in cross.lines[0].get_data())
-    assert x.tolist() == [pytest.approx(f["D50"])] and y.tolist() == [0.5]
-    (band,) = cross.lines[2]
-    seg = band.get_segments()[0]
-    np.testing.assert_allclose(sorted(seg[:, 0]), [f["D50_low"], f["D50_high"]])
-    assert f["D50_low"] < f["D50"] < f["D50_high"]
-    assert f["method"] == "interpolated" and not figures.usable_logistic(f)
-
-
-def test_mean_curves_have_95_percent_normal_intervals(table):
-    ax = figures.nout_vs_D(table, mus=[0.5])
-    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
-    sub = table[table["mu"] == 0.5].sort_values("D")
-    x, y, lo, hi = _bars(c)
-    np.testing.assert_allclose(y, sub["n_out_mean"])
-    np.testing.assert_allclose(hi - y, Z95 * sub["n_out_sem"])
-    np.testing.assert_allclose(y - lo, Z95 * sub["n_out_sem"])
-    ax = figures.remaining_vs_mu(table, Ds=[1.0, 2.0, 4.0], model="ca")
-    conts = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
-    assert len(conts) == 3
-    x, y, _, _ = _bars(conts[2])
-    assert x.tolist() == [0.2, 0.5, 0.8]
-    np.testing.assert_allclose(y, table[table["D"] == 4.0].sort_values("mu")["remaining_mean"])
-
-
-def test_pjam_vs_mu_and_nout_vs_mu_group_by_D(table):
-    for fn in (figures.pjam_vs_mu, figures.nout_vs_mu):
-        ax = fn(table)
-        conts = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
-        assert len(conts) == 4  # four D values, all shown
-        for c in conts:
-            assert len(c.lines[0].get_xdata()) == 3
-
-
-def test_variants_one_curve_each_and_dollar_signs_are_literal(table):
-    t = pd.concat(
-        [
-            table.assign(variant=""),
-            table.assign(variant="noise=$0.1$", n_out_mean=table["n_out_mean"] + 5),
-        ]
-    )
-    ax = figures.variants_vs_D(t, 0.5)
-    conts = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
-    assert len(conts) == 2
-    labels = [tx.get_text() for tx in ax.get_legend().get_texts()]
-    assert labels == ["base", r"noise=\$0.1\$"]
-    y0, y1 = conts[0].lines[0].get_ydata(), conts[1].lines[0].get_ydata()
-    np.testing.assert_allclose(np.asarray(y1) - np.asarray(y0), 5.0)
-    ax.figure.canvas.draw()  # mathtext would fail on an unescaped, unbalanced label
-
-
-def test_pjam_difference_bars_are_the_given_interval():
-    diff = pd.DataFrame(
-        {
-            "D": [2.0, 3.0, 2.0],
-            "mu": [0.1, 0.1, 0.4],
-            "dp": [0.1, -0.2, np.nan],
-            "dp_low": [-0.1, -0.5, np.nan],
-            "dp_high": [0.3, 0.05, np.nan],
-        }
-    )
-    ax = figures.pjam_difference(diff)
-    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]  # NaN row dropped
-    x, y, lo, hi = _bars(c)
-    assert x.tolist() == [2.0, 3.0]
-    np.testing.assert_allclose(lo, [-0.1, -0.5])
-    np.testing.assert_allclose(hi, [0.3, 0.05])
-
-
-CAL = pd.DataFrame(
-    {"D50_ca": [2.0, 3.0, 4.0], "D50_ca_se": [0.1] * 3, "D50_dem": [3.0, 4.5, 6.0],
-     "D50_dem_se": [0.2] * 3}
-)  # fmt: skip
-CAL_FIT = {"slope": 1.5, "slope_se": 0.1, "intercept": 0.0, "intercept_se": 0.2}
-
-
-def _calibration_line(ax):
-    """(line, its legend label) of the calibration line (50 points), if drawn."""
-    legend = [t.get_text() for t in ax.get_legend().get_texts()] if ax.get_legend() else []
-    lines = [ln for ln in ax.get_lines() if len(ln.get_xdata()) == 50]
-    for ln in lines:
-        assert ln.get_label() in legend  # it is in the legend
-    return [(ln, ln.get_label()) for ln in lines]
-
-
-def test_d50_calibration_line_is_the_fit():
-    ax = figures.d50_calibration(CAL, {**CAL_FIT, "n": 3, "dof": 1})
-    ((line, label),) = _calibration_line(ax)
-    x, y = line.get_data()
-    np.testing.assert_allclose(y, 1.5 * np.asarray(x))
-    assert label.count(r"$\pm$") == 2  # slope and intercept with their errors
-    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
-    assert c.has_xerr and c.has_yerr
-
-
-def test_d50_calibration_claims_no_error_from_two_points_and_no_line_from_one():
-    two = CAL.iloc[:2]
-    # even when handed errors (a chi-squared fit with 0 degrees of freedom), two points get the
-    # line through them and no parameter errors
-    ax = figures.d50_calibration(two, CAL_FIT)
-    ((line, label),) = _calibration_line(ax)
-    x, y = line.get_data()
-    np.testing.assert_allclose(y, 1.5 * np.asarray(x))
-    assert r"$\pm$" not in label
-    assert "2 points: no error estimate, nothing to validate the line" in label
-    ax.figure.canvas.draw()  # the label is valid mathtext
-    ax = figures.d50_calibration(CAL.iloc[:1], {**CAL_FIT, "n": 1})
-    assert _calibration_line(ax) == []
-
-
-def test_remaining_panels_name_their_own_observable(table):
-    ca = figures.remaining_vs_mu(table, model="ca")
-    dem = figures.remaining_vs_mu(table, model="dem", t_remaining=20.0)
-    ca_label, dem_label = (" ".join(a.get_ylabel().split()) for a in (ca, dem))  # wrapped
-    assert ca_label != dem_label
-    assert ca_label.startswith("CA: ") and "grains left when the run ends" in ca_label
-    assert dem_label.startswith("DEM: ")
-    assert "grains inside at t = 20 tau of discharge" in dem_label
-    assert "CA" in ca.get_title() and "DEM" in dem.get_title()
+def test_each_model_names_its_own_remaining_observable():
+    ca, dem = figures.remaining_definition("ca"), figures.remaining_definition("dem", 20.0)
+    assert ca != dem  # different observables, never one quantity on one axis
+    assert ca == "grains left when the run ends"
+    assert dem == "grains inside at t = 20 tau of discharge"
+    for unknown in (None, float("nan")):
+        assert figures.remaining_definition("dem", unknown) == (
+            "grains inside at the scene's t_remaining of discharge"
+        )
+    with pytest.raises(ValueError, match="unknown model"):
+        figures.remaining_definition("lattice")
 
 
 def test_error_vs_cpu_reference_falls_as_one_over_sqrt_n():
@@ -283,40 +102,6 @@ def test_error_vs_cpu_draws_the_total_error_at_or_above_the_statistical_one():
     assert "DEM: total" not in lines  # no total column: nothing claimed
     floor = [c for c in ax.collections if len(c.get_segments())]
     assert len(floor) == 1 and floor[0].get_segments()[0][0][1] == pytest.approx(0.08)
-
-
-def test_pjam_models_vs_D_draws_the_dem_points_and_each_ca_curve():
-    D = np.array([2.0, 2.5, 3.0])
-    k, n = np.array([9, 5, 1]), np.array([10, 10, 10])
-    lo, hi = wilson(k, n)
-    dem = pd.DataFrame({"D": D, "p_jam": k / n, "p_jam_low": lo, "p_jam_high": hi})
-    grid = np.arange(1.0, 4.01, 0.5)
-    raw = pd.DataFrame({"D": grid, "p_jam": logistic(grid, 2.2, 0.3)})
-    cal = pd.DataFrame({"D": grid, "p_jam": logistic(grid, 2.5, 0.3), "p_jam_low": 0.0,
-                        "p_jam_high": 1.0})  # fmt: skip
-    ax = figures.pjam_models_vs_D(dem, {"raw CA": raw, "calibrated CA": cal, "none": None})
-    labels = [ln.get_label() for ln in ax.get_lines()]
-    assert "raw CA" in labels and "calibrated CA" in labels and "none" not in labels
-    bars = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
-    assert len(bars) == 1
-    np.testing.assert_allclose(bars[0].lines[0].get_ydata(), k / n)
-    assert len(ax.collections) >= 1  # the calibrated CA's band (the raw one has no interval)
-
-
-def test_pjam_residuals_offsets_the_models_and_keeps_their_intervals():
-    D = np.array([2.0, 2.5, 3.0])
-    res = {
-        "raw CA": pd.DataFrame({"D": D, "dp": [0.3, 0.2, 0.1], "dp_low": [0.1, 0.0, -0.1],
-                                "dp_high": [0.5, 0.4, 0.3]}),
-        "calibrated CA": pd.DataFrame({"D": D, "dp": [0.05, -0.02, 0.0]}),
-    }  # fmt: skip
-    ax = figures.pjam_residuals(res)
-    bars = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
-    assert [b.get_label() for b in bars] == ["raw CA", "calibrated CA"]
-    x0 = np.asarray(bars[0].lines[0].get_xdata(), float)
-    x1 = np.asarray(bars[1].lines[0].get_xdata(), float)
-    assert (x0 < D).all() and (x1 > D).all() and np.allclose((x0 + x1) / 2, D)
-    np.testing.assert_allclose(bars[1].lines[0].get_ydata(), res["calibrated CA"]["dp"])
 
 
 def test_grains_draws_discs_arch_and_forces():
@@ -419,18 +204,6 @@ def test_the_maps_grid_is_pandas_pivot_table_and_a_mapping_draws_the_frames_map(
     assert a.images[0].get_extent() == b.images[0].get_extent()
 
 
-def test_d50_difference_plots_each_friction_with_its_error():
-    d50 = pd.DataFrame(
-        {"mu": [0.4, 0.2, 0.6], "dD50": [0.3, -0.1, np.nan], "dD50_se": [0.1, 0.2, 0.1]}
-    )
-    ax = figures.d50_difference(d50)
-    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
-    x, y, lo, hi = _bars(c)
-    assert x.tolist() == [0.2, 0.4]
-    np.testing.assert_allclose(lo, [-0.3, 0.2])
-    np.testing.assert_allclose(hi, [0.1, 0.4])
-
-
 def test_pjam_heatmap_draws_an_interval_line_as_asymmetric_bars(table):
     line = pd.DataFrame(
         {"mu": [0.2, 0.5], "D50": [1.9, 2.5], "D50_low": [1.7, 2.4], "D50_high": [2.0, 2.9]}
@@ -488,29 +261,6 @@ def test_dem_map_of_one_friction_draws_only_its_half_point():
     assert c.lines[0].get_xdata().tolist() == [3.0]
     (bars,) = c.lines[2]
     np.testing.assert_allclose(sorted(bars.get_segments()[0][:, 0]), [2.8, 3.1])
-
-
-def test_posterior_curve_is_the_median_logistic_with_the_interval_at_one_half():
-    _, ax = plt.subplots()
-    row = {"D50": 3.0, "D50_low": 2.8, "D50_high": 3.1, "width": 0.4}
-    figures.posterior_curve(ax, row, (1.0, 5.0), label="post")
-    (curve,) = [ln for ln in ax.lines if ln.get_label() == "post"]
-    x, y = curve.get_data()
-    np.testing.assert_allclose(y, logistic(x, 3.0, 0.4))
-    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
-    (bars,) = c.lines[2]
-    seg = bars.get_segments()[0]
-    np.testing.assert_allclose(sorted(seg[:, 0]), [2.8, 3.1])
-    np.testing.assert_allclose(seg[:, 1], [0.5, 0.5])
-
-
-def test_count_intervals_never_reach_below_zero():
-    from clog.pipeline.figures import _interval
-
-    t = pd.DataFrame({"n_out_mean": [5.0, 100.0], "n_out_sem": [10.0, 10.0]})
-    lo, hi = _interval(t, "n_out_mean")
-    assert lo.tolist() == [0.0, pytest.approx(100 - 19.59964)]
-    assert hi.tolist() == pytest.approx([5 + 19.59964, 100 + 19.59964])
 
 
 def test_a_noisy_half_line_gets_a_few_labels_on_its_longest_pieces():
@@ -589,9 +339,24 @@ def _assert_swatches_visible(leg):
         assert seen and max(seen) > 0.15, f"{text.get_text()!r} is invisible on its legend"
 
 
+def _ca_and_dem(table):
+    """The CA tables (calibrated and raw, as the report draws them) and the DEM's points and
+    line posteriors at mu = 0.5, built from the same point table."""
+    ca = {"ca_calibrated": table, "ca_raw": table.assign(p_jam=table["p_jam"] * 0.9)}
+    dem = table.assign(variant="", runs=table["runs"])
+    D = np.linspace(1.0, 4.0, 13)
+    curves = pd.DataFrame({"variant": "", "mu": 0.5, "D": D, "p_jam": logistic(D, 2.5, 0.4),
+                           "p_jam_low": logistic(D, 2.3, 0.4), "p_jam_high": logistic(D, 2.7, 0.4),
+                           "slice": False})  # fmt: skip
+    return ca, dem, curves
+
+
 def test_every_legend_swatch_can_be_seen_on_its_legend(table):
     """The DEM map's white band, white P = 0.5 line and white D50 markers are on a grey legend
-    (on the default white face they were invisible); coloured curves keep the white face."""
+    (on the default white face they were invisible); coloured curves, the faded raw CA among
+    them, keep the white face."""
+    from clog.pipeline.report import plots
+
     pts = pd.DataFrame({"D": [1.5, 2.5, 3.5], "mu": [0.2, 0.4, 0.6], "p_jam": [1.0, 0.5, 0.0]})
     ax = figures.dem_map(LINES, pts, D_range=(1.0, 4.0), mu_range=(0.0, 0.8))
     leg = ax.get_legend()
@@ -600,7 +365,19 @@ def test_every_legend_swatch_can_be_seen_on_its_legend(table):
     assert np.mean(leg.get_frame().get_facecolor()[:3]) < 0.9  # not white
     _assert_swatches_visible(leg)
     line = pd.DataFrame({"mu": [0.2, 0.5], "D50": [1.9, 2.5], "D50_se": [0.1, 0.2]})
-    for ax in (figures.pjam_heatmap(table, d50={"CA": line}), figures.nout_vs_D(table)):
+    n = np.arange(1, 51)
+    lo, hi = wilson(n // 2, n)
+    conv = {m: pd.DataFrame({"n": n, "cpu_s": c * n, "halfwidth": (hi - lo) / 2})
+            for m, c in (("CA", 0.01), ("DEM", 10.0))}  # fmt: skip
+    ca, dem, curves = _ca_and_dem(table)
+    both = plots.model_curves(ca, "D", "p_jam", {"mu": [0.2, 0.8]})
+    plots.dem_points(dem, "D", "p_jam", {"mu": [0.5]}, ax=both, curves=curves)
+    for ax in (
+        figures.pjam_heatmap(table, d50={"CA": line}),
+        figures.error_vs_cpu(conv),
+        plots.model_curves(ca, "D", "n_out_mean", {"mu": [0.5]}, y_max=200),
+        both,
+    ):
         _assert_swatches_visible(ax.get_legend())
         assert ax.get_legend().get_frame().get_facecolor()[:3] == (1.0, 1.0, 1.0)
     ax.figure.canvas.draw()
@@ -640,12 +417,9 @@ def test_long_titles_wrap_to_their_panels_and_stay_in_the_figure(table):
     assert boxes[0].x1 < boxes[1].x0  # side by side, no overlap
 
 
-def test_a_short_title_is_left_whole_and_labels_round_long_floats(table):
-    ax = figures.nout_vs_D(table, title="short")
-    assert ax.get_title() == "short"
-    t = table.assign(mu=table["mu"] + 0.0061885)
-    ax = figures.nout_vs_D(t, mus=[0.2061885])
-    assert [x.get_text() for x in ax.get_legend().get_texts()] == [r"$\mu$ = 0.2062"]
+def test_a_short_title_is_left_whole_and_built_text_rounds_long_floats(table):
+    for ax in (figures.pjam_heatmap(table, title="short"), figures.dem_map(LINES, title="short")):
+        assert ax.get_title() == "short"
     assert figures.remaining_definition("dem", 20.123456) == (
         "grains inside at t = 20.12 tau of discharge"
     )
@@ -662,36 +436,59 @@ def _wide(table, n=200):
     return t
 
 
-@pytest.mark.parametrize("where", ["keyword", "column"])
-def test_grain_count_intervals_stay_inside_zero_to_n(table, where):
+def _band(coll):
+    """(x, low, high) of a fill_between band: per distinct x, the lowest and highest y of its
+    outline."""
+    v = np.concatenate([p.vertices for p in coll.get_paths()])
+    v = v[np.isfinite(v).all(axis=1)]
+    x = np.unique(v[:, 0])
+    lo = np.array([v[v[:, 0] == xi, 1].min() for xi in x])
+    hi = np.array([v[v[:, 0] == xi, 1].max() for xi in x])
+    return x, lo, hi
+
+
+def _count_draws(t, y_max):
+    """Each grain count drawn by the report's curves (the CA's band, the DEM's bars), against D
+    and against mu: (column, axes)."""
+    from clog.pipeline.report import plots
+
+    ca = {"ca_calibrated": t, "ca_raw": t}
+    out = []
+    for y in ("n_out_mean", "remaining_mean"):
+        for x, at in (("D", {"mu": [0.2, 0.5, 0.8]}), ("mu", {"D": [1.0, 4.0]})):
+            ax = plots.model_curves(ca, x, y, at, y_max=y_max)
+            plots.dem_points(t, x, y, at, ax=ax, y_max=y_max)
+            out.append((y, ax))
+    return out
+
+
+def test_grain_count_intervals_stay_inside_zero_to_n(table):
     t = _wide(table)
-    kw = {"n_grains": 200} if where == "keyword" else {}
-    if where == "column":
-        t["n_grains"] = 200
-    draws = [
-        ("n_out_mean", figures.nout_vs_D(t, **kw)),
-        ("n_out_mean", figures.nout_vs_mu(t, **kw)),
-        ("remaining_mean", figures.remaining_vs_mu(t, model="ca", **kw)),
-        ("n_out_mean", figures.variants_vs_D(t.assign(variant=""), 0.5, **kw)),
-    ]
-    for y, ax in draws:
+    for _, ax in _count_draws(t, 200):
+        bands = [c for c in ax.collections if isinstance(c, PolyCollection)]
         bars = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
-        assert bars
-        for c in bars:
-            _, yv, lo, hi = _bars(c)
+        assert bands and bars
+        ends = [_band(b)[1:] for b in bands] + [_bars(c)[2:] for c in bars]
+        for lo, hi in ends:
             assert lo.min() >= 0.0 and hi.max() <= 200.0
-            assert (hi == 200.0).any() or (lo == 0.0).any()  # cut, not merely inside
-        bottom = 0.0 if y == "n_out_mean" else -4.0
-        assert ax.get_ylim() == pytest.approx((bottom, 204.0))
-    lo, hi = figures._interval(t, "n_out_mean", 200)
-    assert (hi <= 200).all() and (lo >= 0).all()
-    assert np.isclose(hi, np.minimum(t["n_out_mean"] + Z95 * 30.0, 200)).all()
+        assert all((hi == 200.0).any() or (lo == 0.0).any() for lo, hi in ends)  # cut, not inside
+        for c in bars:  # each end is the normal interval's, cut at 0 and N
+            x, yv, lo, hi = _bars(c)
+            np.testing.assert_allclose(hi, np.minimum(yv + Z95 * 30.0, 200.0))
+            np.testing.assert_allclose(lo, np.maximum(yv - Z95 * 30.0, 0.0))
+        # the axis spans [0, N] with a margin: a mean of 0 or N is not drawn on the spine
+        assert ax.get_ylim() == pytest.approx((-6.0, 206.0))
 
 
 def test_grain_counts_without_n_keep_their_normal_upper_end(table):
     t = _wide(table)
-    ax = figures.nout_vs_D(t, mus=[0.5])
-    (c,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
-    _, yv, lo, hi = _bars(c)
-    np.testing.assert_allclose(hi, yv + Z95 * 30.0)
-    assert ax.get_ylim()[1] > 200  # no N given: the axis is matplotlib's
+    for _, ax in _count_draws(t, None):
+        ends = [_band(b)[1:] for b in ax.collections if isinstance(b, PolyCollection)]
+        ends += [_bars(c)[2:] for c in ax.containers if isinstance(c, ErrorbarContainer)]
+        assert len(ends) >= 2
+        for lo, hi in ends:  # each upper end the mean's + 1.96 s.e.m.; a count never below zero
+            means = hi - Z95 * 30.0
+            assert np.isin(np.round(means, 9), [2.0, 3.0, 197.0, 198.0]).all()
+            np.testing.assert_allclose(lo, np.maximum(means - Z95 * 30.0, 0.0))
+        assert max(hi.max() for _, hi in ends) > 200  # not cut at an N it was not given
+        assert ax.get_ylim()[1] > 200  # no N given: the axis is matplotlib's

@@ -40,7 +40,7 @@ def d50_vs_mu(transition: pd.DataFrame, ax=None, title: str | None = None):
         mu, d = g["mu"].to_numpy(float), g["D50"].to_numpy(float)
         lo, hi = g["D50_low"].to_numpy(float), g["D50_high"].to_numpy(float)
         if model == "dem":
-            ax.errorbar(mu, d, yerr=nonneg(hi - d), fmt="s", color="k",
+            ax.errorbar(mu, d, yerr=nonneg(np.vstack([d - lo, hi - d])), fmt="s", color="k",
                         ms=6, capsize=3, label="DEM", zorder=5)  # fmt: skip
         else:
             alpha = st.get("alpha", 1.0)
