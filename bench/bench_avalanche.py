@@ -1,4 +1,4 @@
-"""Intermittent flow in the recirculating silo, both models (issue 14's measurements).
+"""Intermittent flow in the recirculating silo, both models (the figures of docs/avalanches.md).
 
 Measures, each with its 95 % interval and the CPU seconds it cost:
 

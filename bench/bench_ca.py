@@ -18,7 +18,7 @@ apart). Compilation is excluded by a warm-up run. Shared machines drift: read th
     python bench/bench_ca.py --pipeline-only    # (or --kernel-only) one of the two parts
 
 Then the pipeline's own cost, each ``clog screen`` a whole process in a child (measured in the
-same invocation; the goals of the speed issue beside them):
+same invocation; the speed goals beside them):
   5. the default screen (``clog screen``, 441 points x 200 runs): wall time of the process
      (goal <= 5 s on 2 cores) and the time to its first progress line (goal <= 2 s), medians
      of three, each beside the same screen through ``cli.main`` with Python's collector

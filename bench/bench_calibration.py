@@ -1,4 +1,4 @@
-"""The calibrated CA against the DEM on held-out frictions, raw CA beside it (issue 12's test).
+"""The calibrated CA against the DEM on held-out frictions, raw CA beside it (docs/calibration.md).
 
 Reads the DEM reference data (tests/data/dem_reference.csv: the reference scene, 40 runs per
 point, made by bench/make_dem_reference.py; provenance in the .json beside it), calibrates the

@@ -13,7 +13,7 @@ One invocation measures, one after the other on the same machine:
      the same seed (a noisy pile is another pile: the cost of noise varies with the seed);
   6. CPU seconds per realization of the full protocol, and with the early end of settling
      (settle_ke, an option) against it;
-and prints a table, with the goals of the speed issue beside the ratios.
+and prints a table, with the speed goals beside the ratios.
 Particle-steps per second = time steps x grains / wall time of the loop.
 Compilation is excluded by a warm-up run. Absolute times on shared machines drift: read ratios.
 
@@ -423,8 +423,8 @@ def main(quick, lammps_only, no_lammps, profile, D, mu, sigma, seed, repeats, va
         cpu = float(np.median(out["cpu_s"]))
         rows.append(
             ("ours: CPU s per realization", f"{cpu:.3g}",
-             f"median of {n_real}, the reference protocol (goal: half the 1.5-2.1 s the speed "
-             "issue measured)")
+             f"median of {n_real}, the reference protocol (goal: half the baseline's "
+             "1.5-2.1 s, docs/benchmarks.md)")
         )  # fmt: skip
         from clog.dem.protocol import SETTLE_KE_SUGGESTED
 

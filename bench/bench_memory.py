@@ -1,4 +1,4 @@
-"""Peak memory of `clog screen` against the number of realizations (issue: bounded memory).
+"""Peak memory of `clog screen` against the number of realizations (the goal: bounded memory).
 
     python bench/bench_memory.py            # 21 x 11 points x {100, 1000} runs
     python bench/bench_memory.py --large    # also 81 x 41 points x 1000 runs (a few minutes)

@@ -1,4 +1,4 @@
-"""A recirculating silo for intermittent flow: many avalanches per run (issue 14).
+"""A recirculating silo for intermittent flow: many avalanches per run (docs/avalanches.md).
 
 The pile is placed and settled behind the shutter as in the reference protocol
 (:mod:`dem.protocol`); then the shutter opens and the discharge runs for up to ``t_run``, with

@@ -312,8 +312,10 @@ def fit(
     x = res.x if res.fun <= nll_start else x0
     best = values_of(x)
     low, high = {}, {}
+    unpinned: tuple = ()
     if intervals:
-        se = _standard_errors(objective, x, h=0.1)
+        se, loose = _standard_errors(objective, x, h=0.1)
+        unpinned = tuple(free[i] for i in loose)
         for name, xi, s in zip(free, x, se, strict=True):
             if math.isfinite(s):
                 low[name] = _from_x(name, xi - Z95 * s)
@@ -336,6 +338,7 @@ def fit(
         cpu_s=float(time.process_time() - t0),
         converged=bool(res.success),
         max_evaluations=int(max_evaluations),
+        unpinned=unpinned,
     )
 
 
@@ -376,9 +379,11 @@ def calibration_realizations(
     return int(total)
 
 
-def _standard_errors(f: Callable, x: np.ndarray, h: float) -> np.ndarray:
-    """sqrt(diag(H^-1)) of f at x, H by central differences of step h; NaN where H is not
-    positive definite (a parameter the data do not pin down)."""
+def _standard_errors(f: Callable, x: np.ndarray, h: float) -> tuple[np.ndarray, list[int]]:
+    """(sqrt(diag(H^-1)) of f at x, H by central differences of step h; the parameters the data
+    do not pin down). Where H is not positive definite every error is NaN (an inverse of an
+    indefinite H is no covariance), and the parameters named are those that carry most of each
+    eigenvector of H whose eigenvalue is not positive (|component| >= 1/2, or the largest)."""
     m = x.size
     f0 = f(x)
     H = np.zeros((m, m))
@@ -392,13 +397,20 @@ def _standard_errors(f: Callable, x: np.ndarray, h: float) -> np.ndarray:
             fmm = f(x - E[i] - E[j])
             # f(x+ei+ej) + f(x-ei-ej) - f(x+ei) - f(x-ei) - f(x+ej) - f(x-ej) + 2 f(x)
             H[i, j] = H[j, i] = (fpp + fmm - fp[i] - fm[i] - fp[j] - fm[j] + 2 * f0) / (2 * h**2)
+    nan = np.full(m, math.nan)
+    if not np.all(np.isfinite(H)):
+        return nan, list(range(m))
     try:
-        w = np.linalg.eigvalsh(H)
-        if not np.all(np.isfinite(w)) or w.min() <= 0:
-            return np.full(m, math.nan)
-        return np.sqrt(np.diag(np.linalg.inv(H)))
+        w, v = np.linalg.eigh(H)
     except np.linalg.LinAlgError:
-        return np.full(m, math.nan)
+        return nan, list(range(m))
+    if w.min() > 0:
+        return np.sqrt(np.diag(np.linalg.inv(H))), []
+    loose = set()
+    for j in np.flatnonzero(w <= 0):
+        comp = np.abs(v[:, j])
+        loose |= {int(i) for i in np.flatnonzero(comp >= 0.5)} | {int(np.argmax(comp))}
+    return nan, sorted(loose)
 
 
 # -- a study's calibration ----------------------------------------------------------------------

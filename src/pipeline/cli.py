@@ -319,7 +319,10 @@ def _format_calibration(result) -> str:
         if r.parameter not in cal.free:
             ci = "(fixed)"
         elif not (math.isfinite(r.low) and math.isfinite(r.high)):
-            ci = "(no interval: the data do not pin it down)"
+            why = ("the fit did not converge" if not cal.converged else
+                   "the data do not pin it down" if r.parameter in cal.unpinned else
+                   "the information matrix is not positive definite")  # fmt: skip
+            ci = f"(no interval: {why})"
         else:
             ci = f"[{r.low:.4g}, {r.high:.4g}] (95 %)"
         lines.append(f"  {r.parameter:11s} {r.value:8.4g}  {ci}")

@@ -171,6 +171,11 @@ def transition_surface(lines: pd.DataFrame, D, mu) -> np.ndarray:
     return z
 
 
+LEGEND_DROP_PT = 34
+"""The DEM map's legend starts this far (points) below its axes: under the ticks' labels and
+the axis label, whatever the figure's size."""
+
+
 def dem_map(
     lines: pd.DataFrame,
     points: pd.DataFrame | None = None,
@@ -254,7 +259,11 @@ def dem_map(
     drawn = list(zip(*ax.get_legend_handles_labels(), strict=True))
     if handles or drawn:  # below the axes, on a grey face where a swatch is white
         h, lab = zip(*(handles + drawn), strict=True)
-        legend(ax, h, lab, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, fontsize=8)
+        from matplotlib.transforms import offset_copy
+
+        below = offset_copy(ax.transAxes, fig=ax.figure, y=-LEGEND_DROP_PT, units="points")
+        legend(ax, h, lab, loc="upper center", bbox_to_anchor=(0.5, 0.0),
+               bbox_transform=below, ncol=2, fontsize=8, borderaxespad=0)  # fmt: skip
     set_xlabel(ax, "orifice width D [grain diameters]")
     set_ylabel(ax, r"friction coefficient $\mu$")
     set_title(ax, title or r"DEM: fitted $P_\mathrm{jam}(D, \mu)$")

@@ -331,8 +331,9 @@ class CalibrationFit:
     field), ``free`` (the fitted ones), ``low``/``high`` (their 95 % intervals; NaN where the
     data do not pin a parameter down), the negative log-likelihood at the start and at the
     optimum, the data (points, realizations, frictions), the CA emulator's runs and seed, the
-    likelihood evaluations, their CPU seconds, and whether the optimiser converged (False: it
-    stopped at its evaluation limit)."""
+    likelihood evaluations, their CPU seconds, whether the optimiser converged (False: it
+    stopped at its evaluation limit), and ``unpinned``: the free parameters the data do not pin
+    down where the information matrix is not positive definite (every interval is NaN then)."""
 
     values: dict
     free: tuple
@@ -349,6 +350,7 @@ class CalibrationFit:
     cpu_s: float
     converged: bool = True
     max_evaluations: int = 0
+    unpinned: tuple = ()
 
     def ca(self) -> dict:
         """The CAParams fields of the calibrated CA."""

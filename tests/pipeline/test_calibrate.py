@@ -333,7 +333,7 @@ def test_calibrated_ca_predicts_held_out_dem_frictions_better_than_the_raw_ca():
     """Fitted on the DEM at mu = 0.25 and 0.75 only (reference scene, 40 runs per point), the
     calibrated CA predicts mu = 0, 0.5 and 1 better than the raw CA, and within 0.4 d in D50
     and 0.25 in P_jam at 80 % of the held-out points with DEM P_jam in (0.05, 0.95)
-    (bench/bench_calibration.py checks the issue's tighter goals with more CA runs)."""
+    (bench/bench_calibration.py checks its tighter goals with more CA runs)."""
     counts = cb.dem_counts(pd.read_csv(DATA))
     train = counts[counts["mu"].isin([0.25, 0.75])]
     test = counts[counts["mu"].isin([0.0, 0.5, 1.0])]
@@ -356,6 +356,18 @@ def test_calibrated_ca_predicts_held_out_dem_frictions_better_than_the_raw_ca():
     p_dem = (test["k"] / test["n"]).to_numpy()
     m = (p_dem > 0.05) & (p_dem < 0.95)
     assert (np.abs(p_cal - p_dem)[m] <= 0.25).mean() >= 0.8
+
+
+def test_a_parameter_the_likelihood_does_not_see_gets_no_interval_and_is_named():
+    """Where the information matrix is not positive definite every error is NaN (no covariance
+    comes from an indefinite one) and the parameters along its flat directions are named."""
+    se, loose = cb._standard_errors(lambda x: 3 * x[0] ** 2 + 0.0 * x[1] + x[2] ** 2,
+                                    np.zeros(3), h=0.1)  # fmt: skip
+    assert np.isnan(se).all() and loose == [1]
+    se, loose = cb._standard_errors(lambda x: x[0] ** 2 + 4 * x[1] ** 2, np.zeros(2), h=0.1)
+    assert se == pytest.approx([math.sqrt(0.5), math.sqrt(1 / 8)]) and loose == []
+    se, loose = cb._standard_errors(lambda x: (x[0] - x[1]) ** 2, np.zeros(2), h=0.1)
+    assert np.isnan(se).all() and loose == [0, 1]  # only their difference is pinned down
 
 
 def test_dem_counts_read_outcome_codes_and_names():

@@ -1,7 +1,7 @@
 """Study integrity: a point is its full parameters and its code; shared physics is one setting.
 
-Each test here failed on the code before issue 10 (pooled N, silent N mismatch, pooled code
-versions, an unbounded sweep, generic import names, outcome codes in exports).
+Each test here failed on the code before 1ada2d3 (2026-12-16: pooled N, silent N mismatch,
+pooled code versions, an unbounded sweep, generic import names, outcome codes in exports).
 """
 
 import os

@@ -153,6 +153,31 @@ def test_every_d50_of_the_summary_is_a_row_of_transition_csv(study, text):
         assert ci(t.D50, t.D50_low, t.D50_high) in page
 
 
+def test_every_d50_in_the_reports_tables_is_a_value_of_transition_csv(study, text):
+    """Every table cell under a D50 header holds a D50 of transition.csv (its value, or its
+    value and interval), but the cross-validation's predictions, which are D50s of other CAs
+    (each fitted without its friction) and say so."""
+    trans = pd.read_csv(study / "transition.csv", keep_default_na=False)
+    values = {f"{v:.3f}" for v in trans.D50} | {f"{v:g}" for v in trans.D50}
+    intervals = {(f"{a:.3f}", f"{b:.3f}") for a, b in zip(trans.D50_low, trans.D50_high,
+                                                          strict=True)}  # fmt: skip
+    checked = 0
+    for tid, rows in _Tables(text).tables.items():
+        header, *body = rows
+        for j, h in enumerate(header):
+            if "D50" not in h or "predicted" in h or " - " in h or "-" == h.strip():
+                continue
+            for r in body:
+                m = re.match(r"(\d+\.\d+)(?: \[(\d+\.\d+), (\d+\.\d+)\])?", r[j])
+                if m is None:
+                    continue
+                assert m.group(1) in values or f"{float(m.group(1)):.3f}" in values, (tid, h, r[j])
+                if m.group(2):
+                    assert (m.group(2), m.group(3)) in intervals, (tid, h, r[j])
+                checked += 1
+    assert checked >= 20, checked  # the summary, the tables, the comparison
+
+
 def test_the_report_copies_of_the_tables_are_the_studys(study, report):
     out = report.parent
     pd.testing.assert_frame_equal(pd.read_csv(out / "transition.csv"),

@@ -30,21 +30,28 @@ TITLE = "Calibrated CA: the CA fitted to the DEM"
 
 
 def parameters(data: ReportData) -> pd.DataFrame:
-    """Every calibratable CA parameter: its raw value, its calibrated value, and its 95 %
-    interval (or why it has none)."""
+    """Every calibratable CA parameter: its raw value (the screen's), its calibrated value, and
+    its 95 % interval, or why it has none."""
+    from clog.ca import CAParams
+
     cal = data.results.calibration
     f = cal.fit
+    raw_ca = CAParams(D=3.0, mu=0.5, **cal.base)
     rows = []
     for k, v in f.values.items():
         lo, hi = f.low.get(k, math.nan), f.high.get(k, math.nan)
         if k not in f.free:
             interval = "fixed (not fitted)"
-        elif not (math.isfinite(lo) and math.isfinite(hi)):
-            interval = "free, not pinned down by the data (no interval)"
-        else:
+        elif math.isfinite(lo) and math.isfinite(hi):
             interval = f"[{lo:.3g}, {hi:.3g}]" + ("" if f.converged else " (not converged)")
-        raw = cal.screened.get(k)
-        rows.append({"parameter": k, "raw CA": cell(float(raw)) if raw is not None else "",
+        elif not f.converged:
+            interval = "none: the fit did not converge"
+        elif k in f.unpinned:
+            interval = "none: the data do not pin it down"
+        else:
+            interval = "none: the information matrix is not positive definite"
+        raw = cal.screened.get(k, getattr(raw_ca, k))
+        rows.append({"parameter": k, "raw CA": cell(float(raw)),
                      "calibrated": f"{float(v):.4g}", "95 % interval": interval})  # fmt: skip
     return pd.DataFrame(rows)
 
@@ -60,7 +67,7 @@ def cv_display(cv: pd.DataFrame) -> pd.DataFrame:
         "DEM D50": cv["D50_dem"].map(lambda v: num(v)),
         "raw CA D50 (error)": [err(a, e) for a, e in
                                zip(cv["D50_raw"], cv["err_D50_raw"], strict=True)],
-        "calibrated CA D50 [95 %] (error)": [
+        "held-out fit's predicted D50 [95 %] (error)": [
             f"{a:.3f} [{lo:.3f}, {hi:.3f}] ({e:+.3f})" if math.isfinite(a) else "n/a"
             for a, lo, hi, e in zip(cv["D50_cal"], cv["D50_cal_low"], cv["D50_cal_high"],
                                     cv["err_D50_cal"], strict=True)],
@@ -81,7 +88,7 @@ def _cv_figure(data: ReportData, cv: pd.DataFrame):
     lo = cv["D50_cal_low"].to_numpy(float) - cv["D50_cal"].to_numpy(float)
     hi = cv["D50_cal_high"].to_numpy(float) - cv["D50_cal"].to_numpy(float)
     ax.errorbar(mu, e, yerr=nonneg(np.vstack([-lo, hi])), fmt="o-", color="C0", capsize=3,
-                label="held-out calibrated CA - DEM")  # fmt: skip
+                label="CA fitted without that friction - DEM")  # fmt: skip
     ax.set_xlabel(r"held-out friction $\mu$")
     ax.set_ylabel(r"$D_{50}$ error [grain diameters]")
     set_title(ax, "leave-one-friction-out: D50 error at the held-out friction", fontsize=10)
@@ -125,7 +132,9 @@ def calibration(data: ReportData) -> Section:
                    floor=num(floor), has_floor=math.isfinite(floor))  # fmt: skip
         cv_csv = write_csv(data.out / "calibration_cv.csv", cv)
         tables.append(table("Leave-one-friction-out cross-validation (calibration_cv.csv): D50 in"
-                            " grain diameters, error = CA - DEM; |dP| = |P_CA - P_DEM| at the"
+                            " grain diameters, error = CA - DEM; the DEM's and the raw CA's D50"
+                            " are their rows of transition.csv, the prediction is the D50 of the"
+                            " CA fitted to the other frictions only; |dP| = |P_CA - P_DEM| at the"
                             " held-out DEM points with 0.05 < P_DEM < 0.95 ('inside')",
                             cv_display(cv), cv_csv, "calibration-cv"))  # fmt: skip
         path = _cv_figure(data, cv)
