@@ -73,17 +73,22 @@ def main() -> None:
         "  within 0.15 raw / cal"
     )
     for r in table.itertuples():
+        pred = (f"{r.D50_cal:5.2f} ({r.err_D50_cal:+5.2f})" if r.predictable else
+                "not predictable")  # fmt: skip
         print(
             f"  mu = {r.mu:4.2f}       {r.D50_dem:6.3f}   {r.D50_raw:5.2f} ({r.err_D50_raw:+5.2f})"
-            f"    {r.D50_cal:5.2f} ({r.err_D50_cal:+5.2f})      {r.points_inside:3d}"
+            f"    {pred:<15}      {r.points_inside:3d}"
             f"     {r.within_015_raw:4.0%} / {r.within_015_cal:4.0%}"
         )
+        if r.note:
+            print(f"      {r.note}")
     inside = table["points_inside"].to_numpy()
     pooled = {
         k: float((table[f"within_015_{k}"].fillna(0) * inside).sum() / max(inside.sum(), 1))
         for k in ("raw", "cal")
     }
-    worst = {k: float(table[f"err_D50_{k}"].abs().max()) for k in ("raw", "cal")}
+    pred = table[table["predictable"]]
+    worst = {k: float(pred[f"err_D50_{k}"].abs().max()) for k in ("raw", "cal")}
     print(
         f"\nworst |D50 error|: raw {worst['raw']:.2f} d, calibrated {worst['cal']:.2f} d"
         f" (goal <= 0.25): {'met' if worst['cal'] <= 0.25 else 'NOT met'}"

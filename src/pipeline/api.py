@@ -177,7 +177,6 @@ def calibrate(
     workers=None,
     cv=True,
     evaluations=None,
-    cv_evaluations=None,
     progress=None,
     d50_runs=None,
 ):
@@ -195,7 +194,6 @@ def calibrate(
         seed=i("seed", seed, 0, MAX_SEED) if seed is not None else cb.DEFAULT_SEED,
         workers=workers, cv=cv,
         max_evaluations=i("evaluations", evaluations, 1, 100_000) if evaluations else 220,
-        cv_evaluations=i("cv-evaluations", cv_evaluations, 1, 100_000) if cv_evaluations else 80,
         progress=progress,
         d50_runs=i("d50-runs", d50_runs, 20, 100_000) if d50_runs is not None else cb.D50_RUNS,
     )  # fmt: skip

@@ -351,17 +351,17 @@ def calibration_realizations(
     mu: Sequence[float],
     runs: int = DEFAULT_RUNS,
     max_evaluations: int = 220,
-    cv_evaluations: int = 80,
     cv: bool = True,
     d50_runs: int = D50_RUNS,
 ) -> int:
     """An upper bound on the CA realizations :func:`calibrate_study` runs for DEM points at
     frictions ``mu`` (one entry per point): the fit's likelihood evaluations (the start, at
     most ``max_evaluations`` of Nelder-Mead and :func:`hessian_evaluations`), each of ``runs``
-    per point; then, per held-out friction, the fit on the others (the start and at most
-    ``cv_evaluations``), the two predictions at the held-out points and the raw and calibrated
-    :func:`ca_d50` (its two-stage grid at ``d50_runs`` per fine width). The bound
-    is reached where every fit stops at its evaluation limit."""
+    per point; the span table (one :func:`clog.pipeline.crossval.ca_d50` per friction, its
+    two-stage grid at ``d50_runs`` per fine width); then, per held-out friction, the fit on the
+    others (the start and at most ``max_evaluations``, as the full fit), the two predictions at
+    the held-out points and the raw and calibrated D50. The bound is reached where every fit
+    stops at its evaluation limit."""
     mus = np.asarray(mu, float)
     n = mus.size
     if n == 0:
@@ -370,11 +370,12 @@ def calibration_realizations(
     m = len(free_parameters(counts))
     total = (1 + max_evaluations + hessian_evaluations(m)) * runs * n
     folds = np.unique(mus)
+    per_d50 = D50_COARSE.size * max(d50_runs // 4, 20) + D50_FINE.size * d50_runs
+    total += folds.size * per_d50
     if cv and folds.size >= 2:
-        per_d50 = D50_COARSE.size * max(d50_runs // 4, 20) + D50_FINE.size * d50_runs
         for f in folds:
             held = int((mus == f).sum())
-            total += (1 + cv_evaluations) * runs * (n - held)
+            total += (1 + max_evaluations) * runs * (n - held)
             total += 2 * runs * held + 2 * per_d50
     return int(total)
 
@@ -500,7 +501,6 @@ def calibrate_study(
     workers: int | None = None,
     cv: bool = True,
     max_evaluations: int = 220,
-    cv_evaluations: int = 80,
     progress: Callable[[str, int], Callable[[int], None]] | None = None,
     d50_runs: int = D50_RUNS,
 ) -> CalibrationResult:
@@ -546,16 +546,19 @@ def calibrate_study(
     table = points = None
     n_mu = counts["mu"].nunique()
     if cv and n_mu >= 2:
-        bar = progress("leave-one-friction-out", n_mu * (cv_evaluations + 1)) if progress else None
+        total_cv = n_mu * (max_evaluations + 1)
+        bar = progress("leave-one-friction-out", total_cv) if progress else None
         table, points = crossval.cross_validate(
-            counts, fitted, base, runs, seed, workers, cv_evaluations, on_evaluation=bar,
+            counts, fitted, base, runs, seed, workers, max_evaluations, on_evaluation=bar,
             raw=screened, d50_runs=d50_runs, reference=_reference(results),
         )  # fmt: skip
+    span = crossval.span_table(fitted.ca(), base, sorted(counts["mu"].unique()), runs=d50_runs,
+                               seed=seed, workers=workers)  # fmt: skip
     result = CalibrationResult(
         fit=fitted, base=base, screened=screened, ca_fingerprint=fingerprint("ca"),
         dem_fingerprint=fingerprint("dem"), id=calibration_id(fitted, base, counts),
-        cv_evaluations=cv_evaluations if cv else None, d50_runs=d50_runs,
-        dem_counts=counts, cv=table, cv_points=points,
+        cross_validated=bool(cv and table is not None), d50_runs=d50_runs,
+        dem_counts=counts, cv=table, cv_points=points, span=span,
     )  # fmt: skip
     with Study.open(path) as study:
         study.put_result("calibration", result)

@@ -293,13 +293,11 @@ def _print_calibration(result, study) -> None:
     )
 
 
-def _do_calibrate(
-    study, ex, runs=None, seed=None, cv=True, evaluations=None, cv_evaluations=None, d50_runs=None
-):
+def _do_calibrate(study, ex, runs=None, seed=None, cv=True, evaluations=None, d50_runs=None):
     workers = _local_workers(ex)
     result = _api().calibrate(
         study, runs=runs, seed=seed, workers=workers, cv=cv, evaluations=evaluations,
-        cv_evaluations=cv_evaluations, d50_runs=d50_runs,
+        d50_runs=d50_runs,
         progress=lambda label, total: _progress(f"calibrate: {label}")(total, 0),
     )  # fmt: skip
     _print_calibration(result, study)
@@ -426,23 +424,15 @@ def screen(D, mu, runs, seed, out, calibration, grains, yes, ex, config_path):
     "--cv/--no-cv", default=True, show_default=True, help="leave-one-friction-out cross-validation"
 )
 @click.option(
-    "--cv-evaluations",
-    default=None,
-    type=int,
-    help="most likelihood evaluations per held-out friction [80]",
-)
-@click.option(
     "--d50-runs",
     default=None,
     type=int,
     help="CA realizations per width of a held-out friction's D50 [400]",
 )
 @click.option("--workers", default=None, type=int, help="local threads [all cores]")
-def calibrate(study, runs, seed, evaluations, cv, cv_evaluations, d50_runs, workers):
+def calibrate(study, runs, seed, evaluations, cv, d50_runs, workers):
     """Fit the CA to the study's DEM results (maximum likelihood) and cross-validate it."""
-    _do_calibrate(
-        study, {"workers": workers}, runs, seed, cv, evaluations, cv_evaluations, d50_runs
-    )
+    _do_calibrate(study, {"workers": workers}, runs, seed, cv, evaluations, d50_runs)
 
 
 _refine_opts = [

@@ -35,12 +35,13 @@ import numpy as np
 
 from clog.pipeline import calibrate
 
-MAIN_JOB_CALIBRATION = {"runs": 40, "evaluations": 100, "cv_evaluations": 25, "d50_runs": 200}
-"""The main job's calibration: fewer CA runs, evaluations and D50 runs than clog calibrate's
-defaults (300, 220, 80 and 400), so that more of the job's 10 minutes on 2 cores go to the DEM.
-40 CA runs give each point's P_jam to +-0.08 (1 s.e. at 0.5), against the +-0.25 of the 2-4 DEM
-realizations per point such a job measures (or more); 200 runs give a held-out D50 to
-0.02-0.06 d."""
+MAIN_JOB_CALIBRATION = {"runs": 40, "evaluations": 250, "d50_runs": 200}
+"""The main job's calibration: fewer CA runs and D50 runs than clog calibrate's defaults (300 and
+400), so that more of the job's 10 minutes on 2 cores go to the DEM, and evaluations enough for
+the fit to converge on the main job's data (from the screen's CA, Nelder-Mead has converged in
+about 220; each held-out friction's fit has the same allowance). 40 CA runs give each point's
+P_jam to +-0.08 (1 s.e. at 0.5), against the +-0.25 of the 2-4 DEM realizations per point such
+a job measures (or more); 200 runs give a held-out D50 to 0.02-0.06 d."""
 
 CA_MARGIN = 1.2
 """The measured CA rate's margin: in main jobs on a slow 2-core machine the calibration ran at
@@ -110,7 +111,7 @@ class Deadline:
         mu = [p.scene.mu for p in points if not p.variant]
         c = self.calibration
         self.realizations = calibrate.calibration_realizations(
-            mu, c["runs"], c["evaluations"], c["cv_evaluations"], cv=True,
+            mu, c["runs"], c["evaluations"], cv=True,
             d50_runs=c.get("d50_runs", calibrate.D50_RUNS),
         )  # fmt: skip
         return CA_MARGIN * self.ca_s * self.realizations + self.screen_s + self.report_s
@@ -214,7 +215,7 @@ def run(out, cfg, screen_spec, executor, workers=None, deadline_s: float = 450.0
     c = MAIN_JOB_CALIBRATION
     cal = calibrate.calibrate_study(
         out, runs=c["runs"], workers=workers, max_evaluations=c["evaluations"],
-        cv_evaluations=c["cv_evaluations"], d50_runs=c.get("d50_runs", calibrate.D50_RUNS),
+        d50_runs=c.get("d50_runs", calibrate.D50_RUNS),
         progress=_labelled(ev, "calibrate"),
     )  # fmt: skip
     ev.done("calibration", cal)

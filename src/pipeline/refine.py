@@ -454,11 +454,13 @@ def refine_table(df: pd.DataFrame, points: list[RefinePoint], targets: dict) -> 
 
 def format_table(result: RefineResult) -> str:
     """A fixed-width text table of a refine result: its points, then its transition lines
-    (intervals 95 %: Wilson for P_jam, 1.96 s.e.m. for N_out, the posterior's for D50)."""
+    (intervals 95 %: Wilson for P_jam, 1.96 s.e.m. for N_out clipped to [0, N], the
+    posterior's for D50)."""
     table, transition = result.points, result.transition
+    N = float(result.silo.get("n_grains", math.inf))
     head = (
         f"{'variant':<14} {'role':<6} {'mu':>5} {'D':>6} {'runs':>5} {'P_jam':>6} {'95% CI':>15}"
-        f" {'N_out (95%)':>16} {'remain':>7} {'CPU s':>8}"
+        f" {'N_out [95%, in 0..N]':>21} {'remain':>7} {'CPU s':>8}"
     )
     lines = [head, "-" * len(head)]
     for r in table.itertuples():
@@ -467,9 +469,10 @@ def format_table(result: RefineResult) -> str:
             lines.append(f"{lead}     0")
             continue
         half = 1.959964 * np.nan_to_num(r.n_out_sem)
+        lo, hi = max(0.0, r.n_out_mean - half), min(N, r.n_out_mean + half)
         lines.append(
             f"{lead} {r.runs:5d} {r.p_jam:6.3f} [{r.p_jam_low:5.3f}, {r.p_jam_high:5.3f}]"
-            f" {r.n_out_mean:7.1f}±{half:<8.1f}"
+            f" {r.n_out_mean:6.1f} [{lo:5.1f}, {hi:5.1f}]"
             f" {r.remaining_mean:7.1f} {r.cpu_s:8.1f}"
         )
     if transition is not None and len(transition):

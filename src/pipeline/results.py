@@ -33,7 +33,7 @@ import numpy as np
 if TYPE_CHECKING:
     import pandas as pd
 
-VERSION = 1
+VERSION = 2
 """The layout of the result classes; a stored result of another layout is not read back."""
 
 
@@ -373,13 +373,16 @@ class CalibrationFit:
 class CalibrationResult(Stored):
     """A study's calibration: the fit, the CA it started from (``base``: the CAParams fields it
     does not fit; ``screened``: the raw screen's values of those it fits), the DEM counts it was
-    fitted to (``dem_counts``: mu, D, k jammed of n), its settings, and the leave-one-friction-
-    out table (``cv``) with its per-point predictions (``cv_points``). ``ca_fingerprint`` and
-    ``dem_fingerprint`` name the code it was fitted for; ``id`` names this calibration (a
-    calibrated screen records the id it ran)."""
+    fitted to (``dem_counts``: mu, D, k jammed of n), its settings, the leave-one-friction-out
+    table (``cv``) with its per-point predictions (``cv_points``), and how its transition
+    follows the span limit (``span``: :func:`clog.pipeline.crossval.span_table`).
+    ``ca_fingerprint`` and ``dem_fingerprint`` name the code it was fitted for; ``id`` names
+    this calibration (a calibrated screen records the id it ran)."""
 
     KIND: ClassVar[str] = "calibration"
-    TABLES: ClassVar[dict[str, str]] = {"dem_counts": "frame", "cv": "frame", "cv_points": "frame"}
+    TABLES: ClassVar[dict[str, str]] = {
+        "dem_counts": "frame", "cv": "frame", "cv_points": "frame", "span": "frame",
+    }  # fmt: skip
     NESTED: ClassVar[dict[str, type | str]] = {"fit": CalibrationFit}
 
     fit: CalibrationFit
@@ -388,11 +391,12 @@ class CalibrationResult(Stored):
     ca_fingerprint: str
     dem_fingerprint: str
     id: str
-    cv_evaluations: int | None = None
+    cross_validated: bool = False
     d50_runs: int = 0
     dem_counts: Any = None
     cv: Any = None
     cv_points: Any = None
+    span: Any = None
 
     def ca(self) -> dict:
         """The CAParams fields of the calibrated CA (its base and its fitted values)."""

@@ -197,7 +197,7 @@ def study(tmp_path_factory):
 def calibrated(study):
     result = invoke(
         *["calibrate", "--study", str(study), "--runs", "40", "--evaluations", "25",
-          "--cv-evaluations", "10"]
+]
     )  # fmt: skip
     return study, result
 
@@ -219,6 +219,7 @@ def test_calibrate_writes_the_table_and_the_cross_validation(calibrated):
     fixed = table[~table["parameter"].isin(cb.ALWAYS)]
     assert fixed[["low", "high"]].isna().all().all()  # not fitted: no interval
     cv = pd.read_csv(study / "calibration_cv.csv")
+    cv["note"] = cv["note"].fillna("")
     assert list(cv["mu"]) == [0.25, 0.5] and list(cv.columns) == list(CV_COLUMNS)
     assert "leave-one-friction-out" in result.output
     with Study.open(study) as st:  # the stored result is the one written, whole
@@ -298,6 +299,78 @@ def test_the_refine_takes_the_calibrated_prior_and_does_not_calibrate(calibrated
     assert "rerun clog calibrate" in note
 
 
+def test_a_held_out_friction_is_never_seen_by_its_fold(calibrated, tmp_path):
+    """Tampering: flip every DEM outcome at mu = 0.5 in a copy of the study and calibrate it
+    again. The full fit changes, but the fold that holds mu = 0.5 out fits the other frictions
+    alone, from the screen's CA: its prediction of mu = 0.5 is the same, bit for bit."""
+    import shutil
+    import sqlite3
+
+    from clog.pipeline.results import CalibrationResult
+    from clog.pipeline.store import DB_NAME, Study
+
+    study = tmp_path / "s"
+    shutil.copytree(calibrated[0], study)
+    with Study.open(study) as st:
+        before = st.result("calibration", CalibrationResult)
+    con = sqlite3.connect(study / DB_NAME)
+    con.execute(
+        "UPDATE realizations SET outcome = 1 - outcome WHERE outcome IN (0, 1) AND point_id IN"
+        " (SELECT point_id FROM points WHERE model = 'dem' AND mu = 0.5)"
+    )
+    con.commit()
+    con.close()
+    res = invoke(*["calibrate", "--study", str(study), "--runs", "40", "--evaluations", "25"])
+    assert res.exit_code == 0, res.output
+    with Study.open(study) as st:
+        after = st.result("calibration", CalibrationResult)
+    assert after.fit.values != before.fit.values  # the full fit saw the flipped outcomes
+    b, a = (r.cv.set_index("mu") for r in (before, after))
+    assert a.loc[0.5, "D50_cal"] == b.loc[0.5, "D50_cal"] and a.loc[0.5, "predictable"]
+    assert a.loc[0.5, "D50_dem"] != b.loc[0.5, "D50_dem"]  # the DEM's own D50 did move
+    cv = pd.read_csv(study / "calibration_cv.csv").set_index("mu")
+    assert cv.loc[0.5, "D50_cal"] == pytest.approx(b.loc[0.5, "D50_cal"], rel=1e-5)
+
+
+def test_a_friction_only_its_own_data_constrain_is_not_predictable():
+    """Without mu = 0 in the training data, p_geo and span_max0 are fixed at the raw CA's: the
+    mu = 0 fold is no prediction of the calibrated CA, and says so."""
+    from clog.pipeline.crossval import cross_validate
+
+    rng = np.random.default_rng(5)
+    rows = []
+    for mu in (0.0, 0.25, 0.5):
+        for D in np.arange(1.5, 4.01, 0.5):
+            p = 1 / (1 + np.exp((D - (1.9 + 2 * mu)) / 0.2))
+            rows.append((mu, D, int(rng.binomial(8, p)), 8))
+    counts = pd.DataFrame(rows, columns=["mu", "D", "k", "n"])
+    full = cb.fit(counts, runs=20, max_evaluations=5, intervals=False, base={"n_grains": 40})
+    assert {"p_geo", "span_max0"} <= set(full.free)
+    table, _ = cross_validate(counts, full, {"n_grains": 40}, runs=20, max_evaluations=3,
+                              d50_runs=40)  # fmt: skip
+    t = table.set_index("mu")
+    assert not t.loc[0.0, "predictable"] and math.isnan(t.loc[0.0, "D50_cal"])
+    assert "p_geo, span_max0" in t.loc[0.0, "note"] and math.isfinite(t.loc[0.0, "D50_raw"])
+    assert t.loc[0.25, "predictable"] and math.isfinite(t.loc[0.25, "D50_cal"])
+
+
+def test_the_span_table_gives_s_max_and_the_d50_without_the_span_limit():
+    """S_max(mu) is span_max0 + span_gain F(mu); with the span limit the CA's D50 stays below
+    S_max, without it (span_width = 0) the same CA's holding rule alone lets wider arches
+    form, so its D50 is the larger."""
+    from clog.ca.params import friction_share
+    from clog.pipeline.crossval import ca_d50, span_table
+
+    values = {"p_geo": 0.06, "p_rough": 0.6, "mu_c": 0.3, "mu_shape": 1.0, "span_width": 0.1,
+              "span_max0": 2.0, "span_gain": 0.8}  # fmt: skip
+    t = span_table(values, {"n_grains": 40}, [0.5], runs=80, workers=2)
+    (r,) = t.itertuples()
+    assert r.S_max == pytest.approx(2.0 + 0.8 * friction_share(0.5, 0.3, 1.0))
+    on = ca_d50(values, 0.5, {"n_grains": 40}, runs=80, workers=2)
+    assert on.D50_high < r.S_max < r.D50_free_low  # the limit sets this CA's transition
+    assert list(t.columns) == ["mu", "S_max", "D50_free", "D50_free_low", "D50_free_high"]
+
+
 def test_bad_calibration_input_gives_one_line(tmp_path, study):
     missing = invoke(*["calibrate", "--study", str(tmp_path / "nope")])
     one_line_error(missing, "no clog study")
@@ -331,8 +404,9 @@ DATA = __import__("pathlib").Path(__file__).resolve().parents[1] / "data" / "dem
 @pytest.mark.validate
 def test_calibrated_ca_predicts_held_out_dem_frictions_better_than_the_raw_ca():
     """Fitted on the DEM at mu = 0.25 and 0.75 only (reference scene, 40 runs per point), the
-    calibrated CA predicts mu = 0, 0.5 and 1 better than the raw CA, and within 0.4 d in D50
-    and 0.25 in P_jam at 80 % of the held-out points with DEM P_jam in (0.05, 0.95)
+    calibrated CA predicts mu = 0.5 and 1 better than the raw CA, and within 0.4 d in D50
+    and 0.25 in P_jam at 80 % of the held-out points with DEM P_jam in (0.05, 0.95); mu = 0,
+    whose parameters nothing in the training data fits, is not predictable
     (bench/bench_calibration.py checks its tighter goals with more CA runs)."""
     counts = cb.dem_counts(pd.read_csv(DATA))
     train = counts[counts["mu"].isin([0.25, 0.75])]
@@ -341,6 +415,8 @@ def test_calibrated_ca_predicts_held_out_dem_frictions_better_than_the_raw_ca():
 
     cal, table, _ = predict_held_out(train, test, runs=200, workers=2, max_evaluations=120)
     assert list(table["mu"]) == [0.0, 0.5, 1.0]
+    assert table["predictable"].tolist() == [False, True, True]  # nothing fits p_geo at mu = 0
+    table = table[table["predictable"]]
     err_cal, err_raw = table["err_D50_cal"].abs(), table["err_D50_raw"].abs()
     assert (err_cal <= 0.4).all(), table
     assert err_cal.mean() < err_raw.mean(), table
@@ -351,6 +427,7 @@ def test_calibrated_ca_predicts_held_out_dem_frictions_better_than_the_raw_ca():
     }
     assert pooled["cal"] < pooled["raw"], table
     # the share of held-out points within 0.25 (recomputed per point from the emulator)
+    test = test[test["mu"] > 0]
     emu = cb.Emulator(test["mu"], test["D"], runs=200)
     p_cal = emu.jams(cal.values) / 200
     p_dem = (test["k"] / test["n"]).to_numpy()
@@ -403,9 +480,7 @@ def test_calibration_realizations_count_what_a_calibration_runs(study, tmp_path,
         return real(iargs, fargs, thr, counts, states, n_threads=n_threads)
 
     monkeypatch.setattr(cb, "run_points_parallel", counted)
-    result = cb.calibrate_study(
-        path, runs=20, workers=2, max_evaluations=4, cv_evaluations=3, d50_runs=40
-    )
+    result = cb.calibrate_study(path, runs=20, workers=2, max_evaluations=4, d50_runs=40)
     cal = result.fit
     m = len(cal.free)
     assert cal.evaluations == 1 + 4 + cb.hessian_evaluations(m) and not cal.converged
@@ -413,10 +488,11 @@ def test_calibration_realizations_count_what_a_calibration_runs(study, tmp_path,
 
     with Study.open(path) as st:
         counts, _ = cb.study_dem_counts(st)
-    expected = cb.calibration_realizations(counts["mu"], 20, 4, 3, d50_runs=40)
+    expected = cb.calibration_realizations(counts["mu"], 20, 4, d50_runs=40)
     assert sum(ran) == expected
-    assert result.d50_runs == 40 and result.cv_evaluations == 3
-    assert cb.calibration_realizations(counts["mu"], 20, 4, 3, cv=False) == (
-        (1 + 4 + cb.hessian_evaluations(m)) * 20 * len(counts)
+    assert result.d50_runs == 40 and result.cross_validated
+    per_d50 = cb.D50_COARSE.size * 20 + cb.D50_FINE.size * 40  # one span-table D50 a friction
+    assert cb.calibration_realizations(counts["mu"], 20, 4, cv=False, d50_runs=40) == (
+        (1 + 4 + cb.hessian_evaluations(m)) * 20 * len(counts) + 2 * per_d50
     )
-    assert cb.calibration_realizations([], 20, 4, 3) == 0
+    assert cb.calibration_realizations([], 20, 4) == 0

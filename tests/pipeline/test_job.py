@@ -9,7 +9,7 @@ from clog.pipeline import job
 from clog.pipeline.executors import LocalExecutor
 from clog.pipeline.screen import ScreenSpec, run_screen
 
-CAL = {"runs": 20, "evaluations": 5, "cv_evaluations": 3}
+CAL = {"runs": 20, "evaluations": 5}
 
 
 @pytest.fixture(scope="module")
@@ -40,13 +40,13 @@ def test_the_reserve_is_the_measured_ca_time_of_the_calibration_to_come(screened
     assert dl.reserve([]) == 7.0 + job.REPORT_S  # no DEM point: nothing to calibrate
     pts = [_point(D, mu) for mu in (0.25, 0.5) for D in (2.5, 3.0, 3.5)]
     r1 = dl.reserve(pts)
-    n = cb.calibration_realizations([p.scene.mu for p in pts], 20, 5, 3)
+    n = cb.calibration_realizations([p.scene.mu for p in pts], 20, 5)
     assert r1 == pytest.approx(job.CA_MARGIN * dl.ca_s * n + 7.0 + job.REPORT_S)
     assert f"{n:,} CA realizations" in dl.describe()
     more = pts + [_point(4.0, 0.5)]
     r2 = dl.reserve(more + [_point(4.0, 0.5, variant="radius noise 10 %")])
     assert len(evaluations) == job.MEASUREMENTS  # not measured again
-    n2 = cb.calibration_realizations([0.25] * 3 + [0.5] * 4, 20, 5, 3)
+    n2 = cb.calibration_realizations([0.25] * 3 + [0.5] * 4, 20, 5)
     assert r2 == pytest.approx(job.CA_MARGIN * dl.ca_s * n2 + 7.0 + job.REPORT_S)
     assert r2 > r1 and dl(more) == pytest.approx(1000.0 - r2)  # variants are not calibrated on
 

@@ -86,8 +86,7 @@ def study(tmp_path_factory):
     with LocalExecutor(2) as ex:
         run_screen(path, SCREEN, ex)
         run_refine(path, cfg, ex)
-        cal = cb.calibrate_study(path, runs=20, workers=2, max_evaluations=15, cv_evaluations=4,
-                                 d50_runs=40)  # fmt: skip
+        cal = cb.calibrate_study(path, runs=20, workers=2, max_evaluations=15, d50_runs=40)
         spec = ScreenSpec(**{**SCREEN.__dict__, "ca": {**SCREEN.ca, **cal.ca()}})
         run_screen(path, spec, ex, kind="screen_calibrated", calibration_id=cal.id)
     return path
@@ -155,8 +154,9 @@ def test_every_d50_of_the_summary_is_a_row_of_transition_csv(study, text):
 
 def test_every_d50_in_the_reports_tables_is_a_value_of_transition_csv(study, text):
     """Every table cell under a D50 header holds a D50 of transition.csv (its value, or its
-    value and interval), but the cross-validation's predictions, which are D50s of other CAs
-    (each fitted without its friction) and say so."""
+    value and interval), but the cross-validation's predictions and the span table's D50 without
+    the span limit, which are D50s of other CAs (fitted without a friction, or without the span
+    limit) and say so."""
     trans = pd.read_csv(study / "transition.csv", keep_default_na=False)
     values = {f"{v:.3f}" for v in trans.D50} | {f"{v:g}" for v in trans.D50}
     intervals = {(f"{a:.3f}", f"{b:.3f}") for a, b in zip(trans.D50_low, trans.D50_high,
@@ -165,7 +165,7 @@ def test_every_d50_in_the_reports_tables_is_a_value_of_transition_csv(study, tex
     for tid, rows in _Tables(text).tables.items():
         header, *body = rows
         for j, h in enumerate(header):
-            if "D50" not in h or "predicted" in h or " - " in h or "-" == h.strip():
+            if "D50" not in h or "predicted" in h or "without" in h or " - " in h:
                 continue
             for r in body:
                 m = re.match(r"(\d+\.\d+)(?: \[(\d+\.\d+), (\d+\.\d+)\])?", r[j])

@@ -73,7 +73,7 @@ def test_every_result_comes_back_whole_from_the_store(tmp_path):
                                   history=_frame(), curves=None),
         "calibration": rs.CalibrationResult(fit=fit, base={"n_grains": 40}, screened={},
                                             ca_fingerprint="a", dem_fingerprint="b", id="x1",
-                                            cv_evaluations=None, dem_counts=_frame()),
+                                            dem_counts=_frame()),
         "avalanche:ca_flow": rs.AvalancheResult(spec={"model": "ca"}, fingerprint="f",
                                                 avalanches=_frame(), summary=_frame()),
         "convergence:x": rs.ConvergenceResult(D=3.0, mu=0.5, runs=2, seed=1, fingerprint="f",
@@ -115,8 +115,8 @@ def test_a_result_is_replaced_whole_and_one_of_another_layout_is_not_read(tmp_pa
     con = sqlite3.connect(tmp_path / "s" / DB_NAME)
     try:
         assert con.execute("SELECT COUNT(*) FROM result_tables").fetchone()[0] == 0
-        con.execute("UPDATE results SET record = replace(record, '\"version\": 1',"
-                    " '\"version\": 99')")  # fmt: skip
+        con.execute("UPDATE results SET record = replace(record, ?, '\"version\": 99')",
+                    (f'"version": {rs.VERSION}',))  # fmt: skip
         con.commit()
     finally:
         con.close()

@@ -16,6 +16,7 @@ from clog.pipeline.report.page import (
     Section,
     caption,
     cell,
+    ci,
     cpu,
     mus_text,
     num,
@@ -68,9 +69,10 @@ def cv_display(cv: pd.DataFrame) -> pd.DataFrame:
         "raw CA D50 (error)": [err(a, e) for a, e in
                                zip(cv["D50_raw"], cv["err_D50_raw"], strict=True)],
         "held-out fit's predicted D50 [95 %] (error)": [
-            f"{a:.3f} [{lo:.3f}, {hi:.3f}] ({e:+.3f})" if math.isfinite(a) else "n/a"
-            for a, lo, hi, e in zip(cv["D50_cal"], cv["D50_cal_low"], cv["D50_cal_high"],
-                                    cv["err_D50_cal"], strict=True)],
+            f"{a:.3f} [{lo:.3f}, {hi:.3f}] ({e:+.3f})" if math.isfinite(a) else
+            ("not predictable" if not ok else "n/a")
+            for a, lo, hi, e, ok in zip(cv["D50_cal"], cv["D50_cal_low"], cv["D50_cal_high"],
+                                        cv["err_D50_cal"], cv["predictable"], strict=True)],
         "mean |dP| raw": cv["mae_pjam_raw"].map(lambda v: num(v)),
         "mean |dP| calibrated": cv["mae_pjam_cal"].map(lambda v: num(v)),
         "within 0.15 raw": cv["within_015_raw"].map(percent),
@@ -116,7 +118,8 @@ def calibration(data: ReportData) -> Section:
                     parameters(data), csv, "calibration")]  # fmt: skip
     ctx = dict(
         absent=False, free=", ".join(f.free), n_points=f.n_points, runs_dem=f.n_realizations,
-        mus=mus_text(f.frictions), ca_runs=f.runs, seed=f.seed, nll0=f"{f.nll_start:.4g}",
+        mus=mus_text(f.frictions), ca_runs=f.runs, ca_se=f"{0.5 / math.sqrt(f.runs):.3f}",
+        seed=f.seed, nll0=f"{f.nll_start:.4g}",
         nll=f"{f.nll:.4g}", evaluations=f.evaluations, max_evaluations=f.max_evaluations,
         converged=f.converged, cpu=cpu(f.cpu_s), dem_note=res.calibration_dem_note(),
         calibrated_screen=data.cal is not None, note=res.notes.get("screen_calibrated", ""),
@@ -128,6 +131,8 @@ def calibration(data: ReportData) -> Section:
         s = cv_summary(cv)
         floor = noise_floor(dem_points(cal.dem_counts), f.runs)
         ctx.update(cv={k: (num(v) if isinstance(v, float) else v) for k, v in s.items()},
+                   unpredictable=", ".join(f"{m:g}" for m in s["not_predictable"]),
+                   notes=[n for n in cv["note"] if isinstance(n, str) and n],
                    within_raw=percent(s["within_raw"]), within_cal=percent(s["within_cal"]),
                    floor=num(floor), has_floor=math.isfinite(floor))  # fmt: skip
         cv_csv = write_csv(data.out / "calibration_cv.csv", cv)
@@ -138,4 +143,41 @@ def calibration(data: ReportData) -> Section:
                             " held-out DEM points with 0.05 < P_DEM < 0.95 ('inside')",
                             cv_display(cv), cv_csv, "calibration-cv"))  # fmt: skip
         path = _cv_figure(data, cv)
+    if cal.span is not None and len(cal.span):
+        span = span_display(data, cal.span)
+        tables.append(table("How the calibrated CA's D50 follows its span limit S_max(mu)"
+                            " (calibration_span.csv): D50 from transition.csv, and the D50 of"
+                            " the same CA with the span limit off", span,
+                            write_csv(data.out / "calibration_span.csv", cal.span),
+                            "calibration-span"))  # fmt: skip
+        gaps = [g for g in span_gaps(data, cal.span) if math.isfinite(g)]
+        ctx.update(has_span=True, gap_lo=num(min(gaps), "+.2f") if gaps else "n/a",
+                   gap_hi=num(max(gaps), "+.2f") if gaps else "n/a")  # fmt: skip
+    else:
+        ctx.update(has_span=False)
     return Section(TITLE, "calibrated", caption("calibration", **ctx), path, tables)
+
+
+def span_gaps(data: ReportData, span: pd.DataFrame) -> list[float]:
+    """D50 - S_max at each friction of the span table, the D50 the calibrated CA's row of
+    transition.csv (NaN where it has none)."""
+    out = []
+    for r in span.itertuples():
+        row = data.row("ca_calibrated", r.mu)
+        out.append(float(row["D50"]) - r.S_max if row else math.nan)
+    return out
+
+
+def span_display(data: ReportData, span: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for r, gap in zip(span.itertuples(), span_gaps(data, span), strict=True):
+        row = data.row("ca_calibrated", r.mu)
+        rows.append({
+            "mu": f"{r.mu:g}", "S_max [d]": f"{r.S_max:.3f}",
+            "calibrated CA D50 [95 %]": ci(row["D50"], row["D50_low"], row["D50_high"])
+            if row else "n/a",
+            "D50 - S_max": num(gap, "+.3f"),
+            "D50 without the span limit [95 %]": ci(r.D50_free, r.D50_free_low,
+                                                     r.D50_free_high),
+        })  # fmt: skip
+    return pd.DataFrame(rows)

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pandas as pd
 
 from clog.pipeline.report import plots
@@ -85,11 +84,12 @@ def summary(data: ReportData) -> Section:
     csv = write_csv(out / "transition.csv", data.transition)
     hist_csv = write_csv(out / "refine_history.csv", ref.history) if ref is not None else None
     cv = cal.cv if cal is not None else None
-    cv_rms = math.nan
+    cv_rms, cv_n = math.nan, 0
     if cv is not None and len(cv):
-        e = cv["err_D50_cal"].to_numpy(float)
-        e = e[np.isfinite(e)]
-        cv_rms = float(np.sqrt(np.mean(e**2))) if e.size else math.nan
+        from clog.pipeline.crossval import cv_summary
+
+        s = cv_summary(cv)
+        cv_rms, cv_n = s["rms_cal"], s["n"]
     text = caption(
         "summary",
         has_dem=data.has_dem, dem_mus=mus_text(data.dem_mus()),
@@ -98,7 +98,7 @@ def summary(data: ReportData) -> Section:
         evaluations=cal.fit.evaluations if cal is not None else 0,
         max_evaluations=cal.fit.max_evaluations if cal is not None else 0,
         fitted_runs=cal.fit.n_realizations if cal is not None else 0,
-        cv_rms=num(cv_rms), has_cv=math.isfinite(cv_rms),
+        cv_rms=num(cv_rms), has_cv=math.isfinite(cv_rms), cv_n=cv_n,
         dem_note=res.calibration_dem_note(),
         notes=[v for k, v in sorted(res.notes.items())],
         thin=thinnest(data), thin_runs=THIN_RUNS,
