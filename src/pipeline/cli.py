@@ -330,9 +330,11 @@ def _format_calibration(result) -> str:
             " mean |dP_jam| raw / calibrated"
         )
         for r in cv_table.itertuples():
+            cal_err = f"{r.err_D50_cal:+6.2f}" if r.predictable else "  n/a"
             lines.append(
                 f"  {r.mu:5g}  {r.D50_dem:6.3f}  {r.err_D50_raw:+6.2f} /"
-                f" {r.err_D50_cal:+6.2f}   {r.mae_pjam_raw:.3f} / {r.mae_pjam_cal:.3f}"
+                f" {cal_err}   {r.mae_pjam_raw:.3f} / {r.mae_pjam_cal:.3f}"
+                + (f"   ({r.note})" if r.note else "")
             )
     return "\n".join(lines)
 
