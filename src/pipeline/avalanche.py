@@ -37,6 +37,7 @@ from clog.fingerprint import fingerprint
 from clog.flow import decode_steps, segment
 from clog.pipeline.errors import ClogError
 from clog.pipeline.models import get_model
+from clog.pipeline.progress import close as close_progress
 from clog.pipeline.results import AvalancheResult
 from clog.pipeline.store import Study, write_atomic
 from clog.pipeline.sweep import SweepSize, execute, plan
@@ -122,7 +123,9 @@ def run_avalanche(
     ``avalanches.csv`` and ``avalanche_summary.csv`` tables and return them as an
     :class:`~clog.pipeline.results.AvalancheResult`. The study keeps, per recirculating model,
     the result of all its runs of that model (``avalanche:<flow model>``: what the report
-    draws)."""
+    draws). ``progress(total, done)`` may return a callback told of each finished run (and,
+    through its ``close`` method, of the last); ``confirm(size)`` may refuse the sweep by
+    raising before it runs."""
     points = spec.points()
     model = get_model(spec.flow_model)
     with Study.create(out) as study:
@@ -144,6 +147,7 @@ def run_avalanche(
                 else None
             )
             execute(study, pl, executor, bar)
+            close_progress(bar)
         runs = runs_of(study, spec.flow_model, pl.point_ids, spec.seed)
         av = avalanche_table(study, spec.flow_model, runs=runs)
         every = runs_of(study, spec.flow_model)

@@ -43,6 +43,7 @@ from clog.ca import CAParams
 from clog.ca.run import RESULT_KEYS, grid_kernel_args, run_points
 from clog.outcomes import Outcome
 from clog.pipeline.errors import ClogError
+from clog.pipeline.progress import close as close_progress
 from clog.pipeline.results import CalibrationFit, CalibrationResult
 from clog.rng import seeds
 from clog.threads import n_threads_of
@@ -260,7 +261,8 @@ def fit(
     :class:`Emulator` of the CA with ``runs`` realizations per point and ``seed``); ``start``
     the start values (default :func:`start_values`); ``free`` the fitted names (default
     :func:`free_parameters`). Intervals: module docstring. ``on_evaluation(1)`` is called after
-    each likelihood evaluation (at most ``max_evaluations`` + :func:`hessian_evaluations`).
+    each likelihood evaluation (at most ``max_evaluations`` + :func:`hessian_evaluations`), after
+    its ``nll(value)`` method, where it has one, is told the evaluation's -log L.
     """
     check_counts(counts)
     t0 = time.process_time()
@@ -283,6 +285,7 @@ def fit(
     k = counts["k"].to_numpy(float)
     n = counts["n"].to_numpy(float)
     evals = [0]
+    note_nll = getattr(on_evaluation, "nll", None)
 
     def values_of(x) -> dict:
         v = dict(values0)
@@ -296,6 +299,8 @@ def fit(
         evals[0] += 1
         out = neg_log_likelihood(predict(v), k, n)
         if on_evaluation is not None:
+            if note_nll is not None:
+                note_nll(out)
             on_evaluation(1)
         return out
 
@@ -512,7 +517,9 @@ def calibrate_study(
     friction's D50 (:data:`D50_RUNS`).
 
     ``progress(label, total)`` may return a callback told of each likelihood evaluation (the
-    fit, then the cross-validation; totals are upper bounds, reached at the end of each)."""
+    fit, then the cross-validation; totals are upper bounds, reached at the end of each), the
+    fit's -log L through its ``nll`` method and the end of each through its ``close`` method,
+    where it has them (:mod:`clog.pipeline.progress`)."""
     from pathlib import Path
 
     from clog.fingerprint import fingerprint
@@ -543,15 +550,18 @@ def calibrate_study(
     )  # fmt: skip
     if bar is not None:
         bar(total - fitted.evaluations)
+        close_progress(bar)
     table = points = None
     n_mu = counts["mu"].nunique()
     if cv and n_mu >= 2:
         total_cv = n_mu * (max_evaluations + 1)
         bar = progress("leave-one-friction-out", total_cv) if progress else None
+        counted = (lambda n: bar(n)) if bar is not None else None  # each fold's own -log L
         table, points = crossval.cross_validate(
-            counts, fitted, base, runs, seed, workers, max_evaluations, on_evaluation=bar,
+            counts, fitted, base, runs, seed, workers, max_evaluations, on_evaluation=counted,
             raw=screened, d50_runs=d50_runs, reference=_reference(results),
         )  # fmt: skip
+        close_progress(bar)
     span = crossval.span_table(fitted.ca(), base, sorted(counts["mu"].unique()), runs=d50_runs,
                                seed=seed, workers=workers)  # fmt: skip
     result = CalibrationResult(

@@ -146,9 +146,10 @@ def entry(args=None) -> None:
 
 
 def _progress(label: str):
-    from clog.pipeline.progress import Progress
+    """The progress factory of the stage ``label`` (:func:`clog.pipeline.progress.for_stage`)."""
+    from clog.pipeline.progress import for_stage
 
-    return lambda total, done: Progress(label, total, done)
+    return for_stage(label)
 
 
 def _local_workers(ex) -> int | None:

@@ -175,9 +175,13 @@ class JobResult:
 
 class Events:
     """What the main job tells its caller: ``progress(label)`` returns a progress factory
-    (``factory(total, done) -> callback``) or None; ``confirm(label)`` the size guard of a
-    sweep or None; ``done(stage, result)`` is called as each stage finishes ("screen",
-    "refine", "calibration", "screen_calibrated", "report"). The defaults say nothing."""
+    (``factory(total, done) -> callback``) or None, for the stages "screen", "refine",
+    "calibrate: <part>" and "calibrated screen"; the callbacks are told what
+    :mod:`clog.pipeline.progress` describes (the refine's rounds, the calibration's -log L, the
+    end of each stage), and :func:`clog.pipeline.progress.for_stage` makes them.
+    ``confirm(label)`` is the size guard of a sweep or None; ``done(stage, result)`` is called
+    as each stage finishes ("screen", "refine", "calibration", "screen_calibrated", "report").
+    The defaults say nothing."""
 
     def progress(self, label: str):
         return None

@@ -48,6 +48,7 @@ from clog.pipeline.config import StudyConfig
 from clog.pipeline.errors import ClogError
 from clog.pipeline.identity import check_comparable
 from clog.pipeline.models import get_model, params_dict
+from clog.pipeline.progress import close as close_progress
 from clog.pipeline.results import RefineResult
 from clog.pipeline.stats import point_table, wilson
 from clog.pipeline.store import Study, write_atomic
@@ -282,6 +283,12 @@ def _history_rows(rnd: int, lines, points: _Points, targets: dict, df: pd.DataFr
     return rows
 
 
+def _widest(rows) -> float:
+    """The widest D50 half-width of a round's history rows (NaN where none has one)."""
+    h = [r[8] for r in rows if math.isfinite(r[8])]
+    return max(h) if h else math.nan
+
+
 def run_refine(
     path: Path,
     cfg: StudyConfig,
@@ -292,6 +299,12 @@ def run_refine(
     """Run (or resume) the refinement of the study at ``path``; store and return its result
     (:class:`clog.pipeline.results.RefineResult`), and write ``refine.csv`` (one row per DEM
     point), ``refine.parquet`` and the study's ``transition.csv``.
+
+    ``progress(total, done)`` may return a callback told of each finished chunk of DEM
+    realizations; where it has them, its ``round`` method is told of each round as it starts
+    (the round, the realizations done, the widest D50 half-width after the round before, the
+    target and the budget) and its ``close`` method of the end, with the widest half-width the
+    refine ended with (:mod:`clog.pipeline.progress`).
 
     ``stop_at(points)``: given the points that have realizations, with the one about to start,
     the ``time.monotonic()`` after which no realization is started (a deadline of a job that
@@ -313,7 +326,7 @@ def run_refine(
             model.warm(next(p.scene for p in points.by_key.values() if p.variant == variant))
         bar = None
         stopped_by = ""
-        rounds = 0
+        rounds, announced = 0, None
         history: list = []
         while True:
             df = _counts(study, rc.seed)
@@ -333,6 +346,11 @@ def run_refine(
                     bar = progress(total, total - len(tasks))
                 else:
                     bar.total = total
+                if announced != rounds and hasattr(bar, "round"):
+                    widest = _widest([h for h in history if h[0] == rounds - 1])
+                    target = rc.target_d50 if rc.design == "adaptive" else None
+                    bar.round(rounds, total - len(tasks), widest, target, rc.budget)
+                    announced = rounds
             if tasks:
                 cut = []
                 by_id = {p.point_id: p for p in pts}
@@ -365,6 +383,7 @@ def run_refine(
         pts = list(points.by_key.values())
         if stopped_by:
             history += _history_rows(rounds, lines, points, targets, df)
+        close_progress(bar, stopped_by, widest=_widest([h for h in history if h[0] == rounds]))
         result = RefineResult(
             config={k: v for k, v in dataclasses.asdict(rc).items()},
             silo=dataclasses.asdict(cfg.silo), dem=dict(cfg.dem),

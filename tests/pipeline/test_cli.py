@@ -1,6 +1,7 @@
 """The CLI as a user types it (click's CliRunner): results, files, and one-line errors."""
 
 import gc
+import io
 import os
 import subprocess
 import sys
@@ -354,3 +355,43 @@ def test_the_main_jobs_bad_deadline_is_one_clear_line_before_any_work(tmp_path, 
     out = tmp_path / "demo"
     one_line_error(invoke("run", "--out", out, "--deadline", deadline), "deadline")
     assert not out.exists()
+
+
+class Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_on_a_terminal_a_refine_cut_by_its_budget_ends_its_line_once(tmp_path, monkeypatch):
+    """On a terminal the refine's line is rewritten in place ("\\r"), through its rounds; cut
+    by its budget (a clock that ticks once per realization started) it says "done" once, and
+    the line is ended before anything else can print."""
+    import itertools
+    import types
+
+    import clog
+    from clog.pipeline import api
+    from clog.pipeline import refine as rf
+    from clog.pipeline.executors import LocalExecutor
+    from clog.pipeline.progress import for_stage
+    from standin import StandIn
+
+    study = tmp_path / "study"
+    clog.screen(study, D="1:5:0.5", mu="0.25,0.5", runs=20, seed=3, grains=40, workers=1)
+    monkeypatch.setattr(rf, "get_model", lambda name: StandIn(D50=2.0, w=0.2, slope=1.2))
+    tick = itertools.count()
+    monkeypatch.setattr(rf, "time", types.SimpleNamespace(monotonic=lambda: next(tick)))
+    cfg = api.with_grains(api.load_config(), 40)
+    cfg = api.refine_config(cfg, mu="0.3,0.5", min_runs=4, max_runs=400, budget=40)
+    tty = Terminal()
+    with LocalExecutor(1) as ex:  # 16 realizations a round: the third round is cut
+        result = rf.run_refine(study, cfg, ex, progress=for_stage("refine", stream=tty))
+    text = tty.getvalue()
+    assert result.stopped_by == "budget" and result.rounds == 2
+    assert text.endswith(" | done (budget spent)\n") and text.count("done") == 1
+    assert text.count("\n") == 1 and text.count("\r") > 3  # one line, rewritten in place
+    rounds = [seg.split(" |")[0] for seg in text.split("\r") if seg]
+    assert sorted(set(rounds)) == ["refine round 0", "refine round 1", "refine round 2"]
+    assert rounds == sorted(rounds)
+    widest = result.history.loc[result.history["round"] == 2, "halfwidth"].max()
+    assert f"widest D50 +-{widest:.2f} d (target 0.10)" in text.split("\r")[-1]
