@@ -11,14 +11,18 @@ The distribution ``clog`` is one import package:
 
 The version below is the only place it is written (pyproject.toml reads it).
 
-The commands are functions too (:mod:`clog.pipeline.api`): ``clog.screen``, ``clog.refine``,
-``clog.calibrate``, ``clog.report``, ``clog.export`` and ``clog.run`` (the main job), imported
-on first use.
+Every command is a function too (:mod:`clog.pipeline.api`), with the command's options as
+keyword arguments: ``clog.screen``, ``clog.refine``, ``clog.calibrate``, ``clog.report``,
+``clog.export``, ``clog.run`` (the main job), ``clog.show``, ``clog.avalanche`` and
+``clog.convergence``, imported on first use.
 """
 
 __version__ = "0.3.0"
 
-_API = ("screen", "refine", "calibrate", "report", "export", "run")
+# clog.pipeline.api.COMMANDS, written out so that importing clog imports nothing else
+_API = (
+    "screen", "refine", "calibrate", "report", "export", "run", "show", "avalanche", "convergence",
+)  # fmt: skip
 
 
 def __getattr__(name):

@@ -39,7 +39,7 @@ from clog.pipeline.errors import ClogError
 from clog.pipeline.models import get_model
 from clog.pipeline.progress import close as close_progress
 from clog.pipeline.results import AvalancheResult
-from clog.pipeline.store import Study, write_atomic
+from clog.pipeline.store import Study, is_study, write_atomic
 from clog.pipeline.sweep import SweepSize, execute, plan
 
 FLOW_MODELS = {"ca": "ca_flow", "dem": "dem_flow"}
@@ -128,13 +128,18 @@ def run_avalanche(
     raising before it runs."""
     points = spec.points()
     model = get_model(spec.flow_model)
+    reference = CPU_S_PER_AVALANCHE[spec.flow_model] * (spec.avalanches + 1)
+    if confirm is not None and not is_study(Path(out)):  # refused: no study is made
+        Study.check_target(out)
+        n = len(points) * spec.runs
+        confirm(SweepSize(spec.flow_model, len(points), spec.runs, n, reference, False))
+        confirm = None
     with Study.create(out) as study:
         pl = plan(study, model, points, spec.runs, spec.seed)
         if confirm is not None:
             rate = study.mean_cpu_s(spec.flow_model)
             measured = rate is not None
-            if rate is None:
-                rate = CPU_S_PER_AVALANCHE[spec.flow_model] * (spec.avalanches + 1)
+            rate = rate if measured else reference
             confirm(SweepSize(spec.flow_model, len(points), spec.runs, pl.todo, rate, measured))
         metas = study.get_meta(META_KEY, [])
         if spec.as_meta() not in metas:

@@ -1,4 +1,6 @@
-"""The ``clog`` command line: parse, build frozen parameters, call the library.
+"""The ``clog`` command line: parse the options, call the command's function of
+:mod:`clog.pipeline.api` (the size guard and the progress lines passed in as callbacks), print
+what it returns.
 
 Errors a user can cause (bad values, a missing study, ...) surface as one line on stderr and a
 non-zero exit (2), never as a traceback; Ctrl-C saves finished work and exits with 130, SIGTERM
@@ -145,39 +147,17 @@ def entry(args=None) -> None:
     main(args)
 
 
-def _progress(label: str):
-    """The progress factory of the stage ``label`` (:func:`clog.pipeline.progress.for_stage`)."""
-    from clog.pipeline.progress import for_stage
-
-    return for_stage(label)
-
-
-def _local_workers(ex) -> int | None:
-    """The --workers of ``ex`` (None: all cores), for work that runs in this process."""
-    return ex.get("workers") if isinstance(ex, dict) else None
-
-
-def _executor(ex: dict):
-    from clog.pipeline.executors import DaskExecutor, LocalExecutor
-
-    workers = ex.get("workers")
-    if workers is not None and workers < 1:
-        raise ClogError(f"workers must be at least 1, got {workers}")
-    if ex.get("executor", "local") == "dask":
-        return DaskExecutor(ex.get("scheduler"), ex.get("scheduler_file"))
-    if ex.get("scheduler") or ex.get("scheduler_file"):
-        raise ClogError("--scheduler and --scheduler-file go with --executor dask")
-    return LocalExecutor(workers)
-
-
 def _api():
     from clog.pipeline import api
 
     return api
 
 
-def _config(path: Path | None):
-    return _api().load_config(path)
+def _progress(label: str):
+    """The progress factory of the stage ``label`` (:func:`clog.pipeline.progress.for_stage`)."""
+    from clog.pipeline.progress import for_stage
+
+    return for_stage(label)
 
 
 def _confirm(yes: bool, label: str):
@@ -193,37 +173,88 @@ def _confirm(yes: bool, label: str):
             if click.confirm(f"{label}: run it?", default=False, err=True):
                 return
             raise ClogError(f"{label} not run")
+        article = "an" if label[0] in "aeiou" else "a"
         raise ClogError(
-            f"refusing a {label} of {size.describe()} without --yes (over one CPU hour or"
-            " 1,000,000 points)"
+            f"refusing {article} {label} of {size.describe()} without --yes (over one CPU hour"
+            " or 1,000,000 points)"
         )
 
     return check
 
 
-_grains_opt = click.option(
-    "--grains",
-    default=None,
-    type=int,
-    help="grains in the silo, for both models (the config's [silo] n_grains)  [default: 200]",
-)
+# -- options -------------------------------------------------------------------------------------
+def _apply(opts):
+    def deco(f):
+        for o in reversed(opts):
+            f = o(f)
+        return f
+
+    return deco
+
+
+def _renamed(f, old: str, new: str, dest: str, alias: str):
+    """``f`` taking the option ``new`` (parameter ``dest``) also as its old name ``old``
+    (parameter ``alias``, hidden), with a one-line note; giving both is refused."""
+
+    @functools.wraps(f)
+    def wrapper(*args, **kw):
+        value = kw.pop(alias)
+        if value is not None:
+            ctx = click.get_current_context()
+            if ctx.get_parameter_source(dest) is not click.core.ParameterSource.DEFAULT:
+                raise click.UsageError(f"give {new} only ({old} is its old name)")
+            click.echo(f"clog: note: {old} is now {new}; {old} goes in the next release", err=True)
+            kw[dest] = value
+        return f(*args, **kw)
+
+    return wrapper
+
+
+def _study_opt(default: str, help: str, alias: bool = False):
+    """--study (the study folder); with ``alias``, --out too, its old name."""
+
+    def deco(f):
+        if alias:
+            f = _renamed(f, "--out", "--study", "study", "out_alias")
+            f = click.option("--out", "out_alias", default=None, hidden=True,
+                             type=click.Path(path_type=Path))(f)  # fmt: skip
+        return click.option("--study", default=default, show_default=True,
+                            type=click.Path(path_type=Path), help=help)(f)  # fmt: skip
+
+    return deco
+
+
+def _grains_opt(default: str = "the study's, else 200", shared: bool = True):
+    """--grains: the silo's grain count (``shared``: the silo both models share)."""
+    what = "for both models (the study file's [silo] n_grains)" if shared else "of the model"
+    return click.option(
+        "--grains", default=None, type=int, help=f"grains in the silo, {what}  [default: {default}]"
+    )
+
+
 _yes_opt = click.option(
     "--yes", is_flag=True, help="run a sweep over one CPU hour or 10^6 points without asking"
 )
 
 _config_opt = click.option(
     "--config",
-    "config_path",
     type=click.Path(path_type=Path),
     default=None,
-    help="study TOML file (options override it)",
+    help="study TOML file (options override it; see examples/)",
 )
 
+_model_opt = click.option(
+    "--model", type=click.Choice(["ca", "dem"]), default="ca", show_default=True,
+    help="the lattice CA or the DEM",
+)  # fmt: skip
 
-def _workers_opt(f):
-    """--workers / --executor / --scheduler / --scheduler-file, gathered into ``ex``."""
-    opts = [
-        click.option("--workers", default=None, type=int, help="local threads [all cores]"),
+_workers_opt = click.option(
+    "--workers", default=None, type=int, help="local threads  [default: all cores]"
+)
+
+_executor_opts = _apply(
+    [
+        _workers_opt,
         click.option(
             "--executor",
             type=click.Choice(["local", "dask"]),
@@ -231,30 +262,60 @@ def _workers_opt(f):
             show_default=True,
             help="where realizations run",
         ),
-        click.option("--scheduler", default=None, help="Dask scheduler address tcp://host:port"),
+        click.option(
+            "--scheduler",
+            default=None,
+            help="Dask scheduler address tcp://host:port  [default: a local cluster]",
+        ),
         click.option(
             "--scheduler-file",
             default=None,
             type=click.Path(dir_okay=False),
-            help="Dask scheduler file",
+            help="Dask scheduler file (instead of --scheduler)",
         ),
     ]
-
-    @functools.wraps(f)
-    def wrapper(*args, workers, executor, scheduler, scheduler_file, **kw):
-        ex = {
-            "workers": workers,
-            "executor": executor,
-            "scheduler": scheduler,
-            "scheduler_file": scheduler_file,
-        }
-        return f(*args, ex=ex, **kw)
-
-    for o in reversed(opts):
-        wrapper = o(wrapper)
-    return wrapper
+)
 
 
+REFINE_DEFAULTS = {
+    "refine": {"mu": "0.25,0.5,0.75 within the screen's frictions", "target_ci": "0.05",
+               "budget": "20m", "max_runs": "400", "target_d50": "0.1"},
+    "run": {"mu": "0,0.25,0.5,0.6,0.75,1", "target_ci": "0.2", "budget": "5m", "max_runs": "48",
+            "target_d50": "0.1"},
+}  # fmt: skip
+"""The defaults of the refine's options in ``clog refine`` and in the main job (``clog run``)."""
+
+
+def _opt(*names, shown=None, help="", **kw):
+    """A ``click.option`` whose help ends in its default: ``shown`` (the words for a default
+    that depends on the study, or for what None stands for), else the default itself."""
+    if shown is not None:
+        return click.option(*names, default=None, help=f"{help}  [default: {shown}]", **kw)
+    return click.option(*names, show_default=True, help=help, **kw)
+
+
+def _refine_opts(command: str):
+    """The options ``clog refine`` and ``clog run`` share (one config field each, the same
+    meaning in both), with the command's defaults (:data:`REFINE_DEFAULTS`)."""
+    d = REFINE_DEFAULTS[command]
+    return _apply(
+        [
+            _opt("--mu", shown=d["mu"], help="frictions to refine"),
+            _opt("--target-d50", type=float, shown=d["target_d50"],
+                 help="half-width (d) of each friction's DEM D50 95 % interval to reach (the"
+                 " adaptive design's stop; refine.target_d50)"),
+            _opt("--target-ci", type=float, shown=d["target_ci"],
+                 help="Wilson 95 % half-width of P_jam to reach at every slice point and, in the"
+                 " fixed design, at every point (refine.target_ci)"),
+            _opt("--budget", shown=d["budget"],
+                 help="the refine's wall-clock budget, e.g. 90s, 20m, 1h"),
+            _opt("--max-runs", type=int, shown=d["max_runs"],
+                 help="most DEM realizations per point"),
+        ]
+    )  # fmt: skip
+
+
+# -- what the commands print ---------------------------------------------------------------------
 def _print_screen(result, out) -> None:
     """What a finished screen says: realizations kept apart, its size, its D50 note, files."""
     label = "screen" if result.kind == "screen" else "calibrated screen"
@@ -272,37 +333,12 @@ def _print_screen(result, out) -> None:
     )
 
 
-def _do_screen(out, scfg, ex, yes=False, calibration=None):
-    from clog.pipeline.screen import run_screen
-
-    spec, kind, cal_id = _api().screen_spec(scfg, calibration)
-    label = "screen" if kind == "screen" else "calibrated screen"
-    with _executor(ex) as executor:
-        result = run_screen(
-            out, spec, executor, progress=_progress(label), confirm=_confirm(yes, label),
-            kind=kind, calibration_id=cal_id,
-        )  # fmt: skip
-    _print_screen(result, out)
-    return result
-
-
 def _print_calibration(result, study) -> None:
     click.echo(_format_calibration(result))
     click.echo(
         f"calibrate: wrote {study}/calibration.csv"
         + (f" and {study}/calibration_cv.csv" if result.cv is not None else "")
     )
-
-
-def _do_calibrate(study, ex, runs=None, seed=None, cv=True, evaluations=None, d50_runs=None):
-    workers = _local_workers(ex)
-    result = _api().calibrate(
-        study, runs=runs, seed=seed, workers=workers, cv=cv, evaluations=evaluations,
-        d50_runs=d50_runs,
-        progress=lambda label, total: _progress(f"calibrate: {label}")(total, 0),
-    )  # fmt: skip
-    _print_calibration(result, study)
-    return result
 
 
 def _format_calibration(result) -> str:
@@ -356,231 +392,44 @@ def _print_refine(result, study) -> None:
     click.echo(f"refine: wrote {study}/refine.csv, refine.parquet and transition.csv")
 
 
-def _do_refine(study, cfg, ex):
-    from clog.pipeline.refine import run_refine
-
-    with _executor(ex) as executor:
-        result = run_refine(study, cfg, executor, progress=_progress("refine"))
-    _print_refine(result, study)
-    return result
-
-
-def _do_report(study, out):
-    from clog.pipeline.report import build_report
-
-    html = build_report(study, out)
-    click.echo(f"report: wrote {html}")
-    return html
-
-
-@main.command()
-@click.option(
-    "--D",
-    "D",
-    default=None,
-    help="orifice widths [grain diameters]: start:stop:step"
-    " (stop included) or a,b,c  [default: 1:6:0.25]",
-)
-@click.option("--mu", default=None, help="friction coefficients  [default: 0:1:0.05]")
-@click.option("--runs", default=None, type=int, help="realizations per point  [default: 200]")
-@click.option("--seed", default=None, type=int, help="root seed  [default: 1]")
-@click.option(
-    "--out",
-    default="study",
-    show_default=True,
-    type=click.Path(path_type=Path),
-    help="study folder (created, or resumed if it is a study)",
-)
-@click.option(
-    "--calibration",
-    default=None,
-    type=click.Path(path_type=Path),
-    help="run the calibrated CA of this study (see clog calibrate) into screen_calibrated.*",
-)
-@_grains_opt
-@_yes_opt
-@_workers_opt
-@_config_opt
-def screen(D, mu, runs, seed, out, calibration, grains, yes, ex, config_path):
-    """Sweep the lattice CA over a (D, mu) grid and draw the P_jam map."""
-    scfg = _api().screen_config(_api().with_grains(_config(config_path), grains), D, mu, runs, seed)
-    _do_screen(out, scfg, ex, yes, calibration)
-
-
-@main.command()
-@click.option(
-    "--study",
-    default="study",
-    show_default=True,
-    type=click.Path(path_type=Path),
-    help="study folder with a CA screen and DEM realizations",
-)
-@click.option(
-    "--runs",
-    default=None,
-    type=int,
-    help="CA realizations per DEM point and likelihood evaluation  [300]",
-)
-@click.option("--seed", default=None, type=int, help="seed of the CA's common random numbers")
-@click.option("--evaluations", default=None, type=int, help="most likelihood evaluations [220]")
-@click.option(
-    "--cv/--no-cv", default=True, show_default=True, help="leave-one-friction-out cross-validation"
-)
-@click.option(
-    "--d50-runs",
-    default=None,
-    type=int,
-    help="CA realizations per width of a held-out friction's D50 [400]",
-)
-@click.option("--workers", default=None, type=int, help="local threads [all cores]")
-def calibrate(study, runs, seed, evaluations, cv, d50_runs, workers):
-    """Fit the CA to the study's DEM results (maximum likelihood) and cross-validate it."""
-    _do_calibrate(study, {"workers": workers}, runs, seed, cv, evaluations, d50_runs)
-
-
-_refine_opts = [
-    click.option(
-        "--mu", default=None, help="CA friction values to refine  [default: 0.25,0.5,0.75]"
-    ),
-    click.option("--points", default=None, type=int, help="DEM points per mu  [default: 3]"),
-    click.option(
-        "--target-ci",
-        default=None,
-        type=float,
-        help="Wilson 95 % half-width to reach  [default: 0.05]",
-    ),
-    click.option(
-        "--budget", default=None, help="wall-clock budget, e.g. 90s, 20m, 1h  [default: 20m]"
-    ),
-    click.option("--min-runs", default=None, type=int, help="first-round runs per point  [10]"),
-    click.option("--max-runs", default=None, type=int, help="most runs per point  [400]"),
-    click.option("--seed", default=None, type=int, help="root seed  [default: 1]"),
-    click.option(
-        "--target-d50",
-        default=None,
-        type=float,
-        help="half-width (d) of each friction's DEM D50 95 % interval to reach  [default: 0.1]",
-    ),
-    click.option(
-        "--design",
-        type=click.Choice(["adaptive", "fixed"]),
-        default=None,
-        help="adaptive: the DEM finds its transition; fixed: points across the CA band",
-    ),
-]
-
-
-def _apply(opts):
-    def deco(f):
-        for o in reversed(opts):
-            f = o(f)
-        return f
-
-    return deco
-
-
-@main.command()
-@click.option(
-    "--study",
-    default="study",
-    show_default=True,
-    type=click.Path(path_type=Path),
-    help="study folder holding a CA screen",
-)
-@_apply(_refine_opts)
-@_grains_opt
-@_workers_opt
-@_config_opt
-def refine(
-    study, mu, points, target_ci, budget, min_runs, max_runs, seed, target_d50, design, grains,
-    ex, config_path,
-):  # fmt: skip
-    """Let the DEM find its transition (the CA's map as its prior) until each D50 is tight."""
-    cfg = _api().refine_config(
-        _api().with_grains(_config(config_path), grains),
-        mu, points, target_ci, budget, min_runs, max_runs, seed, target_d50, design,
-    )  # fmt: skip
-    _do_refine(study, cfg, ex)
-
-
-@main.command()
-@click.option("--study", default="study", show_default=True, type=click.Path(path_type=Path))
-@click.option(
-    "--out",
-    default=None,
-    type=click.Path(path_type=Path),
-    help="report folder  [default: STUDY/report]",
-)
-def report(study, out):
-    """Write the side-by-side CA vs DEM report (one HTML file, PNGs and CSV tables)."""
-    from clog.pipeline.store import Study
-
-    Study.open(study).close()
-    _do_report(study, out)
-
-
-@main.command()
-@click.option("--model", type=click.Choice(["ca", "dem"]), default="ca", show_default=True)
-@click.option(
-    "--D", "D", type=float, default=3.0, show_default=True, help="orifice width [grain diameters]"
-)
-@click.option("--mu", type=float, default=0.5, show_default=True, help="friction coefficient")
-@click.option("--seed", type=int, default=1, show_default=True)
-@click.option("--r", "r", type=int, default=0, show_default=True, help="realization index")
-@click.option("--out", default="show", show_default=True, type=click.Path(path_type=Path))
-def show(model, D, mu, seed, r, out):
-    """Run one realization and save snapshots, an animation and (DEM) a trajectory file."""
-    from clog.pipeline.show import show as run_show
-
-    paths = run_show(model, D, mu, seed, out, r=r)
-    for name, p in paths.items():
+def _print_show(result) -> None:
+    name = {"ca": "CA", "dem": "DEM"}[result.model]
+    click.echo(
+        f"{name} realization {result.realization} at D = {result.D:g}, mu = {result.mu:g}"
+        f" (seed {result.seed}): {result.outcome}, N_out = {result.n_out}"
+    )
+    for name, p in result.paths.items():
         click.echo(f"{name}: {p}")
 
 
-@main.command()
-@click.option(
-    "--out", default="demo", show_default=True, type=click.Path(path_type=Path), help="study folder"
-)
-@click.option("--runs", default=None, type=int, help="CA realizations per point  [200]")
-@_apply(
-    [
-        click.option("--mu", default=None, help="frictions  [default: 0,0.25,0.5,0.6,0.75,1]"),
-        click.option("--target-d50", default=None, type=float, help="D50 half-width  [0.1]"),
-        click.option("--target-ci", default=None, type=float, help="slice half-width  [0.2]"),
-        click.option("--budget", default=None, help="refine wall-clock budget  [5m]"),
-        click.option("--max-runs", default=None, type=int, help="most DEM runs per point  [48]"),
-        click.option(
-            "--deadline",
-            default="7.5m",
-            show_default=True,
-            help="the whole job's wall-clock limit: the refine stops early enough for the"
-            " calibration, the calibrated screen and the report to fit before it",
-        ),  # fmt: skip
-    ]
-)
-@_grains_opt
-@_yes_opt
-@_workers_opt
-@_config_opt
-def run(
-    out, runs, mu, target_d50, target_ci, budget, max_runs, deadline, grains, yes, ex, config_path
-):
-    """The main job on a small default study: screen, refine, calibrate, the calibrated screen,
-    report (under 10 min on 2 cores, install included).
+AVALANCHE_COLUMNS = (
+    "D", "mu", "sigma", "tap", "n_avalanches", "mean_size", "mean_size_low", "mean_size_high",
+    "alpha", "alpha_low", "alpha_high", "alpha_gof_p", "flow_rate", "time_unit",
+)  # fmt: skip
+"""The columns of the avalanche summary that ``clog avalanche`` prints."""
 
-    Without --config: the DEM's transition at mu = 0, 0.25, 0.5, 0.6, 0.75 and 1, slices at
-    D = 3, 3.5 and 4 for the friction figures, and a 10 % radius-noise variant at mu = 0.6.
-    """
-    events = _JobEcho(out, yes)
-    with _executor(ex) as executor:
-        done = _api().run(
-            out, runs=runs, mu=mu, target_d50=target_d50, target_ci=target_ci, budget=budget,
-            max_runs=max_runs, deadline=deadline, grains=grains, config=config_path,
-            workers=_local_workers(ex), executor=executor, events=events,
-        )  # fmt: skip
-    if done.kept:
-        click.echo(f"run: the refine kept {done.kept}")
-    click.echo(f"run: done in {done.seconds:.0f} s (deadline {done.deadline_s:.0f} s)")
+
+def _print_avalanche(result, out) -> None:
+    summary = result.summary
+    shown = summary[[c for c in AVALANCHE_COLUMNS if c in summary]]
+    click.echo(shown.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    for r in summary.itertuples(index=False):  # why a point has no tail exponent
+        note = getattr(r, "alpha_note", "")
+        if isinstance(note, str) and note:
+            where = f"D={r.D:g}, mu={r.mu:g}, sigma={r.sigma:g}, tap={r.tap:g}"
+            click.echo(f"no alpha at {where}: {note}")
+    click.echo(f"avalanche: wrote {out}/avalanches.csv and {out}/avalanche_summary.csv")
+
+
+def _print_convergence(result, out) -> None:
+    click.echo(result.table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    oc = result.order
+    click.echo(
+        f"order of the scheme (fixed trajectory against dt/4 refinements, {oc['n_contacts']:.0f}"
+        f" contacts, none opened or closed: {not oc['contacts_changed']}): positions"
+        f" {oc['order']:.2f}, velocities {oc['order_velocity']:.2f} (velocity Verlet: 2)"
+    )
+    click.echo(f"convergence: wrote {out}/")
 
 
 class _JobEcho:
@@ -606,155 +455,203 @@ class _JobEcho:
             click.echo(f"report: wrote {result}")
 
 
-@main.command()
-@click.option(
-    "--D", "D", type=float, default=3.0, show_default=True, help="orifice width [grain diameters]"
-)
-@click.option("--mu", type=float, default=0.5, show_default=True, help="friction coefficient")
-@click.option("--runs", type=int, default=20, show_default=True, help="realizations per rung")
-@click.option("--seed", type=int, default=1, show_default=True)
-@click.option(
-    "--dt",
-    "dt_fractions",
-    default="10,20,50,100,200",
-    show_default=True,
-    help="time-step ladder as fractions of t_c (dt = t_c / value)",
-)
-@click.option(
-    "--kn",
-    "k_ns",
-    default="2e4,2e5,2e6",
-    show_default=True,
-    help="stiffness ladder k_n [m g / d], each with dt = t_c / 50",
-)
-@click.option("--out", default="convergence", show_default=True, type=click.Path(path_type=Path))
-@_workers_opt
-def convergence(D, mu, runs, seed, dt_fractions, k_ns, out, ex):
-    """DEM work-precision ladder over dt and k_n at one point, and the scheme's order."""
-    from clog.pipeline.config import _int
-    from clog.pipeline.convergence import run_convergence
-    from clog.pipeline.grid import parse_range
-
-    _int("runs", runs, 1, 100_000)
-    fr = tuple(parse_range("dt", dt_fractions))
-    kn = tuple(parse_range("kn", k_ns))
-    if min(fr) <= 0 or min(kn) <= 0:
-        raise ClogError("dt fractions and stiffnesses must be positive")
-    with _executor(ex) as executor:
-        result = run_convergence(
-            out, D, mu, runs, seed, dt_fractions=fr, k_ns=kn, executor=executor,
-            progress=_progress("convergence"),
-        )  # fmt: skip
-    click.echo(result.table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-    oc = result.order
-    click.echo(
-        f"order of the scheme (fixed trajectory against dt/4 refinements, {oc['n_contacts']:.0f}"
-        f" contacts, none opened or closed: {not oc['contacts_changed']}): positions"
-        f" {oc['order']:.2f}, velocities {oc['order_velocity']:.2f} (velocity Verlet: 2)"
-    )
-    click.echo(f"convergence: wrote {out}/")
+# -- the commands --------------------------------------------------------------------------------
+_path = click.Path(path_type=Path)
 
 
 @main.command()
-@click.option("--model", type=click.Choice(["ca", "dem"]), default="ca", show_default=True)
-@click.option(
-    "--D", "D", default="3,4,5", show_default=True,
-    help="orifice widths [grain diameters]: start:stop:step or a,b,c (the CA: a run keeps one"
-    " lattice registry, so a fractional D needs many --runs)",
-)  # fmt: skip
-@click.option("--mu", default="0.5", show_default=True, help="friction coefficients")
-@click.option(
-    "--sigma", default="0", show_default=True,
-    help="agitation, always on: CA, probability per step that a held grain lets go, in [0, 1];"
-    " DEM, Brownian force strength [m d tau^-3/2]",
-)  # fmt: skip
-@click.option(
-    "--tap", default=None,
-    help="tap after each clog: CA, probability that a tap frees a held grain, in [0, 1]; DEM,"
-    " the kick [d/tau] (see docs/avalanches.md); 0: none  [default: 1]",
-)  # fmt: skip
-@click.option(
-    "--avalanches", "K", type=int, default=None,
-    help="avalanches per run after the first (discarded)  [default: CA 1000, DEM 100]",
-)  # fmt: skip
-@click.option("--runs", type=int, default=1, show_default=True, help="runs per point")
-@click.option("--seed", type=int, default=1, show_default=True, help="root seed")
-@click.option(
-    "--silo", type=click.Choice(["funnel", "flat"]), default="funnel", show_default=True,
-    help="the 60 degree funnel or a flat-bottomed silo (floor and vertical walls)",
-)  # fmt: skip
-@click.option("--width", type=float, default=None, help="the flat silo's width [d]  [36]")
-@click.option(
-    "--mu-wall", "mu_wall", type=float, default=None,
-    help="the walls' friction coefficient  [default: the grains' mu]",
-)  # fmt: skip
-@click.option(
-    "--gap", type=float, default=None,
-    help="a time between exits above this is a clog: CA steps [20], DEM tau [2]",
-)  # fmt: skip
-@_grains_opt
-@click.option(
-    "--out", default="avalanche", show_default=True, type=click.Path(path_type=Path),
-    help="study folder (created, or resumed)",
-)  # fmt: skip
+@_opt("--D", "D", shown="the study's, else 1:6:0.25",
+      help="orifice widths [grain diameters], each at least 1: start:stop:step (stop included)"
+      " or a,b,c")  # fmt: skip
+@_opt("--mu", shown="the study's, else 0:1:0.05", help="friction coefficients")
+@_opt("--runs", type=int, shown="the study's, else 200", help="realizations per point")
+@_opt("--seed", type=int, shown="the study's, else 1", help="root seed")
+@_study_opt("study", "study folder (created, or resumed if it is a study)", alias=True)
+@click.option("--calibration", default=None, type=_path,
+              help="run the calibrated CA of this study (see clog calibrate) into"
+              " screen_calibrated.*")  # fmt: skip
+@_grains_opt()
 @_yes_opt
-@_workers_opt
-def avalanche(
-    model, D, mu, sigma, tap, K, runs, seed, silo, width, mu_wall, gap, grains, out, yes, ex
-):
-    """Intermittent flow in a recirculating silo: avalanche sizes, clog durations, flow rate."""
-    from clog.pipeline.avalanche import AvalancheSpec, run_avalanche
-    from clog.pipeline.grid import parse_range
+@_executor_opts
+@_config_opt
+def screen(D, mu, runs, seed, study, calibration, grains, yes, config, **ex):
+    """Sweep the lattice CA over a (D, mu) grid and draw the P_jam map.
 
-    params = {"silo": silo}
-    if silo == "flat":
-        params["width"] = 36.0 if width is None else width
-    elif width is not None:
-        raise ClogError("--width is the flat silo's (give --silo flat)")
-    if mu_wall is not None:
-        params["mu_wall"] = mu_wall
-    if gap is not None:
-        params["gap"] = int(gap) if model == "ca" and float(gap).is_integer() else gap
-    if grains is not None:
-        params["n_grains"] = grains
-    if tap is None:
-        tap = "1"
-    if K is None:
-        K = 1000 if model == "ca" else 100
-    spec = AvalancheSpec(
-        model=model, D=tuple(parse_range("D", D)), mu=tuple(parse_range("mu", mu)),
-        sigma=tuple(parse_range("sigma", sigma)), tap=tuple(parse_range("tap", tap)),
-        avalanches=K, runs=runs, seed=seed, params=params,
+    A study's grid, runs, seed and silo are taken from its screen where options and the study
+    file leave them out: clog screen --study S --calibration S screens the calibrated CA on the
+    raw screen's grid.
+    """
+    label = "screen" if calibration is None else "calibrated screen"
+    result = _api().screen(
+        study, D=D, mu=mu, runs=runs, seed=seed, calibration=calibration, grains=grains,
+        config=config, progress=_progress(label), confirm=_confirm(yes, label), **ex,
     )  # fmt: skip
-    with _executor(ex) as executor:
-        result = run_avalanche(
-            out, spec, executor, progress=_progress("avalanche"),
-            confirm=_confirm(yes, "avalanche"),
-        )  # fmt: skip
-    cols = [
-        "D", "mu", "sigma", "tap", "n_avalanches", "mean_size", "mean_size_low",
-        "mean_size_high", "alpha", "alpha_low", "alpha_high", "alpha_gof_p", "flow_rate",
-        "time_unit",
-    ]  # fmt: skip
-    summary = result.summary
-    show = summary[[c for c in cols if c in summary]]
-    click.echo(show.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-    for r in summary.itertuples(index=False):  # why a point has no tail exponent
-        note = getattr(r, "alpha_note", "")
-        if isinstance(note, str) and note:
-            where = f"D={r.D:g}, mu={r.mu:g}, sigma={r.sigma:g}, tap={r.tap:g}"
-            click.echo(f"no alpha at {where}: {note}")
-    click.echo(f"avalanche: wrote {out}/avalanches.csv and {out}/avalanche_summary.csv")
+    _print_screen(result, study)
 
 
 @main.command()
-@click.option("--study", default="study", show_default=True, type=click.Path(path_type=Path))
-@click.option(
-    "--out", default=None, type=click.Path(path_type=Path), help="folder  [default: STUDY/export]"
-)
+@_study_opt("study", "study folder with a CA screen and DEM realizations")
+@_opt("--runs", type=int, shown="300", help="CA realizations per DEM point and evaluation")
+@_opt("--seed", type=int, shown="11", help="seed of the CA's common random numbers")
+@_opt("--evaluations", type=int, shown="220", help="most likelihood evaluations")
+@_opt("--cv/--no-cv", default=True, help="leave-one-friction-out cross-validation")
+@_opt("--d50-runs", type=int, shown="400",
+      help="CA realizations per width of a held-out friction's D50")  # fmt: skip
+@_workers_opt
+def calibrate(study, runs, seed, evaluations, cv, d50_runs, workers):
+    """Fit the CA to the study's DEM results (maximum likelihood) and cross-validate it."""
+    result = _api().calibrate(
+        study, runs=runs, seed=seed, evaluations=evaluations, cv=cv, d50_runs=d50_runs,
+        workers=workers, progress=lambda label, total: _progress(f"calibrate: {label}")(total, 0),
+    )  # fmt: skip
+    _print_calibration(result, study)
+
+
+@main.command()
+@_study_opt("study", "study folder holding a CA screen")
+@_refine_opts("refine")
+@_opt("--design", type=click.Choice(["adaptive", "fixed"]), shown="adaptive",
+      help="adaptive: the DEM finds its transition in rounds; fixed: --points widths across the"
+      " CA's band, each to --target-ci")  # fmt: skip
+@_opt("--points", type=int, shown="3", help="the fixed design's DEM points per friction")
+@_opt("--min-runs", type=int, shown="10", help="first-round DEM realizations per point")
+@_opt("--seed", type=int, shown="the study's screen's", help="root seed")
+@_grains_opt("the study's screen's")
+@_executor_opts
+@_config_opt
+def refine(study, mu, target_d50, target_ci, budget, max_runs, design, points, min_runs, seed,
+           grains, config, **ex):  # fmt: skip
+    """Let the DEM find its transition (the CA's map as its prior) until each D50 is tight.
+
+    The silo and the seed are the study's screen's; a friction off the screen's grid takes the
+    CA's D50 interpolated in mu as its prior.
+    """
+    result = _api().refine(
+        study, mu=mu, points=points, target_ci=target_ci, budget=budget, min_runs=min_runs,
+        max_runs=max_runs, seed=seed, target_d50=target_d50, design=design, grains=grains,
+        config=config, progress=_progress("refine"), **ex,
+    )  # fmt: skip
+    _print_refine(result, study)
+
+
+@main.command()
+@_study_opt("study", "study folder to report on")
+@_opt("--out", type=_path, shown="STUDY/report", help="report folder")
+def report(study, out):
+    """Write the side-by-side CA vs DEM report (one HTML file, PNGs and CSV tables)."""
+    click.echo(f"report: wrote {_api().report(study, out=out)}")
+
+
+@main.command()
+@_model_opt
+@_opt("--D", "D", type=float, default=3.0, help="orifice width [grain diameters], at least 1")
+@_opt("--mu", type=float, default=0.5, help="friction coefficient")
+@_opt("--seed", type=int, default=1, help="root seed")
+@_opt("--realization", type=int, default=0,
+      help="realization index: the one a study of this seed stores under it")  # fmt: skip
+@click.option("--r", "r_alias", type=int, default=None, hidden=True)
+@_grains_opt("200", shared=False)
+@_opt("--frames", type=int, default=120, help="most animation frames")
+@_opt("--out", default="show", type=_path,
+      help="folder for the pictures, the animation and (DEM) the trajectory")  # fmt: skip
+@functools.partial(_renamed, old="--r", new="--realization", dest="realization", alias="r_alias")
+def show(model, D, mu, seed, realization, grains, frames, out):
+    """Run one realization and save snapshots, an animation and (DEM) a trajectory file."""
+    result = _api().show(
+        model, D=D, mu=mu, seed=seed, realization=realization, grains=grains, frames=frames,
+        out=out,
+    )  # fmt: skip
+    _print_show(result)
+
+
+@main.command()
+@_study_opt("demo", "study folder (created, or resumed)", alias=True)
+@_opt("--runs", type=int, shown="the study's, else 200",
+      help="CA realizations per point of the screens")  # fmt: skip
+@_refine_opts("run")
+@_opt("--deadline", default="7.5m",
+      help="the whole job's wall-clock limit: the refine stops early enough for the calibration,"
+      " the calibrated screen and the report to fit before it")  # fmt: skip
+@_grains_opt()
+@_yes_opt
+@_executor_opts
+@_config_opt
+def run(study, runs, mu, target_d50, target_ci, budget, max_runs, deadline, grains, yes, config,
+        **ex):  # fmt: skip
+    """The main job on a small default study: screen, refine, calibrate, the calibrated screen,
+    report (under 10 min on 2 cores, install included).
+
+    Without --config: the DEM's transition at mu = 0, 0.25, 0.5, 0.6, 0.75 and 1, slices at
+    D = 3, 3.5 and 4 for the friction figures, and a 10 % radius-noise variant at mu = 0.6.
+    """
+    done = _api().run(
+        study, runs=runs, mu=mu, target_d50=target_d50, target_ci=target_ci, budget=budget,
+        max_runs=max_runs, deadline=deadline, grains=grains, config=config,
+        events=_JobEcho(study, yes), **ex,
+    )  # fmt: skip
+    if done.kept:
+        click.echo(f"run: the refine kept {done.kept}")
+    click.echo(f"run: done in {done.seconds:.0f} s (deadline {done.deadline_s:.0f} s)")
+
+
+@main.command()
+@_opt("--D", "D", type=float, default=3.0, help="orifice width [grain diameters], at least 1")
+@_opt("--mu", type=float, default=0.5, help="friction coefficient")
+@_opt("--runs", type=int, default=20, help="realizations per rung")
+@_opt("--seed", type=int, default=1, help="root seed")
+@_opt("--dt", default="10,20,50,100,200",
+      help="time-step ladder as fractions of t_c (dt = t_c / value)")  # fmt: skip
+@_opt("--kn", default="2e4,2e5,2e6", help="stiffness ladder k_n [m g / d], each at dt = t_c / 50")
+@_grains_opt("200", shared=False)
+@_study_opt("convergence", "study folder (created, or resumed)", alias=True)
+@_executor_opts
+def convergence(D, mu, runs, seed, dt, kn, grains, study, **ex):
+    """DEM work-precision ladder over dt and k_n at one point, and the scheme's order."""
+    result = _api().convergence(
+        study, D=D, mu=mu, runs=runs, seed=seed, dt=dt, kn=kn, grains=grains,
+        progress=_progress("convergence"), **ex,
+    )  # fmt: skip
+    _print_convergence(result, study)
+
+
+@main.command()
+@_model_opt
+@_opt("--D", "D", default="3,4,5",
+      help="orifice widths [grain diameters], each at least 1: start:stop:step or a,b,c (the CA:"
+      " a run keeps one lattice registry, so a fractional D needs many --runs)")  # fmt: skip
+@_opt("--mu", default="0.5", help="friction coefficients")
+@_opt("--sigma", default="0",
+      help="agitation, always on: CA, probability per step that a held grain lets go, in [0, 1];"
+      " DEM, Brownian force strength [m d tau^-3/2]")  # fmt: skip
+@_opt("--tap", shown="1",
+      help="tap after each clog: CA, probability that a tap frees a held grain, in [0, 1]; DEM,"
+      " the kick [d/tau] (see docs/avalanches.md); 0: none")  # fmt: skip
+@_opt("--avalanches", type=int, shown="CA 1000, DEM 100",
+      help="avalanches per run after the first (discarded)")  # fmt: skip
+@_opt("--runs", type=int, default=1, help="runs per point")
+@_opt("--seed", type=int, default=1, help="root seed")
+@_opt("--silo", type=click.Choice(["funnel", "flat"]), default="funnel",
+      help="the 60 degree funnel or a flat-bottomed silo (floor and vertical walls)")  # fmt: skip
+@_opt("--width", type=float, shown="36", help="the flat silo's width [d]")
+@_opt("--mu-wall", type=float, shown="the grains' mu", help="the walls' friction coefficient")
+@_opt("--gap", type=float, shown="CA 20 steps, DEM 2 tau",
+      help="a time between exits above this is a clog")  # fmt: skip
+@_grains_opt("1000", shared=False)
+@_study_opt("avalanche", "study folder (created, or resumed)", alias=True)
+@_yes_opt
+@_executor_opts
+def avalanche(study, yes, **options):
+    """Intermittent flow in a recirculating silo: avalanche sizes, clog durations, flow rate."""
+    result = _api().avalanche(
+        study, progress=_progress("avalanche"), confirm=_confirm(yes, "avalanche"), **options
+    )
+    _print_avalanche(result, study)
+
+
+@main.command()
+@_study_opt("study", "study folder to export")
+@_opt("--out", type=_path, shown="STUDY/export", help="folder")
 def export(study, out):
     """Export every realization, point and per-point summary as CSV and Parquet."""
-    from clog.pipeline.export import export as run_export
-
-    for p in run_export(study, out):
+    for p in _api().export(study, out=out):
         click.echo(str(p))

@@ -71,7 +71,8 @@ def parse_duration(name: str, value) -> float:
     return seconds
 
 
-def _int(name, v, lo=None, hi=None) -> int:
+def check_int(name, v, lo=None, hi=None) -> int:
+    """``v`` as an int in [lo, hi] (an integral float is taken), else one line naming ``name``."""
     if isinstance(v, bool) or not isinstance(v, int):
         if isinstance(v, float) and v.is_integer():
             v = int(v)
@@ -83,7 +84,8 @@ def _int(name, v, lo=None, hi=None) -> int:
     return int(v)
 
 
-def _float(name, v, lo=None, hi=None, lo_open=False) -> float:
+def check_float(name, v, lo=None, hi=None, lo_open=False) -> float:
+    """``v`` as a finite float in [lo, hi] ((lo, hi] with ``lo_open``), else one line."""
     if isinstance(v, bool) or not isinstance(v, int | float):
         raise ClogError(f"{name} must be a number, got {v!r}")
     v = float(v)
@@ -94,6 +96,22 @@ def _float(name, v, lo=None, hi=None, lo_open=False) -> float:
     if hi is not None and v > hi:
         raise ClogError(f"{name} must be <= {hi:g}, got {v:g}")
     return v
+
+
+MIN_D = 1.0
+"""The narrowest orifice a command takes (grain diameters): a narrower one passes no grain."""
+
+
+def check_widths(name, values) -> tuple[float, ...]:
+    """Orifice widths ``values`` (numbers), each at least :data:`MIN_D`, else one line."""
+    values = tuple(float(v) for v in values)
+    for D in values:
+        if not D >= MIN_D:
+            raise ClogError(
+                f"{name} must be at least {MIN_D:g} (grain diameters; a narrower orifice passes"
+                f" no grain), got {D:g}"
+            )
+    return values
 
 
 SHARED_FIELDS = ("n_grains", "wall_angle_deg", "wall_height")
@@ -173,6 +191,9 @@ class StudyConfig:
     refine: RefineConfig = RefineConfig()
     dem: dict = field(default_factory=dict)
     variants: tuple[Variant, ...] = ()
+    given: frozenset[str] = field(default=frozenset(), compare=False)
+    """The settings the study file gave, by dotted name ("silo.n_grains", "screen.D", ...):
+    the others are defaults, which a study's own settings replace (:mod:`clog.pipeline.api`)."""
 
     def ca_params(self) -> dict:
         """CAParams fields of the screen: [screen.ca] plus the shared silo."""
@@ -225,7 +246,8 @@ def _model_overrides(where: str, table, model: str) -> dict:
     return dict(table)
 
 
-def _choice(name, v, allowed) -> str:
+def check_choice(name, v, allowed) -> str:
+    """``v`` if it is one of ``allowed``, else one line naming them."""
     if v not in allowed:
         raise ClogError(f"{name} must be one of {', '.join(allowed)}, got {v!r}")
     return v
@@ -235,14 +257,15 @@ def _lattice(name, v) -> tuple[float, ...]:
     """Widths on the refine's D lattice (multiples of 1/8 d), positive."""
     from clog.pipeline.design import LATTICE
 
-    Ds = _range(name, v)
+    Ds = check_range(name, v)
     for D in Ds:
         if D <= 0 or abs(D / LATTICE - round(D / LATTICE)) > 1e-9:
             raise ClogError(f"{name}: {D:g} is not a positive multiple of {LATTICE:g} d")
     return tuple(sorted(set(Ds)))
 
 
-def _range(name, v) -> tuple[float, ...]:
+def check_range(name, v) -> tuple[float, ...]:
+    """The values of a range ``"start:stop:step"`` (stop included), a list or a number."""
     if isinstance(v, bool) or not isinstance(v, str | int | float | list):
         raise ClogError(f"{name} must be a range 'start:stop:step' or a list, got {v!r}")
     try:
@@ -256,12 +279,12 @@ def silo_from(where: str, table) -> Silo:
     _check_keys(where, table, set(SHARED_FIELDS))
     d = Silo()
     silo = Silo(
-        n_grains=_int(f"{where}.n_grains", table.get("n_grains", d.n_grains), 1, 100_000),
-        wall_angle_deg=_float(
+        n_grains=check_int(f"{where}.n_grains", table.get("n_grains", d.n_grains), 1, 100_000),
+        wall_angle_deg=check_float(
             f"{where}.wall_angle_deg", table.get("wall_angle_deg", d.wall_angle_deg), 0, 90,
             lo_open=True,
         ),
-        wall_height=_float(
+        wall_height=check_float(
             f"{where}.wall_height", table.get("wall_height", d.wall_height), 0, lo_open=True
         ),
     )  # fmt: skip
@@ -276,10 +299,10 @@ def from_dict(data: dict) -> StudyConfig:
     s = dict(data.get("screen", {}))
     _check_keys("screen", s, {"D", "mu", "runs", "seed", "ca"})
     screen = ScreenConfig(
-        D=_range("screen.D", s["D"]) if "D" in s else ScreenConfig.D,
-        mu=_range("screen.mu", s["mu"]) if "mu" in s else ScreenConfig.mu,
-        runs=_int("screen.runs", s.get("runs", 200), 1, MAX_RUNS),
-        seed=_int("screen.seed", s.get("seed", 1), 0, MAX_SEED),
+        D=check_widths("screen.D", check_range("screen.D", s["D"])) if "D" in s else ScreenConfig.D,
+        mu=check_range("screen.mu", s["mu"]) if "mu" in s else ScreenConfig.mu,
+        runs=check_int("screen.runs", s.get("runs", 200), 1, MAX_RUNS),
+        seed=check_int("screen.seed", s.get("seed", 1), 0, MAX_SEED),
         ca=_model_overrides("screen.ca", s.get("ca", {}), "ca"),
     )
     r = dict(data.get("refine", {}))
@@ -290,21 +313,23 @@ def from_dict(data: dict) -> StudyConfig:
         )
     _check_keys("refine", r, {f.name for f in fields(RefineConfig)})
     mus = r.get("mu", list(RefineConfig.mu))
-    mus = tuple(_range("refine.mu", mus))
+    mus = tuple(check_range("refine.mu", mus))
     if min(mus) < 0:
         raise ClogError(f"refine.mu must be >= 0, got {min(mus):g}")
     refine = RefineConfig(
         mu=mus,
-        points=_int("refine.points", r.get("points", 3), 1, 100),
-        target_ci=_float("refine.target_ci", r.get("target_ci", 0.05), 0, 0.5, lo_open=True),
+        points=check_int("refine.points", r.get("points", 3), 1, 100),
+        target_ci=check_float("refine.target_ci", r.get("target_ci", 0.05), 0, 0.5, lo_open=True),
         budget=parse_duration("refine.budget", r.get("budget", "20m")),
-        min_runs=_int("refine.min_runs", r.get("min_runs", 10), 1, MAX_RUNS),
-        max_runs=_int("refine.max_runs", r.get("max_runs", 400), 1, MAX_RUNS),
-        seed=_int("refine.seed", r.get("seed", 1), 0, MAX_SEED),
-        design=_choice("refine.design", r.get("design", "adaptive"), DESIGNS),
-        target_d50=_float("refine.target_d50", r.get("target_d50", 0.1), 0, 5, lo_open=True),
-        batch=_int("refine.batch", r.get("batch", 4), 1, 10_000),
-        slice_D=_lattice("refine.slice_D", r["slice_D"]) if "slice_D" in r else (),
+        min_runs=check_int("refine.min_runs", r.get("min_runs", 10), 1, MAX_RUNS),
+        max_runs=check_int("refine.max_runs", r.get("max_runs", 400), 1, MAX_RUNS),
+        seed=check_int("refine.seed", r.get("seed", 1), 0, MAX_SEED),
+        design=check_choice("refine.design", r.get("design", "adaptive"), DESIGNS),
+        target_d50=check_float("refine.target_d50", r.get("target_d50", 0.1), 0, 5, lo_open=True),
+        batch=check_int("refine.batch", r.get("batch", 4), 1, 10_000),
+        slice_D=check_widths("refine.slice_D", _lattice("refine.slice_D", r["slice_D"]))
+        if "slice_D" in r
+        else (),
     )
     if refine.max_runs < refine.min_runs:
         raise ClogError(
@@ -322,7 +347,7 @@ def from_dict(data: dict) -> StudyConfig:
         name = v.pop("name", None)
         if not isinstance(name, str) or not name.strip():
             raise ClogError(f"variants[{i}].name must be a non-empty string")
-        vmu = tuple(_range(f"variants[{i}].mu", v.pop("mu"))) if "mu" in v else None
+        vmu = tuple(check_range(f"variants[{i}].mu", v.pop("mu"))) if "mu" in v else None
         if vmu is not None and min(vmu) < 0:
             raise ClogError(f"variants[{i}].mu must be >= 0, got {min(vmu):g}")
         overrides = _model_overrides(f"variants[{i}]", v, "dem")
@@ -330,7 +355,10 @@ def from_dict(data: dict) -> StudyConfig:
     names = [v.name for v in variants]
     if len(set(names)) != len(names):
         raise ClogError("variants: names must be unique")
-    cfg = StudyConfig(silo=silo, screen=screen, refine=refine, dem=dem, variants=tuple(variants))
+    given = {f"{t}.{k}" for t in ("silo", "screen", "refine") for k in data.get(t, {})}
+    given |= {t for t in ("dem", "variants") if t in data}
+    cfg = StudyConfig(silo=silo, screen=screen, refine=refine, dem=dem, variants=tuple(variants),
+                      given=frozenset(given))  # fmt: skip
     from clog.pipeline.models import get_model
 
     for where, kw in [("silo", cfg.dem_params())] + [

@@ -18,7 +18,7 @@ from clog.pipeline.errors import ClogError
 from clog.pipeline.models import get_model, params_dict
 from clog.pipeline.results import ScreenResult
 from clog.pipeline.store import Study, is_being_created, is_study, write_atomic
-from clog.pipeline.sweep import PointsTask, SweepSize, _missing_ranges, execute, sweep_size
+from clog.pipeline.sweep import PointsTask, SweepSize, execute, missing_ranges, sweep_size
 from clog.rng import grid_seeding_keys
 
 if TYPE_CHECKING:  # pandas loads off the start-up path (clog.pipeline.screen)
@@ -294,7 +294,7 @@ class _ScreenPlan:
                 size = len(pending) * runs
                 continue
             for k, pid in enumerate(ids.tolist()):
-                for rg in _missing_ranges(done.get(pid, ()), runs):
+                for rg in missing_ranges(done.get(pid, ()), runs):
                     for a in range(rg.start, rg.stop, chunk):
                         b = min(a + chunk, rg.stop)
                         if size + (b - a) > chunk and pending:

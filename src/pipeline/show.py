@@ -25,6 +25,7 @@ stored run's bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -44,6 +45,22 @@ def _stem(model: str, D: float, mu: float, seed: int, r: int) -> str:
     return f"{model}_D{D:g}_mu{mu:g}_seed{seed}_r{r}"
 
 
+@dataclasses.dataclass(frozen=True)
+class ShowResult:
+    """What ``clog show`` made: the realization (model, D, mu, seed, index), its outcome by name
+    ("jammed", "flowed", "timeout", "unstable"), the grains that left (``n_out``) and the files
+    written (:func:`show`'s keys)."""
+
+    model: str
+    D: float
+    mu: float
+    seed: int
+    realization: int
+    outcome: str
+    n_out: int
+    paths: dict[str, Path]
+
+
 def show(
     model: str, D: float, mu: float, seed: int, out_dir, r: int = 0, frames: int = DEFAULT_FRAMES,
     **scene_overrides,
@@ -54,6 +71,14 @@ def show(
     ``ca.CAParams``); ``frames`` bounds the number of animation frames. Returns the written
     paths keyed ``start``, ``end``, ``gif``, ``json`` and, for the DEM, ``open`` and ``xyz``.
     """
+    return show_realization(model, D, mu, seed, out_dir, r, frames, **scene_overrides).paths
+
+
+def show_realization(
+    model: str, D: float, mu: float, seed: int, out_dir, r: int = 0, frames: int = DEFAULT_FRAMES,
+    **scene_overrides,
+) -> ShowResult:  # fmt: skip
+    """:func:`show`, returning the realization's :class:`ShowResult`."""
     from clog.pipeline.models import get_model
     from clog.pipeline.sweep import seeding_key
     from clog.rng import realization_seeds
@@ -76,9 +101,10 @@ def show(
     except OSError as exc:
         raise ClogError(f"cannot create folder {str(out)!r}: {exc.strerror}") from None
     stem = out / _stem(model, float(D), float(mu), seed, r)
-    if model == "dem":
-        return _show_dem(params, state, stem, frames)
-    return _show_ca(params, state, stem, frames)
+    make = _show_dem if model == "dem" else _show_ca
+    paths, summary = make(params, state, stem, frames)
+    return ShowResult(model, float(D), float(mu), seed, r, summary["outcome"],
+                      int(summary["n_out"]), paths)  # fmt: skip
 
 
 # -- DEM ------------------------------------------------------------------------------------------
@@ -105,7 +131,7 @@ def same_realization(a, b) -> bool:
     return all(np.array_equal(a.snapshot[k], b.snapshot[k]) for k in ("alive", "pos", "vel"))
 
 
-def _show_dem(scene, state, stem: Path, frames: int) -> dict[str, Path]:
+def _show_dem(scene, state, stem: Path, frames: int) -> tuple[dict[str, Path], dict]:
     from clog import dem
     from clog.dem.protocol import steps_of
     from clog.dem.run import BATCH_KEYS
@@ -153,7 +179,7 @@ def _show_dem(scene, state, stem: Path, frames: int) -> dict[str, Path]:
         "replay_matches_realization": same,
     }
     paths["json"] = _write_json(stem.with_name(stem.name + ".json"), summary)
-    return paths
+    return paths, summary
 
 
 def _number(v):
@@ -282,8 +308,6 @@ def _save(ax, path: Path) -> Path:
 
 
 def _jsonable(params) -> dict:
-    import dataclasses
-
     return dataclasses.asdict(params)
 
 
@@ -337,7 +361,7 @@ def ca_frames(res) -> tuple[list[dict], np.ndarray]:
     return frames, walls
 
 
-def _show_ca(params, state, stem: Path, frames: int) -> dict[str, Path]:
+def _show_ca(params, state, stem: Path, frames: int) -> tuple[dict[str, Path], dict]:
     from clog import ca
     from clog.outcomes import NAMES, RESULT_COLUMNS
 
@@ -367,4 +391,4 @@ def _show_ca(params, state, stem: Path, frames: int) -> dict[str, Path]:
         "frames": len(fr),
     }
     paths["json"] = _write_json(stem.with_name(stem.name + ".json"), summary)
-    return paths
+    return paths, summary

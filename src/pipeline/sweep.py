@@ -161,7 +161,8 @@ class Plan:
                     )
 
 
-def _missing_ranges(done: set[int], runs: int) -> list[range]:
+def missing_ranges(done: set[int], runs: int) -> list[range]:
+    """The realization indices ``0 .. runs-1`` not in ``done``, as contiguous ranges."""
     if not done:
         return [range(runs)]
     out, start = [], None
@@ -195,7 +196,7 @@ def plan(
     done = study.done_all(ids, seed)
     points = []
     for pid, p in zip(ids, params_list, strict=True):
-        ranges = _missing_ranges(done[pid], runs)
+        ranges = missing_ranges(done[pid], runs)
         if ranges:
             points.append((pid, p, ranges))
     return Plan(model, points, seed, chunk or model.chunk, ids)

@@ -26,7 +26,7 @@ def run(out, workers):
     """The ARGS sweep into ``out``; it warns that the sigma = 0, tap = 0 corner is left out
     (nothing would unclog it)."""
     with pytest.warns(UserWarning, match="left out"):
-        res = invoke("avalanche", *ARGS, "--out", out, "--workers", workers)
+        res = invoke("avalanche", *ARGS, "--study", out, "--workers", workers)
     assert res.exit_code == 0, res.output
     return res
 
@@ -97,7 +97,7 @@ def test_same_seed_same_runs_whatever_the_workers(tmp_path, study):
 
 def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path, study):
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "clog", "avalanche", *ARGS, "--out", str(out), "--workers", "1"]
+    cmd = [sys.executable, "-m", "clog", "avalanche", *ARGS, "--study", str(out), "--workers", "1"]
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and p.poll() is None:
@@ -147,7 +147,7 @@ def test_the_report_draws_the_avalanche_section(study):
 )
 def test_bad_input_is_one_line_and_stores_nothing(tmp_path, args, needles):
     out = tmp_path / "bad"
-    res = invoke("avalanche", "--D", "3", "--avalanches", "5", "--out", out, *args)
+    res = invoke("avalanche", "--D", "3", "--avalanches", "5", "--study", out, *args)
     one_line_error(res, *needles)
     assert not (out / "study.sqlite").exists()
 
@@ -203,7 +203,7 @@ def test_arrests_of_one_duration_get_no_alpha_and_the_command_says_why(tmp_path)
     # the CA's defaults, taps every gap steps and no agitation: nearly every arrest lasts
     # 22 or 23 steps, set by the tap schedule; no tail exponent describes that
     out = tmp_path / "taps"
-    res = invoke("avalanche", "--D", "4", "--mu", "0.5", "--avalanches", "200", "--out", out)
+    res = invoke("avalanche", "--D", "4", "--mu", "0.5", "--avalanches", "200", "--study", out)
     assert res.exit_code == 0, res.output
     sm = pd.read_csv(out / "avalanche_summary.csv")
     av = pd.read_csv(out / "avalanches.csv")

@@ -236,7 +236,7 @@ def test_calibrated_screen_sits_beside_the_raw_one(calibrated):
     res = invoke(
         *[
             "screen",
-            "--out",
+            "--study",
             str(study),
             "--calibration",
             str(study),
@@ -384,7 +384,7 @@ def test_bad_calibration_input_gives_one_line(tmp_path, study):
         invoke(
             *[
                 "screen",
-                "--out",
+                "--study",
                 str(tmp_path / "x"),
                 "--calibration",
                 str(tmp_path / "screen_only"),

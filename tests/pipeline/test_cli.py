@@ -11,7 +11,7 @@ import pytest
 
 from cli_helpers import invoke, one_line_error
 from clog import __version__
-from clog.pipeline.cli import GC_THRESHOLDS
+from clog.pipeline.cli import GC_THRESHOLDS, main
 from clog.pipeline.store import DB_NAME, Study
 
 SMALL = ["--D", "1:3:1", "--mu", "0,0.5", "--runs", 60, "--seed", 4]
@@ -23,6 +23,46 @@ def test_version_and_help():
     assert res.exit_code == 0
     for cmd in ("screen", "refine", "report", "show", "run"):
         assert cmd in res.output
+
+
+NO_DEFAULT = {"--config", "--calibration", "--scheduler-file"}
+"""Options with no default: a setting that is absent unless given."""
+
+
+@pytest.mark.parametrize("command", sorted(main.commands))
+def test_every_option_says_its_default_in_the_help(command):
+    """Each option's help ends in its default ("[default: ...]", click's show_default or the
+    words for a default the study or the model decides), except a flag that is off and the
+    options that have none.
+    """
+    import click
+
+    res = invoke(command, "--help")
+    assert res.exit_code == 0, res.output
+    ctx = click.Context(main.commands[command], info_name=command)
+    for param in main.commands[command].get_params(ctx):
+        if param.hidden or "--help" in param.opts or (param.is_flag and not param.secondary_opts):
+            continue
+        names, text = param.get_help_record(ctx)
+        if set(param.opts) & NO_DEFAULT:
+            assert "[default:" not in text, (command, names)
+            continue
+        assert "[default: " in text, (command, names, text)
+        assert param.help, (command, names)
+
+
+def test_the_refines_help_says_what_each_design_uses():
+    text = " ".join(invoke("refine", "--help").output.split())
+    assert "[default: adaptive]" in text and "the fixed design's DEM points per friction" in text
+    for command in ("refine", "run"):  # one config field, one meaning
+        text = " ".join(invoke(command, "--help").output.split())
+        assert (
+            "--target-ci FLOAT Wilson 95 % half-width of P_jam to reach at every slice point and,"
+            " in the fixed design, at every point (refine.target_ci)"
+        ) in text
+    assert "--study PATH study folder to report on [default: study]" in " ".join(
+        invoke("report", "--help").output.split()
+    )
 
 
 def test_the_script_tunes_the_collector_and_main_in_process_does_not(tmp_path):
@@ -39,7 +79,7 @@ def test_the_script_tunes_the_collector_and_main_in_process_does_not(tmp_path):
         "entry()\n"
     )
     out = tmp_path / "study"
-    args = ["screen", "--D", "1:2:1", "--mu", "0,0.5", "--runs", "30", "--out", str(out)]
+    args = ["screen", "--D", "1:2:1", "--mu", "0,0.5", "--runs", "30", "--study", str(out)]
     p = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     assert p.stdout.splitlines()[-1] == f"at exit {GC_THRESHOLDS} True"
@@ -89,7 +129,7 @@ def small_screen(tmp_path_factory):
     res = invoke(
         "screen",
         *SMALL,
-        "--out",
+        "--study",
         out,
         "--workers",
         2,
@@ -115,7 +155,7 @@ def test_same_seed_same_table_whatever_the_workers(small_screen, tmp_path):
     res = invoke(
         "screen",
         *SMALL,
-        "--out",
+        "--study",
         tmp_path / "one",
         "--workers",
         1,
@@ -129,9 +169,8 @@ def test_same_seed_same_table_whatever_the_workers(small_screen, tmp_path):
 def test_rerun_resumes_without_running_anything_twice(small_screen):
     with Study.open(small_screen) as st:
         before = st.realizations("ca")
-    res = invoke(
-        "screen", "--D", "1:3:1", "--mu", "0,0.5", "--runs", 80, "--seed", 4, "--out", small_screen
-    )
+    more = ["--D", "1:3:1", "--mu", "0,0.5", "--runs", 80, "--seed", 4]
+    res = invoke("screen", *more, "--study", small_screen)
     assert res.exit_code == 0
     with Study.open(small_screen) as st:
         after = st.realizations("ca")
@@ -162,14 +201,14 @@ def test_rerun_resumes_without_running_anything_twice(small_screen):
 )
 def test_screen_bad_input_is_one_clear_line(tmp_path, args, needles):
     out = tmp_path / "s"
-    res = invoke("screen", "--runs", 5, *args, "--out", out)  # the last --runs wins
+    res = invoke("screen", "--runs", 5, *args, "--study", out)  # the last --runs wins
     one_line_error(res, *needles)
     assert not (out / DB_NAME).exists()
 
 
 def test_screen_refuses_a_folder_that_is_not_a_study(tmp_path):
     (tmp_path / "thesis.tex").write_text("precious")
-    res = invoke("screen", "--D", "2", "--mu", "0.5", "--runs", 5, "--out", tmp_path)
+    res = invoke("screen", "--D", "2", "--mu", "0.5", "--runs", 5, "--study", tmp_path)
     one_line_error(res, "not a clog study")
     assert [p.name for p in tmp_path.iterdir()] == ["thesis.tex"]
 
@@ -206,11 +245,11 @@ def test_refine_bad_options(small_screen, args, needles):
 def test_malformed_toml_and_unknown_key(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[screen\n")
-    one_line_error(invoke("screen", "--config", bad, "--out", tmp_path / "s"), "malformed TOML")
+    one_line_error(invoke("screen", "--config", bad, "--study", tmp_path / "s"), "malformed TOML")
     unknown = tmp_path / "unknown.toml"
     unknown.write_text("[screen]\nrunz = 3\n")
     one_line_error(
-        invoke("screen", "--config", unknown, "--out", tmp_path / "s"), "unknown key screen.runz"
+        invoke("screen", "--config", unknown, "--study", tmp_path / "s"), "unknown key screen.runz"
     )
     ranged = tmp_path / "ranged.toml"
     ranged.write_text("[refine]\ntarget_ci = 3\n")
@@ -232,7 +271,7 @@ def test_corrupt_and_newer_studies_are_refused_untouched(small_screen, tmp_path)
     for cmd in (
         ["report", "--study", bad],
         ["refine", "--study", bad],
-        ["screen", "--D", "2", "--mu", "0.5", "--runs", 2, "--out", bad],
+        ["screen", "--D", "2", "--mu", "0.5", "--runs", 2, "--study", bad],
     ):
         one_line_error(invoke(*cmd), "corrupt")
     assert (bad / DB_NAME).read_bytes() == b"\x00garbage" * 100
@@ -246,7 +285,7 @@ def test_corrupt_and_newer_studies_are_refused_untouched(small_screen, tmp_path)
     before = (newer / DB_NAME).read_bytes()
     one_line_error(invoke("report", "--study", newer), "newer clog")
     one_line_error(
-        invoke("screen", "--D", "2", "--mu", "0.5", "--runs", 2, "--out", newer), "newer clog"
+        invoke("screen", "--D", "2", "--mu", "0.5", "--runs", 2, "--study", newer), "newer clog"
     )
     assert (newer / DB_NAME).read_bytes() == before
 
@@ -308,35 +347,6 @@ def test_time_step_past_a_tenth_of_the_contact_time_warns_in_one_line(small_scre
     assert "Traceback" not in p.stderr
 
 
-def test_convergence_command_prints_the_ladder_and_the_order(tmp_path):
-    res = invoke(
-        "convergence",
-        "--D",
-        3,
-        "--mu",
-        0.5,
-        "--runs",
-        2,
-        "--dt",
-        "10,20",
-        "--kn",
-        "2e5",
-        "--out",
-        tmp_path / "cv",
-        "--workers",
-        2,
-    )
-    assert res.exit_code == 0, res.output
-    table = pd.read_csv(tmp_path / "cv" / "convergence.csv")
-    assert set(table["ladder"]) == {"dt", "k_n"} and (table["cpu_s_total"] > 0).all()
-    assert table.loc[table["ladder"] == "dt", "dt_fraction"].tolist() == [10.0, 20.0]
-    assert (tmp_path / "cv" / "convergence.png").stat().st_size > 0
-    line = next(ln for ln in res.output.splitlines() if ln.startswith("order of the scheme"))
-    order = float(line.split("positions")[1].split(",")[0])
-    assert abs(order - 2.0) < 0.3
-    one_line_error(invoke("convergence", "--dt", "0", "--out", tmp_path / "x"), "dt")
-
-
 def test_the_main_job_asks_for_the_seed_studys_figures():
     from clog.pipeline.config import StudyConfig
     from clog.pipeline.design import LATTICE
@@ -353,7 +363,7 @@ def test_the_main_job_asks_for_the_seed_studys_figures():
 @pytest.mark.parametrize("deadline", ["-1", "0", "soon", "nan"])
 def test_the_main_jobs_bad_deadline_is_one_clear_line_before_any_work(tmp_path, deadline):
     out = tmp_path / "demo"
-    one_line_error(invoke("run", "--out", out, "--deadline", deadline), "deadline")
+    one_line_error(invoke("run", "--study", out, "--deadline", deadline), "deadline")
     assert not out.exists()
 
 

@@ -89,13 +89,47 @@ def test_bad_durations(bad):
 
 
 def test_the_example_study_files_load():
+    """Every example loads; study.toml is the adaptive design, fixed-design.toml the fixed one
+    with the settings that design uses; each one's command line names --study."""
     from pathlib import Path
 
-    examples = sorted((Path(__file__).resolve().parents[2] / "examples").glob("*.toml"))
-    assert examples
-    for p in examples:
+    examples = {
+        p.name: p for p in (Path(__file__).resolve().parents[2] / "examples").glob("*.toml")
+    }
+    assert {"study.toml", "fixed-design.toml", "seed-study.toml"} <= set(examples)
+    for name, p in examples.items():
         cfg = load(p)
         assert cfg.ca_params()["n_grains"] == cfg.dem_params()["n_grains"] == cfg.silo.n_grains
+        assert f"--config examples/{name} --study" in p.read_text()
+        assert "--out" not in p.read_text()
+    adaptive, fixed = load(examples["study.toml"]), load(examples["fixed-design.toml"])
+    assert adaptive.refine.design == "adaptive" and "refine.target_d50" in adaptive.given
+    assert fixed.refine.design == "fixed"
+    assert {"refine.points", "refine.target_ci"} <= fixed.given
+
+
+def test_the_study_file_says_which_settings_it_gives():
+    """``given`` names the settings the file gave (the others are defaults, which a study's
+    own settings replace); it is no part of the settings' value."""
+    import dataclasses
+
+    cfg = from_dict({"silo": {"n_grains": 40}, "refine": {"seed": 3}, "dem": {"k_n": 2e5}})
+    assert cfg.given == {"silo.n_grains", "refine.seed", "dem"}
+    assert from_dict({}).given == frozenset()
+    assert cfg == dataclasses.replace(cfg, given=frozenset())
+
+
+@pytest.mark.parametrize(
+    ("data", "needle"),
+    [
+        ({"screen": {"D": "0.5:2:0.5"}}, "screen.D must be at least 1"),
+        ({"refine": {"slice_D": [0.75, 3.0]}}, "refine.slice_D must be at least 1"),
+    ],
+)
+def test_an_orifice_narrower_than_a_grain_is_refused_in_the_study_file(data, needle):
+    with pytest.raises(ClogError) as e:
+        from_dict(data)
+    assert needle in str(e.value) and "\n" not in str(e.value)
 
 
 @pytest.mark.parametrize(

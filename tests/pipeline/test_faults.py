@@ -76,7 +76,7 @@ def run_to_end(*args):
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     study = tmp_path_factory.mktemp("ref") / "study"
-    run_to_end("screen", *GRID, "--runs", RUNS, "--out", str(study), "--workers", "2")
+    run_to_end("screen", *GRID, "--runs", RUNS, "--study", str(study), "--workers", "2")
     ref = rows(study)
     assert len(ref) == 8 * int(RUNS)  # 48,000 realizations: several seconds of work
     return ref
@@ -88,7 +88,7 @@ def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(tmp_p
     counts = []
     for _ in range(3):
         before = count(study)
-        p = clog("screen", *GRID, "--runs", RUNS, "--out", str(study), "--workers", "2")
+        p = clog("screen", *GRID, "--runs", RUNS, "--study", str(study), "--workers", "2")
         wait_for_rows(study, before, p)  # the run is under way and writing
         time.sleep(float(rng.uniform(0.0, 0.4)))  # a random moment inside it
         p.send_signal(signal.SIGKILL)
@@ -96,7 +96,7 @@ def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(tmp_p
         counts.append(count(study))
     assert counts == sorted(counts)  # nothing already saved was lost
     assert counts[-1] < len(reference)  # the kills did interrupt real work
-    run_to_end("screen", *GRID, "--runs", RUNS, "--out", str(study), "--workers", "1")
+    run_to_end("screen", *GRID, "--runs", RUNS, "--study", str(study), "--workers", "1")
     assert rows(study) == reference  # same rows, none twice, none missing
     assert (study / "screen.csv").stat().st_size > 0
 
@@ -112,7 +112,7 @@ def test_ctrl_c_or_sigterm_saves_finished_work(tmp_path, reference, sig, code, w
     the signal comes; the rows saved of the reference's realizations are the reference's."""
     study = tmp_path / "study"
     runs = 10 * int(RUNS)
-    p = clog("screen", *GRID, "--runs", str(runs), "--out", str(study), "--workers", "2")
+    p = clog("screen", *GRID, "--runs", str(runs), "--study", str(study), "--workers", "2")
     wait_for_rows(study, 0, p)
     p.send_signal(sig)
     out, err = p.communicate(timeout=60)
@@ -128,7 +128,7 @@ def test_ctrl_c_or_sigterm_saves_finished_work(tmp_path, reference, sig, code, w
 
 def test_two_writers_at_once_lose_and_corrupt_nothing(tmp_path, reference):
     study = tmp_path / "study"
-    a = clog("screen", *GRID, "--runs", RUNS, "--out", str(study), "--workers", "1")
+    a = clog("screen", *GRID, "--runs", RUNS, "--study", str(study), "--workers", "1")
     b = clog(
         "screen",
         *GRID[:2],
@@ -136,7 +136,7 @@ def test_two_writers_at_once_lose_and_corrupt_nothing(tmp_path, reference):
         "0.6,0.2",
         "--runs",
         RUNS,
-        "--out",
+        "--study",
         str(study),
         "--workers",
         "1",
@@ -178,10 +178,10 @@ def test_a_ctrl_c_dropped_in_a_finaliser_still_stops_the_screen(tmp_path, monkey
 
     monkeypatch.setattr(sweep, "run_task", run_task)
     study = tmp_path / "study"
-    res = invoke("screen", *GRID, "--runs", RUNS, "--out", study, "--workers", "1")
+    res = invoke("screen", *GRID, "--runs", RUNS, "--study", study, "--workers", "1")
     assert fired and res.exit_code == 130, res.output
     assert res.output.strip().splitlines()[-1].startswith("clog: interrupted")
     assert 0 < count(study) < 8 * int(RUNS)  # stopped early, with the finished chunks saved
     assert errors.stop_signal() is None  # forgotten when the command ended
-    res = invoke("screen", *GRID, "--runs", RUNS, "--out", study, "--workers", "1")
+    res = invoke("screen", *GRID, "--runs", RUNS, "--study", study, "--workers", "1")
     assert res.exit_code == 0 and count(study) == 8 * int(RUNS)  # the rerun resumes

@@ -49,7 +49,7 @@ def test_a_screen_of_minus_zero_is_the_screen_of_zero(tmp_path):
     from clog.pipeline.screen import ScreenSpec
     from clog.pipeline.store import Study
 
-    res = invoke("screen", "--D", "2,3", "--mu=-0,0.5", "--runs", 3, "--out", tmp_path / "s")
+    res = invoke("screen", "--D", "2,3", "--mu=-0,0.5", "--runs", 3, "--study", tmp_path / "s")
     assert res.exit_code == 0, res.output
     with Study.open(tmp_path / "s") as st:
         pts = st.points("ca")

@@ -66,7 +66,7 @@ def test_readonly_folder_is_a_clear_error(tmp_path):
     ro.mkdir()
     os.chmod(ro, stat.S_IRUSR | stat.S_IXUSR)
     res = CliRunner().invoke(
-        main, ["screen", "--D", "2", "--mu", "0.5", "--runs", "1", "--out", str(ro / "s")]
+        main, ["screen", "--D", "2", "--mu", "0.5", "--runs", "1", "--study", str(ro / "s")]
     )
     assert res.exit_code == 2 and "cannot create" in res.output
 
@@ -102,7 +102,7 @@ def test_screen_with_hostile_values(a, out):
             seed,
             "--workers",
             workers,
-            "--out",
+            "--study",
             str(target),
         ]
         res = CliRunner().invoke(main, args)

@@ -66,10 +66,16 @@ def test_the_refine_reads_only_the_screen_whose_silo_it_shares(mixed):
 
 
 def test_refine_refuses_a_dem_whose_shared_physics_differs_in_one_line(mixed, tmp_path):
+    """The refine takes the latest screen's silo (60 grains); a grain count given that
+    contradicts it, by option or study file, is refused in one line and writes nothing."""
     out, _, _ = mixed
     before = (out / DB_NAME).read_bytes()
-    res = invoke("refine", "--study", out, "--budget", "5s")  # DEM default: 200 grains
-    one_line_error(res, "cannot refine the CA", "n_grains=60", "n_grains=200", "--grains")
+    res = invoke("refine", "--study", out, "--budget", "5s", "--grains", 200)
+    one_line_error(res, "grains = 200 contradicts the study", "60 grains")
+    cfg = tmp_path / "silo.toml"
+    cfg.write_text("[silo]\nn_grains = 120\n")
+    res = invoke("refine", "--study", out, "--budget", "5s", "--config", cfg)
+    one_line_error(res, "silo.n_grains = 120 contradicts the study", "60 grains")
     with Study.open(out) as st:
         assert st.count("dem") == 0 and st.points("dem").empty
     assert (out / DB_NAME).read_bytes() == before
@@ -134,23 +140,23 @@ def test_refine_of_a_screen_made_by_other_code_is_refused(tmp_path, monkeypatch)
 
 def test_a_sweep_over_the_size_threshold_is_refused_without_yes(tmp_path):
     out = tmp_path / "huge"
-    res = invoke("screen", "--D", "1:6:0.0001", "--mu", "0:1:0.05", "--out", out)
+    res = invoke("screen", "--D", "1:6:0.0001", "--mu", "0:1:0.05", "--study", out)
     one_line_error(res, "without --yes", "1,050,021 points", "210,004,200 realizations", "CPU")
     assert not out.exists()
-    res = invoke("screen", "--D", "1:6:0.5", "--mu", "0.5", "--runs", "10000000", "--out", out)
+    res = invoke("screen", "--D", "1:6:0.5", "--mu", "0.5", "--runs", "10000000", "--study", out)
     one_line_error(res, "without --yes", "h of CPU")  # 11 points, but 1.1e8 realizations
     assert not out.exists()
 
 
 def test_a_sweep_under_the_threshold_prints_its_size_and_runs(tmp_path, monkeypatch):
     out = tmp_path / "s"
-    res = invoke("screen", "--D", "2,3", "--mu", "0.5", "--runs", 10, "--out", out)
+    res = invoke("screen", "--D", "2,3", "--mu", "0.5", "--runs", 10, "--study", out)
     assert res.exit_code == 0, res.output
     assert "screen: 2 points x 10 runs = 20 realizations (20 to run), about" in res.output
     monkeypatch.setattr("clog.pipeline.sweep.CONFIRM_CPU_S", 0.0)
-    res = invoke("screen", "--D", "2,4", "--mu", "0.5", "--runs", 10, "--out", out)
+    res = invoke("screen", "--D", "2,4", "--mu", "0.5", "--runs", 10, "--study", out)
     one_line_error(res, "without --yes", "measured in this study")
-    res = invoke("screen", "--D", "2,4", "--mu", "0.5", "--runs", 10, "--out", out, "--yes")
+    res = invoke("screen", "--D", "2,4", "--mu", "0.5", "--runs", 10, "--study", out, "--yes")
     assert res.exit_code == 0, res.output
 
 

@@ -242,7 +242,7 @@ def test_a_screen_of_new_points_loads_no_pandas(tmp_path):
         "atexit.register(lambda: print('pandas' in sys.modules, 'matplotlib' in sys.modules))\n"
         "from clog.pipeline import cli\n"
         "cli.main(['screen', '--D', '1:2:0.5', '--mu', '0:1:0.5', '--runs', '3',"
-        f" '--out', {out!r}])"
+        f" '--study', {out!r}])"
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert res.stdout.split()[-2:] == ["False", "True"]
