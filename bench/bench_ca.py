@@ -178,7 +178,7 @@ def screen_process(args: list[str], run: str = "entry") -> dict:
         out = Path(tmp) / "study"
         t0 = time.perf_counter()
         proc = subprocess.Popen(
-            [sys.executable, "-c", CHILD, run, "screen", "--out", str(out), *args],
+            [sys.executable, "-c", CHILD, run, "screen", "--study", str(out), *args],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
         first = None

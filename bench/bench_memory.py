@@ -43,7 +43,7 @@ def main() -> None:
     if a.large:
         cases.append(("81 x 41", "1:6:0.0625", "0:1:0.025", 1000))
     with tempfile.TemporaryDirectory() as tmp:
-        peak_of(["screen", "--D", "2", "--mu", "0.5", "--runs", "5", "--out", f"{tmp}/warm"])
+        peak_of(["screen", "--D", "2", "--mu", "0.5", "--runs", "5", "--study", f"{tmp}/warm"])
         base = None
         head = ("grid", "runs", "realizations", "peak MiB", "ratio", "wall s")
         print("{:>8} {:>6} {:>13} {:>9} {:>6} {:>7}".format(*head))
@@ -57,7 +57,7 @@ def main() -> None:
                     mu,
                     "--runs",
                     str(runs),
-                    "--out",
+                    "--study",
                     str(Path(tmp) / f"s{i}"),
                 ]
             )
