@@ -12,6 +12,7 @@ from matplotlib.container import ErrorbarContainer
 from clog.outcomes import FLOWED, JAMMED, UNSTABLE
 from clog.pipeline import figures
 from clog.pipeline.stats import Z95, logistic, point_table, wilson
+from plot_readers import band as _band
 
 
 @pytest.fixture(autouse=True)
@@ -434,17 +435,6 @@ def _wide(table, n=200):
     t["remaining_mean"] = n - t["n_out_mean"]
     t["remaining_sem"] = 30.0
     return t
-
-
-def _band(coll):
-    """(x, low, high) of a fill_between band: per distinct x, the lowest and highest y of its
-    outline."""
-    v = np.concatenate([p.vertices for p in coll.get_paths()])
-    v = v[np.isfinite(v).all(axis=1)]
-    x = np.unique(v[:, 0])
-    lo = np.array([v[v[:, 0] == xi, 1].min() for xi in x])
-    hi = np.array([v[v[:, 0] == xi, 1].max() for xi in x])
-    return x, lo, hi
 
 
 def _count_draws(t, y_max):

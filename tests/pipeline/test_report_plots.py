@@ -17,6 +17,7 @@ from clog.outcomes import FLOWED, JAMMED
 from clog.pipeline import compare
 from clog.pipeline.report import plots
 from clog.pipeline.stats import Z95, logistic, point_table
+from plot_readers import band as _band
 
 
 @pytest.fixture(autouse=True)
@@ -39,17 +40,6 @@ def _bars(container, axis=1):
     lo = np.array([s[:, axis].min() if len(s) else np.nan for s in segs])
     hi = np.array([s[:, axis].max() if len(s) else np.nan for s in segs])
     return x, y, lo, hi
-
-
-def _band(coll):
-    """(x, low, high) of a fill_between band: per distinct x, the lowest and highest y of its
-    outline."""
-    v = np.concatenate([p.vertices for p in coll.get_paths()])
-    v = v[np.isfinite(v).all(axis=1)]
-    x = np.unique(v[:, 0])
-    lo = np.array([v[v[:, 0] == xi, 1].min() for xi in x])
-    hi = np.array([v[v[:, 0] == xi, 1].max() for xi in x])
-    return x, lo, hi
 
 
 def _bands(ax):
