@@ -548,9 +548,7 @@ def calibrate_study(
         counts, start=start, base=base, runs=runs, seed=seed, workers=workers,
         max_evaluations=max_evaluations, on_evaluation=bar,
     )  # fmt: skip
-    if bar is not None:
-        bar(total - fitted.evaluations)
-        close_progress(bar)
+    close_progress(bar)  # at the evaluations made: the limit is only an upper bound
     table = points = None
     n_mu = counts["mu"].nunique()
     if cv and n_mu >= 2:

@@ -122,8 +122,6 @@ def cross_validate(
         lost = [f for f in full.free if f not in free]
         ref = reference(float(mu)) if reference is not None else None
         if lost:
-            if on_evaluation is not None:
-                on_evaluation(max_evaluations + 1)
             note = (f"not predictable: {', '.join(lost)} are fitted to this friction's data"
                     " alone (no other friction constrains them)")  # fmt: skip
             rows.append(predict_row(mu, test, None, base, runs, seed, workers, raw, per_point,
@@ -134,8 +132,6 @@ def cross_validate(
             runs=runs, seed=seed, workers=workers, max_evaluations=max_evaluations,
             intervals=False, on_evaluation=on_evaluation,
         )  # fmt: skip
-        if on_evaluation is not None:
-            on_evaluation(max_evaluations + 1 - cal.evaluations)
         rows.append(predict_row(mu, test, cal.values, base, runs, seed, workers, raw, per_point,
                                 d50_runs, ref, converged=cal.converged))  # fmt: skip
     return (pd.DataFrame(rows, columns=list(CV_COLUMNS)),

@@ -8,6 +8,7 @@ DEM with a known transition (tests/standin.py), so the three are made in seconds
 
 import inspect
 import json
+import re
 import shutil
 
 import numpy as np
@@ -191,6 +192,9 @@ def test_the_refine_and_the_calibration_print_one_line_each_that_ends_done_once(
     fit = [ln for ln in err if ln.startswith("calibrate: fit")]
     assert fit[-1].endswith("| done") and sum("done" in ln for ln in fit) == 1
     assert "evaluations" in fit[-1] and "best -log L" in fit[-1]
+    made = re.search(r"\| ([\d,]+) / [\d,]+ evaluations", fit[-1]).group(1).replace(",", "")
+    said = re.search(r"in (\d+) evaluations", studies["out"]["calibrate"].stdout).group(1)
+    assert made == said  # the line ends at the evaluations made, as the summary says
     cv = [ln for ln in err if ln.startswith("calibrate: leave-one-friction-out")]
     assert cv[-1].endswith("| done") and sum("done" in ln for ln in cv) == 1
 
