@@ -590,7 +590,7 @@ def run(study, runs, mu, target_d50, target_ci, budget, max_runs, deadline, grai
         events=_JobEcho(study, yes), **ex,
     )  # fmt: skip
     if done.kept:
-        click.echo(f"run: the refine kept {done.kept}")
+        click.echo(f"run: the refine stopped at its deadline, {done.kept}")
     click.echo(f"run: done in {done.seconds:.0f} s (deadline {done.deadline_s:.0f} s)")
 
 

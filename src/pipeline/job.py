@@ -118,10 +118,13 @@ class Deadline:
 
     def describe(self) -> str:
         """What the last reserve kept, in words."""
+        cal_s = CA_MARGIN * self.ca_s * self.realizations
         return (
-            f"{CA_MARGIN:g} x {self.realizations:,} CA realizations of the calibration at"
-            f" {self.ca_s * 1e3:.3f} ms each (measured), {self.screen_s:.0f} s for the calibrated"
-            f" screen and {self.report_s:.0f} s for the report"
+            f"{cal_s + self.screen_s + self.report_s:.0f} s kept for the stages after it:"
+            f" {cal_s:.0f} s for the calibration (at most {self.realizations:,} CA realizations"
+            f" at {self.ca_s * 1e3:.3f} ms each, measured, times {CA_MARGIN:g}),"
+            f" {self.screen_s:.0f} s for the calibrated screen and {self.report_s:.0f} s for the"
+            " report"
         )
 
     def __call__(self, points) -> float:
